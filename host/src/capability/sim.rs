@@ -1,0 +1,123 @@
+//! The built-in simulator (`lightplanner-sim`) as a backend: the product's default world.
+
+use super::backend::{Backend, BackendError, CameraInfo, Detection, GripperState, Pose, Vec3, Verdict};
+use crate::catalog::{self, Location};
+use lightplanner_sim::{Scene, SimError, World};
+use std::any::Any;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// The simulated tabletop world behind perception, arm and evaluator.
+pub struct SimBackend {
+    /// The world; read its state after a run.
+    pub world: World,
+    /// How many protective stops the host issued.
+    pub stops: Arc<AtomicUsize>,
+}
+
+/// A scene by built-in name (`blocks-basic`, from `tasks/scenes/`) or by path.
+pub fn scene_location(reference: &str) -> Option<Location> {
+    if catalog::is_path(reference) {
+        return Some(Location::Disk(PathBuf::from(reference)));
+    }
+    let path = format!("tasks/scenes/{reference}.json");
+    catalog::builtin_file(&path).map(|_| Location::Builtin(path))
+}
+
+/// Names of the built-in scenes.
+pub fn builtin_scenes() -> Vec<String> {
+    catalog::builtin_files("tasks/scenes/")
+        .filter_map(|p| p.strip_prefix("tasks/scenes/")?.strip_suffix(".json").map(str::to_string))
+        .collect()
+}
+
+/// Read a scene file.
+pub fn load_scene(location: &Location) -> Result<Scene, String> {
+    let text = location.read_text().map_err(|e| format!("{location}: cannot read: {e}"))?;
+    Scene::from_json_str(&text).map_err(|e| format!("{location}: {e}"))
+}
+
+impl SimBackend {
+    /// A world built from `scene` under trial seed `seed` (0: exactly the file, no noise).
+    pub fn new(scene: &Scene, seed: u64) -> Result<Self, SimError> {
+        Ok(Self { world: World::new(scene, seed)?, stops: Arc::default() })
+    }
+}
+
+fn refused(err: SimError) -> BackendError {
+    BackendError::Refused(err.to_string())
+}
+
+fn sim_pose(p: Pose) -> lightplanner_sim::Pose {
+    lightplanner_sim::Pose { x: p.x, y: p.y, z: p.z, roll: p.roll, pitch: p.pitch, yaw: p.yaw }
+}
+
+fn grip(g: lightplanner_sim::GripState) -> GripperState {
+    GripperState { closed: g.closed, holding: g.holding }
+}
+
+impl Backend for SimBackend {
+    fn detect(&mut self, query: &str) -> Result<Vec<Detection>, BackendError> {
+        Ok(self
+            .world
+            .detect(query)
+            .into_iter()
+            .map(|d| Detection { label: d.label, score: d.score, bbox: d.bbox })
+            .collect())
+    }
+
+    fn pixel_to_point(&mut self, u: f64, v: f64) -> Result<Vec3, BackendError> {
+        let [x, y, z] = self.world.pixel_to_point(u, v).map_err(refused)?;
+        Ok(Vec3 { x, y, z })
+    }
+
+    fn depth_at(&mut self, u: f64, v: f64) -> Result<f64, BackendError> {
+        self.world.depth_at(u, v).map_err(refused)
+    }
+
+    fn camera(&mut self) -> CameraInfo {
+        let c = self.world.camera();
+        CameraInfo { width: c.width, height: c.height, fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy }
+    }
+
+    fn move_linear(&mut self, target: Pose, speed: f64) -> Result<(), BackendError> {
+        self.world.move_linear(sim_pose(target), speed).map_err(refused)
+    }
+
+    fn open_gripper(&mut self) -> Result<GripperState, BackendError> {
+        self.world.gripper_open().map(grip).map_err(refused)
+    }
+
+    fn close_gripper(&mut self) -> Result<GripperState, BackendError> {
+        self.world.gripper_close().map(grip).map_err(refused)
+    }
+
+    fn gripper(&mut self) -> Result<GripperState, BackendError> {
+        Ok(grip(self.world.gripper()))
+    }
+
+    fn home(&mut self) -> Result<(), BackendError> {
+        self.world.home().map_err(refused)
+    }
+
+    fn pose(&mut self) -> Result<Pose, BackendError> {
+        let p = self.world.pose();
+        Ok(Pose { x: p.x, y: p.y, z: p.z, roll: p.roll, pitch: p.pitch, yaw: p.yaw })
+    }
+
+    fn assess(&mut self, context: &str) -> Option<Verdict> {
+        self.world.evaluate(context).map(|feedback| Verdict { success: false, feedback })
+    }
+
+    fn stopper(&self) -> Arc<dyn Fn() + Send + Sync> {
+        let stops = self.stops.clone();
+        Arc::new(move || {
+            stops.fetch_add(1, Ordering::Relaxed);
+        })
+    }
+
+    fn as_any_mut(&mut self) -> &mut dyn Any {
+        self
+    }
+}

@@ -1,0 +1,162 @@
+//! Where packs, profiles, schemas and tasks come from: the catalog embedded in the binary at
+//! build time, or files on disk. A name finds the built-in; a path always overrides.
+
+use std::fmt;
+use std::path::{Component, Path, PathBuf};
+
+mod embedded {
+    include!(concat!(env!("OUT_DIR"), "/builtin.rs"));
+}
+
+/// A file's location: inside the embedded catalog (path relative to the repository root) or
+/// on disk. Relative references inside a file (a pack's schema paths) resolve against it.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub enum Location {
+    /// A file of the embedded catalog, e.g. `robots/ur3-tabletop.toml`.
+    Builtin(String),
+    /// A file on disk.
+    Disk(PathBuf),
+}
+
+impl Location {
+    /// The location of `rel` taken relative to this file's folder.
+    pub fn sibling(&self, rel: &str) -> Location {
+        match self {
+            Location::Builtin(path) => {
+                let parent = Path::new(path).parent().unwrap_or(Path::new(""));
+                Location::Builtin(normalize(&parent.join(rel)))
+            }
+            Location::Disk(path) => {
+                let parent = path.parent().unwrap_or(Path::new("."));
+                Location::Disk(lexical(&parent.join(rel)))
+            }
+        }
+    }
+
+    /// The file's bytes.
+    pub fn read(&self) -> Result<Vec<u8>, std::io::Error> {
+        match self {
+            Location::Builtin(path) => builtin_file(path)
+                .map(<[u8]>::to_vec)
+                .ok_or_else(|| std::io::Error::new(std::io::ErrorKind::NotFound, format!("no built-in file {path}"))),
+            Location::Disk(path) => std::fs::read(path),
+        }
+    }
+
+    /// The file's text.
+    pub fn read_text(&self) -> Result<String, std::io::Error> {
+        String::from_utf8(self.read()?).map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))
+    }
+
+    /// The file name without folders, for messages.
+    pub fn file_name(&self) -> String {
+        match self {
+            Location::Builtin(path) => path.rsplit('/').next().unwrap_or(path).to_string(),
+            Location::Disk(path) => path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+        }
+    }
+}
+
+impl fmt::Display for Location {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Location::Builtin(path) => write!(f, "<built-in>/{path}"),
+            Location::Disk(path) => write!(f, "{}", path.display()),
+        }
+    }
+}
+
+/// Resolve `a/b/../c` to `a/c` without touching the disk (embedded paths have no disk).
+fn normalize(path: &Path) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    for component in path.components() {
+        match component {
+            Component::ParentDir => {
+                parts.pop();
+            }
+            Component::Normal(part) => parts.push(part.to_string_lossy().into_owned()),
+            _ => {}
+        }
+    }
+    parts.join("/")
+}
+
+/// `a/./b/../c` -> `a/c` on disk paths, keeping leading `..` (no symlink resolution: the
+/// path is for reading and for messages).
+fn lexical(path: &Path) -> PathBuf {
+    let mut out = PathBuf::new();
+    for component in path.components() {
+        match component {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                if matches!(out.components().next_back(), Some(Component::Normal(_))) {
+                    out.pop();
+                } else {
+                    out.push("..");
+                }
+            }
+            other => out.push(other),
+        }
+    }
+    if out.as_os_str().is_empty() { PathBuf::from(".") } else { out }
+}
+
+/// An embedded catalog file by its repository-relative path.
+pub fn builtin_file(path: &str) -> Option<&'static [u8]> {
+    embedded::FILES.iter().find(|(p, _)| *p == path).map(|(_, bytes)| *bytes)
+}
+
+/// Every embedded catalog path under `prefix`.
+pub fn builtin_files(prefix: &str) -> impl Iterator<Item = &'static str> + '_ {
+    embedded::FILES.iter().map(|(p, _)| *p).filter(move |p| p.starts_with(prefix))
+}
+
+/// The component built from guest crate `name` by the build step.
+pub fn builtin_component(name: &str) -> Option<&'static [u8]> {
+    embedded::COMPONENTS.iter().find(|(n, _)| *n == name).map(|(_, bytes)| *bytes)
+}
+
+/// Whether `reference` names a file rather than a built-in entry: it has a folder separator
+/// or a file extension, or exists on disk.
+pub fn is_path(reference: &str) -> bool {
+    reference.contains('/') || reference.contains('\\') || reference.ends_with(".toml") || reference.ends_with(".json")
+}
+
+/// A robot profile by name (`ur3-tabletop`, from the catalog) or by path.
+pub fn robot(reference: &str) -> Option<Location> {
+    if is_path(reference) {
+        return Some(Location::Disk(PathBuf::from(reference)));
+    }
+    let path = format!("robots/{reference}.toml");
+    builtin_file(&path).map(|_| Location::Builtin(path))
+}
+
+/// A pack manifest by built-in name (`tabletop`) or by path (a folder or its `pack.toml`),
+/// relative references resolved against `base` (the file that names the pack).
+pub fn pack(reference: &str, base: &Location) -> Option<Location> {
+    if is_path(reference) {
+        let location = base.sibling(reference);
+        return Some(match location {
+            Location::Disk(path) if path.is_dir() => Location::Disk(path.join("pack.toml")),
+            Location::Builtin(path) if !path.ends_with(".toml") => Location::Builtin(format!("{path}/pack.toml")),
+            other => other,
+        });
+    }
+    // Inside a checkout, the repository's own copy of a pack wins over the built-in one.
+    if let Location::Disk(file) = base {
+        let local =
+            lexical(&file.parent().unwrap_or(Path::new(".")).join("../plugins").join(reference).join("pack.toml"));
+        if local.is_file() {
+            return Some(Location::Disk(local));
+        }
+    }
+    let path = format!("plugins/{reference}/pack.toml");
+    builtin_file(&path).map(|_| Location::Builtin(path))
+}
+
+/// Names of the built-in robot profiles.
+pub fn builtin_robots() -> Vec<String> {
+    builtin_files("robots/")
+        .filter_map(|p| p.strip_prefix("robots/")?.strip_suffix(".toml").map(str::to_string))
+        .collect()
+}

@@ -1,0 +1,289 @@
+//! A robot: its profile, its loaded packs and its backend, and the path of one skill call —
+//! schema validation first, then a fresh sandboxed instance under fuel, an epoch deadline and
+//! a memory cap, then the host's verdict on what came back.
+
+use crate::capability::Capability;
+use crate::capability::backend::{Backend, BackendWorker, WorkerError};
+use crate::capability::mock::MockBackend;
+use crate::catalog::{self, Location};
+use crate::manifest::{Limits, RobotProfile};
+use crate::outcome::{Cause, Outcome, Status};
+use crate::runtime::host::{Capabilities, HostState};
+use crate::runtime::lightplanner::skill::types as wit;
+use crate::runtime::pack::{self, Grant, LoadedPack, Problem};
+use crate::runtime::{engine, ticks};
+use serde_json::Value;
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::{Arc, OnceLock};
+use std::time::Duration;
+use wasmtime::{Store, Trap};
+
+/// Why a robot could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// No profile by that name or path.
+    #[error("unknown robot '{0}': not a built-in profile ({1}) and not a file")]
+    UnknownRobot(String, String),
+    /// The profile or one of its packs has problems.
+    #[error("{}", .0.iter().map(ToString::to_string).collect::<Vec<_>>().join("\n"))]
+    Problems(Vec<Problem>),
+}
+
+/// A call the robot cannot even attempt.
+#[derive(Debug, thiserror::Error)]
+#[error("robot '{robot}' has no skill named '{skill}' (it has: {known})")]
+pub struct UnknownSkill {
+    /// The requested skill.
+    pub skill: String,
+    /// The robot.
+    pub robot: String,
+    /// The skills it has.
+    pub known: String,
+}
+
+/// A loaded robot, ready to take skill calls.
+pub struct Robot {
+    /// Its profile.
+    pub profile: RobotProfile,
+    /// Where the profile came from.
+    pub location: Location,
+    /// Its packs, in profile order.
+    pub packs: Vec<LoadedPack>,
+    skills: BTreeMap<String, usize>,
+    caps: Arc<Capabilities>,
+}
+
+/// Capabilities over a backend that refuses every command: used to list a component's skills
+/// without letting it touch anything.
+pub fn inert_capabilities() -> Arc<Capabilities> {
+    static INERT: OnceLock<Arc<Capabilities>> = OnceLock::new();
+    INERT
+        .get_or_init(|| {
+            let envelope = crate::manifest::SafetyEnvelope {
+                reach: 0.0,
+                x: [0.0, 0.0],
+                y: [0.0, 0.0],
+                z: [0.0, 0.0],
+                max_speed: 0.0,
+            };
+            Arc::new(Capabilities {
+                worker: BackendWorker::spawn(Box::new(MockBackend::new()), Duration::from_millis(100)),
+                envelope,
+            })
+        })
+        .clone()
+}
+
+/// Resolve a robot reference (built-in name or path) to its profile file.
+pub fn resolve_robot(reference: &str) -> Result<Location, LoadError> {
+    catalog::robot(reference)
+        .ok_or_else(|| LoadError::UnknownRobot(reference.to_string(), catalog::builtin_robots().join(", ")))
+}
+
+/// Inspect a profile and all its packs, collecting every problem (what `check` reports).
+pub fn inspect_robot(location: &Location) -> (Option<(RobotProfile, Vec<LoadedPack>)>, Vec<Problem>) {
+    let profile = match RobotProfile::load(location) {
+        Ok(p) => p,
+        Err(e) => return (None, vec![Problem::new(&e.file, "-", e.reason)]),
+    };
+    let granted: BTreeSet<Capability> = profile.grants.iter().copied().collect();
+    let linker = match pack::linker(&granted) {
+        Ok(l) => l,
+        Err(e) => return (None, vec![Problem::new(location, "grants", pack::root_message(&e))]),
+    };
+    let grant = Grant { granted: &granted, profile: &profile.name, linker: &linker };
+    let mut problems = Vec::new();
+    let mut packs: Vec<LoadedPack> = Vec::new();
+    for reference in &profile.packs {
+        let Some(pack_location) = catalog::pack(reference, location) else {
+            problems.push(Problem::new(
+                location,
+                "packs",
+                format!("unknown pack '{reference}': not built in and not a path"),
+            ));
+            continue;
+        };
+        let (loaded, mut found) = pack::inspect(&pack_location, &grant);
+        problems.append(&mut found);
+        if let Some(loaded) = loaded {
+            for skill in loaded.schemas.keys() {
+                if let Some(other) = packs.iter().find(|p| p.schemas.contains_key(skill)) {
+                    problems.push(Problem::new(
+                        location,
+                        "packs",
+                        format!("skill '{skill}' is in both '{}' and '{}'", other.manifest.name, loaded.manifest.name),
+                    ));
+                }
+            }
+            packs.push(loaded);
+        }
+    }
+    if problems.is_empty() { (Some((profile, packs)), problems) } else { (None, problems) }
+}
+
+impl Robot {
+    /// Load the robot at `location`, serving its capabilities with `backend`.
+    pub fn load(location: &Location, backend: Box<dyn Backend>) -> Result<Robot, LoadError> {
+        let (loaded, problems) = inspect_robot(location);
+        let Some((profile, packs)) = loaded else { return Err(LoadError::Problems(problems)) };
+        let worker = BackendWorker::spawn(backend, Duration::from_millis(profile.limits.backend_timeout_ms));
+        let caps = Arc::new(Capabilities { worker, envelope: profile.safety });
+        let mut skills = BTreeMap::new();
+        for (index, pack) in packs.iter().enumerate() {
+            for skill in pack.schemas.keys() {
+                skills.insert(skill.clone(), index);
+            }
+        }
+        Ok(Robot { profile, location: location.clone(), packs, skills, caps })
+    }
+
+    /// The function list the LLM sees, in the OpenAI tools format, in pack then manifest order.
+    pub fn tools(&self) -> Vec<Value> {
+        self.packs.iter().flat_map(|p| p.schemas.values().map(|s| s.as_tool())).collect()
+    }
+
+    /// The names of every skill.
+    pub fn skill_names(&self) -> Vec<&str> {
+        self.skills.keys().map(String::as_str).collect()
+    }
+
+    /// The pack serving `skill`.
+    pub fn pack_of(&self, skill: &str) -> Option<&LoadedPack> {
+        self.skills.get(skill).map(|&i| &self.packs[i])
+    }
+
+    /// Run something on the backend's thread (inspect the simulator's state, say).
+    pub fn with_backend<R: Send + 'static>(
+        &self,
+        f: impl FnOnce(&mut dyn Backend) -> R + Send + 'static,
+    ) -> Result<R, WorkerError> {
+        self.caps.worker.call(f)
+    }
+
+    /// Call `skill` with `args`. Invalid arguments are refused before any WASM runs; faults in
+    /// the skill become failed outcomes with a cause token; the host lives on.
+    pub fn call(&self, skill: &str, args: &Value) -> Result<Outcome, UnknownSkill> {
+        let pack = self.pack_of(skill).ok_or_else(|| UnknownSkill {
+            skill: skill.to_string(),
+            robot: self.profile.name.clone(),
+            known: self.skill_names().join(", "),
+        })?;
+        let _span = tracing::info_span!("skill_call", skill, pack = %pack.manifest.name).entered();
+        let violations = pack.schemas[skill].validate(args);
+        if !violations.is_empty() {
+            let listed: Vec<String> = violations
+                .iter()
+                .map(|v| format!("{}: {}", if v.pointer.is_empty() { "(arguments)" } else { &v.pointer }, v.reason))
+                .collect();
+            let mut outcome = Outcome::host_failure(
+                skill,
+                Cause::InvalidArgs,
+                format!("Invalid arguments for {skill}: {}. Nothing was executed.", listed.join("; ")),
+            );
+            outcome.violations = violations;
+            return Ok(outcome);
+        }
+        let outcome = self.run_sandboxed(pack, skill, &args.to_string());
+        if outcome.cause.is_some_and(Cause::halts_arm) {
+            self.caps.worker.halt();
+        }
+        Ok(outcome)
+    }
+
+    fn run_sandboxed(&self, pack: &LoadedPack, skill: &str, args: &str) -> Outcome {
+        let limits = self.profile.limits;
+        let mut store = Store::new(engine(), HostState::new(self.caps.clone(), (limits.memory_mib as usize) << 20));
+        store.limiter(|s| &mut s.memory);
+        store.set_hostcall_fuel(limits.max_output_bytes.max(1 << 16));
+        if let Err(e) = store.set_fuel(limits.fuel) {
+            return Outcome::host_failure(skill, Cause::Trap, format!("could not set the fuel budget: {e}"));
+        }
+        store.set_epoch_deadline(ticks(limits.timeout_ms));
+        let result = pack
+            .instantiate(&mut store)
+            .and_then(|instance| instance.lightplanner_skill_skill().call_invoke(&mut store, skill, args));
+        let state = store.data();
+        match result {
+            Ok(raw) => self.verdict(skill, raw, state, &limits),
+            Err(err) => {
+                let (cause, what) = classify(&err, state, &limits);
+                tracing::warn!(cause = cause.token(), error = %format!("{err:#}"), "skill call contained");
+                Outcome::host_failure(skill, cause, format!("The skill {skill} was stopped: {what}."))
+            }
+        }
+    }
+
+    /// The host's verdict on a skill that returned: faults it recorded win over what the
+    /// skill says; the result must be JSON and within the output limit.
+    fn verdict(&self, skill: &str, raw: wit::Outcome, state: &HostState, limits: &Limits) -> Outcome {
+        let size = raw.result.as_ref().map_or(0, String::len) + raw.feedback.as_ref().map_or(0, String::len);
+        if size > limits.max_output_bytes {
+            return Outcome::host_failure(
+                skill,
+                Cause::InvalidOutput,
+                format!(
+                    "The skill {skill} returned {size} bytes; the limit is {}. The output was discarded.",
+                    limits.max_output_bytes
+                ),
+            );
+        }
+        let result = match raw.result.as_deref().map(serde_json::from_str::<Value>) {
+            None => None,
+            Some(Ok(value)) => Some(value),
+            Some(Err(e)) => {
+                return Outcome::host_failure(
+                    skill,
+                    Cause::InvalidOutput,
+                    format!("The skill {skill} returned a result that is not JSON ({e}). The output was discarded."),
+                );
+            }
+        };
+        let status = match raw.status {
+            wit::Status::Success => Status::Success,
+            wit::Status::Failed => Status::Failed,
+        };
+        let mut outcome = Outcome {
+            skill: skill.to_string(),
+            status,
+            result,
+            feedback: raw.feedback,
+            cause: None,
+            violations: Vec::new(),
+        };
+        // A denial or backend fault fails the call even when the skill carried on or hid it.
+        if let Some(fault) = state.faults.iter().find(|f| f.cause != Cause::Denied).or(state.faults.first()) {
+            outcome.status = Status::Failed;
+            outcome.cause = Some(fault.cause);
+            if outcome.feedback.is_none() || fault.cause != Cause::Denied {
+                outcome.feedback = Some(merge_feedback(outcome.feedback.take(), &fault.message));
+            }
+        }
+        outcome
+    }
+}
+
+fn merge_feedback(skill_said: Option<String>, host_says: &str) -> String {
+    match skill_said {
+        Some(text) if text.contains(host_says) => text,
+        Some(text) => format!("{text} ({host_says})"),
+        None => host_says.to_string(),
+    }
+}
+
+/// Which limit or fault stopped a call that did not return.
+fn classify(err: &wasmtime::Error, state: &HostState, limits: &Limits) -> (Cause, String) {
+    if state.memory.hit {
+        return (Cause::Oom, format!("it tried to grow its memory past the {} MiB cap", limits.memory_mib));
+    }
+    match err.downcast_ref::<Trap>() {
+        Some(Trap::OutOfFuel) => (Cause::Fuel, format!("it spent its fuel budget of {} units", limits.fuel)),
+        Some(Trap::Interrupt) => (Cause::Timeout, format!("it ran past its {} ms deadline", limits.timeout_ms)),
+        Some(trap) => (Cause::Trap, format!("it trapped ({trap})")),
+        None => {
+            if let Some(fault) = state.faults.iter().find(|f| f.cause == Cause::Timeout) {
+                return (Cause::Timeout, fault.message.clone());
+            }
+            (Cause::Trap, format!("it failed in the host interface ({})", pack::root_message(err)))
+        }
+    }
+}

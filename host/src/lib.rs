@@ -1,0 +1,17 @@
+//! lightplanner: a lightweight LLM plans robot tasks by calling sandboxed WASM skills.
+//!
+//! The data flows one way: task -> planner -> model -> parser -> validator ([`schema`]) ->
+//! dispatcher ([`dispatch`]) -> skill component ([`runtime`]) -> capability ([`capability`])
+//! -> backend -> [`outcome`] -> memory. This crate is the host runtime and the CLI's library.
+
+pub mod capability;
+pub mod catalog;
+pub mod check;
+pub mod dispatch;
+pub mod manifest;
+pub mod outcome;
+pub mod runtime;
+pub mod schema;
+
+pub use dispatch::Robot;
+pub use outcome::{Cause, Outcome, Status};

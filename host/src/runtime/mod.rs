@@ -1,0 +1,96 @@
+//! The wasmtime side: one engine per process (fuel and epochs on), an epoch ticker thread as
+//! the wall-clock backstop, and a compiled-code cache so a second load of a component is fast.
+
+pub mod host;
+pub mod pack;
+
+use sha2::{Digest, Sha256};
+use std::hash::{Hash, Hasher};
+use std::path::PathBuf;
+use std::sync::OnceLock;
+use std::time::Duration;
+use wasmtime::component::Component;
+use wasmtime::{Config, Engine};
+
+/// How often the epoch advances; deadlines are whole ticks, so a timeout fires within one tick.
+pub const EPOCH_TICK: Duration = Duration::from_millis(5);
+
+wasmtime::component::bindgen!({
+    path: "../wit",
+    world: "skill-pack",
+});
+
+/// The process-wide engine, with its epoch ticker started.
+pub fn engine() -> &'static Engine {
+    static ENGINE: OnceLock<Engine> = OnceLock::new();
+    ENGINE.get_or_init(|| {
+        let mut config = Config::new();
+        config.consume_fuel(true).epoch_interruption(true).wasm_component_model(true);
+        let engine = Engine::new(&config).expect("wasmtime engine configuration is valid");
+        let ticker = engine.weak();
+        std::thread::Builder::new()
+            .name("lightplanner-epoch".into())
+            .spawn(move || {
+                while let Some(engine) = ticker.upgrade() {
+                    engine.increment_epoch();
+                    drop(engine);
+                    std::thread::sleep(EPOCH_TICK);
+                }
+            })
+            .expect("spawn epoch ticker");
+        engine
+    })
+}
+
+/// The folder for compiled components: `$LIGHTPLANNER_CACHE_DIR`, else the user cache folder.
+pub fn cache_dir() -> PathBuf {
+    if let Some(dir) = std::env::var_os("LIGHTPLANNER_CACHE_DIR") {
+        return PathBuf::from(dir);
+    }
+    let base = std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+        .unwrap_or_else(std::env::temp_dir);
+    base.join("lightplanner")
+}
+
+/// The sha256 of `bytes`, hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Compile `wasm`, or load it from the compiled-code cache when this engine compiled it before.
+/// A cache that cannot be read or written only costs a compile.
+pub fn compile_cached(wasm: &[u8]) -> wasmtime::Result<Component> {
+    let engine = engine();
+    let mut hasher = std::collections::hash_map::DefaultHasher::new();
+    engine.precompile_compatibility_hash().hash(&mut hasher);
+    let key = format!("{}-{:016x}", &sha256_hex(wasm)[..32], hasher.finish());
+    let path = cache_dir().join("components").join(format!("{key}.cwasm"));
+    if path.exists() {
+        // SAFETY: the file was written by `Component::serialize` of this same engine
+        // configuration (the key includes the engine's compatibility hash) into our own cache.
+        match unsafe { Component::deserialize_file(engine, &path) } {
+            Ok(component) => return Ok(component),
+            Err(err) => tracing::warn!(path = %path.display(), %err, "ignoring unreadable compiled component"),
+        }
+    }
+    let component = Component::new(engine, wasm)?;
+    if let Ok(bytes) = component.serialize() {
+        let write = || -> std::io::Result<()> {
+            std::fs::create_dir_all(path.parent().unwrap())?;
+            let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+            std::fs::write(&tmp, bytes)?;
+            std::fs::rename(tmp, &path)
+        };
+        if let Err(err) = write() {
+            tracing::debug!(path = %path.display(), %err, "compiled-code cache not written");
+        }
+    }
+    Ok(component)
+}
+
+/// Epoch ticks for a deadline of `ms` milliseconds (at least one).
+pub fn ticks(ms: u64) -> u64 {
+    (ms / EPOCH_TICK.as_millis() as u64).max(1)
+}

@@ -1,0 +1,381 @@
+//! Loading a skill pack: manifest, component (compiled, cached), its imports checked against
+//! the manifest and the robot's grants, its exports against the manifest and the schema files,
+//! and a pre-instantiated component ready for a fresh instance per call.
+//!
+//! Inspection collects every problem rather than stopping at the first, so `check` can list
+//! them all; loading refuses a pack with any problem.
+
+use super::host::HostState;
+use super::{SkillPack, SkillPackPre, compile_cached, engine, lightplanner};
+use crate::capability::Capability;
+use crate::catalog::{self, Location};
+use crate::manifest::{Limits, PackManifest};
+use crate::schema::SkillSchema;
+use indexmap::IndexMap;
+use serde_json::Value;
+use std::collections::BTreeSet;
+use std::fmt;
+use wasmtime::Store;
+use wasmtime::component::{Component, HasSelf, Linker};
+
+/// The WIT package and the version range this host serves.
+pub const WIT_PACKAGE: &str = "lightplanner:skill";
+/// The WIT version this host implements; components built against any 0.1.x load.
+pub const WIT_VERSION: semver::Version = semver::Version::new(0, 1, 0);
+
+/// One thing wrong with a pack, a profile or a schema: `file: field: reason`.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct Problem {
+    /// The file the problem is in.
+    pub file: String,
+    /// The field (a TOML key, a JSON pointer) or `-`.
+    pub field: String,
+    /// What is wrong.
+    pub reason: String,
+}
+
+impl Problem {
+    /// A problem in `file` at `field`.
+    pub fn new(file: impl fmt::Display, field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Self { file: file.to_string(), field: field.into(), reason: reason.into() }
+    }
+}
+
+impl fmt::Display for Problem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}: {}", self.file, self.field, self.reason)
+    }
+}
+
+/// A skill as the component itself describes it (`list-skills`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExportedSkill {
+    /// Skill name.
+    pub name: String,
+    /// Description the SDK put in.
+    pub description: String,
+    /// Parameters schema derived from the code.
+    pub parameters: Value,
+}
+
+/// A pack ready to run: every call instantiates `pre` afresh.
+pub struct LoadedPack {
+    /// Where its manifest is.
+    pub location: Location,
+    /// The manifest.
+    pub manifest: PackManifest,
+    /// sha256 of the component bytes, for traces and provenance.
+    pub component_sha256: String,
+    /// Capabilities the component imports.
+    pub imports: BTreeSet<Capability>,
+    /// Skill name -> its schema file, compiled.
+    pub schemas: IndexMap<String, SkillSchema>,
+    /// What the component says it exports.
+    pub exported: Vec<ExportedSkill>,
+    pre: SkillPackPre<HostState>,
+}
+
+impl fmt::Debug for LoadedPack {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("LoadedPack").field("name", &self.manifest.name).field("location", &self.location).finish()
+    }
+}
+
+impl LoadedPack {
+    /// A fresh instance of the component in `store`.
+    pub fn instantiate(&self, store: &mut Store<HostState>) -> wasmtime::Result<SkillPack> {
+        self.pre.instantiate(store)
+    }
+}
+
+/// A linker offering WASI (with an empty sandbox: no files, network or environment) and the
+/// granted host interfaces only.
+pub fn linker(granted: &BTreeSet<Capability>) -> wasmtime::Result<Linker<HostState>> {
+    let mut linker = Linker::new(engine());
+    wasmtime_wasi::p2::add_to_linker_sync(&mut linker)?;
+    lightplanner::skill::types::add_to_linker::<HostState, HasSelf<HostState>>(&mut linker, |s| s)?;
+    for capability in granted {
+        match capability {
+            Capability::Perception => {
+                lightplanner::skill::perception::add_to_linker::<HostState, HasSelf<HostState>>(&mut linker, |s| s)?
+            }
+            Capability::Arm => {
+                lightplanner::skill::arm::add_to_linker::<HostState, HasSelf<HostState>>(&mut linker, |s| s)?
+            }
+            Capability::Evaluator => {
+                lightplanner::skill::evaluator::add_to_linker::<HostState, HasSelf<HostState>>(&mut linker, |s| s)?
+            }
+            Capability::Log => {
+                lightplanner::skill::log::add_to_linker::<HostState, HasSelf<HostState>>(&mut linker, |s| s)?
+            }
+        }
+    }
+    Ok(linker)
+}
+
+/// Who grants capabilities to the pack being inspected.
+pub struct Grant<'a> {
+    /// The granted capabilities.
+    pub granted: &'a BTreeSet<Capability>,
+    /// The profile granting them, for messages.
+    pub profile: &'a str,
+    /// The linker offering exactly those.
+    pub linker: &'a Linker<HostState>,
+}
+
+/// Inspect (and, when there is no problem, load) the pack whose manifest is at `location`.
+pub fn inspect(location: &Location, grant: &Grant<'_>) -> (Option<LoadedPack>, Vec<Problem>) {
+    let mut problems = Vec::new();
+    let manifest = match PackManifest::load(location) {
+        Ok(m) => m,
+        Err(e) => return (None, vec![Problem::new(&e.file, "-", e.reason)]),
+    };
+    let (bytes, component_file) = match component_bytes(location, &manifest) {
+        Ok(found) => found,
+        Err(p) => return (None, vec![p]),
+    };
+    let component = match compile_cached(&bytes) {
+        Ok(c) => c,
+        Err(e) => {
+            let reason = format!("not a loadable WebAssembly component: {}", root_message(&e));
+            return (None, vec![Problem::new(&component_file, "-", reason)]);
+        }
+    };
+    let imports = check_interfaces(&component, &component_file, &mut problems);
+    for capability in &imports {
+        if !manifest.capabilities.contains(capability) {
+            problems.push(Problem::new(
+                location,
+                "capabilities",
+                format!("the component imports '{capability}' but pack.toml does not declare it"),
+            ));
+        }
+        if !grant.granted.contains(capability) {
+            problems.push(Problem::new(
+                location,
+                "capabilities",
+                format!(
+                    "pack '{}' requires capability '{capability}', which is not granted by robot profile '{}'",
+                    manifest.name, grant.profile
+                ),
+            ));
+        }
+    }
+    let mut schemas = IndexMap::new();
+    for (skill, file) in &manifest.skills {
+        match SkillSchema::load(&location.sibling(file), skill) {
+            Ok(schema) => {
+                schemas.insert(skill.clone(), schema);
+            }
+            Err(e) => problems.push(Problem::new(e.file, e.field, e.reason)),
+        }
+    }
+    if !problems.is_empty() {
+        return (None, problems);
+    }
+    let pre = match grant.linker.instantiate_pre(&component).and_then(SkillPackPre::new) {
+        Ok(pre) => pre,
+        Err(e) => return (None, vec![Problem::new(&component_file, "-", root_message(&e))]),
+    };
+    let exported = match list_skills(&pre) {
+        Ok(list) => list,
+        Err(reason) => return (None, vec![Problem::new(&component_file, "list-skills", reason)]),
+    };
+    compare_exports(location, &manifest, &schemas, &exported, &mut problems);
+    if !problems.is_empty() {
+        return (None, problems);
+    }
+    let pack = LoadedPack {
+        location: location.clone(),
+        component_sha256: super::sha256_hex(&bytes),
+        manifest,
+        imports,
+        schemas,
+        exported,
+        pre,
+    };
+    (Some(pack), problems)
+}
+
+/// The innermost message of a wasmtime error chain (the useful part).
+pub fn root_message(err: &wasmtime::Error) -> String {
+    format!("{err:#}")
+}
+
+fn component_bytes(location: &Location, manifest: &PackManifest) -> Result<(Vec<u8>, String), Problem> {
+    if let Some(path) = &manifest.component.path {
+        let file = location.sibling(path);
+        return file
+            .read()
+            .map(|b| (b, file.to_string()))
+            .map_err(|e| Problem::new(location, "component.path", format!("cannot read {file}: {e}")));
+    }
+    let name = manifest.component.crate_name.as_deref().unwrap_or_default();
+    catalog::builtin_component(name).map(|b| (b.to_vec(), format!("<built-in component {name}>"))).ok_or_else(|| {
+        Problem::new(location, "component.crate", format!("'{name}' is not a guest crate built into this binary"))
+    })
+}
+
+/// Classify the component's imports and exports; returns the capabilities it imports.
+fn check_interfaces(component: &Component, file: &str, problems: &mut Vec<Problem>) -> BTreeSet<Capability> {
+    let engine = engine();
+    let ty = component.component_type();
+    let mut imports = BTreeSet::new();
+    for (name, _) in ty.imports(engine) {
+        if name.starts_with("wasi:") {
+            continue;
+        }
+        match split_interface(name) {
+            Some((package, interface, version)) if package == WIT_PACKAGE => {
+                if !compatible(&version) {
+                    problems.push(Problem::new(file, "imports", version_reason(name, &version)));
+                } else if let Some(capability) = Capability::from_interface(interface) {
+                    imports.insert(capability);
+                } else if interface != "types" {
+                    problems.push(Problem::new(
+                        file,
+                        "imports",
+                        format!("imports '{name}', which this host does not provide"),
+                    ));
+                }
+            }
+            _ => problems.push(Problem::new(
+                file,
+                "imports",
+                format!("imports '{name}', which this host does not provide"),
+            )),
+        }
+    }
+    let mut exports_skill = false;
+    for (name, _) in ty.exports(engine) {
+        if let Some((package, "skill", version)) = split_interface(name)
+            && package == WIT_PACKAGE
+        {
+            if compatible(&version) {
+                exports_skill = true;
+            } else {
+                problems.push(Problem::new(file, "exports", version_reason(name, &version)));
+                return imports;
+            }
+        }
+    }
+    if !exports_skill {
+        problems.push(Problem::new(
+            file,
+            "exports",
+            format!("the component does not export '{WIT_PACKAGE}/skill@{WIT_VERSION}': it is not a skill pack"),
+        ));
+    }
+    imports
+}
+
+fn version_reason(name: &str, version: &semver::Version) -> String {
+    format!(
+        "'{name}' is WIT version {version}; this host serves {WIT_PACKAGE}@{}.{}.x",
+        WIT_VERSION.major, WIT_VERSION.minor
+    )
+}
+
+fn compatible(version: &semver::Version) -> bool {
+    version.major == WIT_VERSION.major && version.minor == WIT_VERSION.minor
+}
+
+/// `pkg:name/interface@1.2.3` -> (`pkg:name`, `interface`, 1.2.3).
+fn split_interface(name: &str) -> Option<(&str, &str, semver::Version)> {
+    let (path, version) = name.split_once('@')?;
+    let (package, interface) = path.split_once('/')?;
+    Some((package, interface, semver::Version::parse(version).ok()?))
+}
+
+/// Call `list-skills` in a throwaway instance with a small budget.
+fn list_skills(pre: &SkillPackPre<HostState>) -> Result<Vec<ExportedSkill>, String> {
+    let limits = Limits::default();
+    let caps = super::super::dispatch::inert_capabilities();
+    let mut store = Store::new(engine(), HostState::new(caps, (limits.memory_mib as usize) << 20));
+    store.limiter(|s| &mut s.memory);
+    store.set_fuel(200_000_000).map_err(|e| e.to_string())?;
+    store.set_epoch_deadline(super::ticks(limits.timeout_ms));
+    let instance = pre.instantiate(&mut store).map_err(|e| root_message(&e))?;
+    let infos = instance.lightplanner_skill_skill().call_list_skills(&mut store).map_err(|e| root_message(&e))?;
+    infos
+        .into_iter()
+        .map(|info| {
+            let parameters = serde_json::from_str(&info.parameters)
+                .map_err(|e| format!("skill '{}' exports a parameters schema that is not JSON: {e}", info.name))?;
+            Ok(ExportedSkill { name: info.name, description: info.description, parameters })
+        })
+        .collect()
+}
+
+/// Manifest, component exports and schema files must tell the same story.
+fn compare_exports(
+    location: &Location,
+    manifest: &PackManifest,
+    schemas: &IndexMap<String, SkillSchema>,
+    exported: &[ExportedSkill],
+    problems: &mut Vec<Problem>,
+) {
+    for skill in manifest.skills.keys() {
+        if !exported.iter().any(|e| &e.name == skill) {
+            problems.push(Problem::new(
+                location,
+                format!("skills.{skill}"),
+                "listed in pack.toml but the component does not export it",
+            ));
+        }
+    }
+    for export in exported {
+        let Some(schema) = schemas.get(&export.name) else {
+            problems.push(Problem::new(
+                location,
+                "skills",
+                format!("the component exports '{}' but pack.toml gives it no schema file", export.name),
+            ));
+            continue;
+        };
+        if schema.parameters() != &export.parameters {
+            problems.push(Problem::new(
+                &schema.location,
+                "/parameters",
+                format!("differs from the schema the component derives from its code: expected {}", export.parameters),
+            ));
+        }
+        if schema.function["description"].as_str() != Some(export.description.as_str()) {
+            problems.push(Problem::new(
+                &schema.location,
+                "/description",
+                format!("differs from the component's description: expected {:?}", export.description),
+            ));
+        }
+    }
+}
+
+/// The function objects a pack's component derives from its code, paired with the schema
+/// file each belongs to (from the manifest; `<skill>.json` beside the others when unlisted).
+/// What `check --bless` writes.
+pub fn derived_functions(location: &Location, linker: &Linker<HostState>) -> Result<Vec<(Location, Value)>, Problem> {
+    let manifest = PackManifest::load(location).map_err(|e| Problem::new(&e.file, "-", e.reason))?;
+    let (bytes, file) = component_bytes(location, &manifest)?;
+    let component = compile_cached(&bytes).map_err(|e| Problem::new(&file, "-", root_message(&e)))?;
+    let pre = linker
+        .instantiate_pre(&component)
+        .and_then(SkillPackPre::new)
+        .map_err(|e| Problem::new(&file, "-", root_message(&e)))?;
+    let exported = list_skills(&pre).map_err(|reason| Problem::new(&file, "list-skills", reason))?;
+    let fallback_dir = manifest.skills.values().next().cloned().unwrap_or_else(|| "x.json".into());
+    Ok(exported
+        .into_iter()
+        .map(|skill| {
+            let rel = manifest.skills.get(&skill.name).cloned().unwrap_or_else(|| {
+                let dir = fallback_dir.rsplit_once('/').map(|(d, _)| format!("{d}/")).unwrap_or_default();
+                format!("{dir}{}.json", skill.name)
+            });
+            let function = serde_json::json!({
+                "name": skill.name,
+                "description": skill.description,
+                "parameters": skill.parameters,
+            });
+            (location.sibling(&rel), function)
+        })
+        .collect())
+}
