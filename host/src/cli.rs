@@ -4,11 +4,14 @@
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use lightplanner::capability::create_backend;
-use lightplanner::capability::sim::SimBackend;
+use lightplanner::capability::sim::{self, SimBackend};
 use lightplanner::dispatch::{self, Robot};
 use lightplanner::manifest::RobotProfile;
+use lightplanner::oracle;
+use lightplanner::task::{self, Task};
+use lightplanner_sim::Detection;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// Plan and run robot manipulation tasks with a lightweight local LLM calling sandboxed WASM
@@ -82,6 +85,55 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// List the shipped tasks: name, category, action-chain length (horizon class), scene
+    /// and instruction.
+    Tasks {
+        /// Print a JSON array instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run the scripted oracle: execute each task's reference plan through the real skill
+    /// path (detect, then act on the detected box, re-detecting when a detection missed) and
+    /// check the goal on the final state.
+    ///
+    /// Exit 0 when every task succeeds, 1 when one does not, 2 for usage errors (unknown or
+    /// broken task file, robot that does not load).
+    ///
+    /// Example: lightplanner oracle stack-red-on-blue --seed 3
+    Oracle {
+        /// Tasks: built-in names or paths to task files (default: every shipped task).
+        tasks: Vec<String>,
+        /// Trial seed: placement jitter and perception noise (0: none).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Robot profile: a built-in name or a path (must use the simulator).
+        #[arg(long, default_value = "ur3-tabletop")]
+        robot: String,
+        /// Print one JSON object per task (every call and outcome, the goal checks).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Draw the camera image of a scene: the objects, and the box and label of every
+    /// detection of every object at that seed (noisy for seeds other than 0).
+    ///
+    /// Example: lightplanner render --scene kitchen-drawer -o kitchen.png
+    Render {
+        /// Scene: a built-in name (blocks-basic) or a path to a scene file.
+        #[arg(long, conflicts_with = "task", required_unless_present = "task")]
+        scene: Option<String>,
+        /// Task whose scene to draw: a built-in name or a path to a task file.
+        #[arg(long, alias = "task-file")]
+        task: Option<String>,
+        /// Trial seed: placement jitter and perception noise (0: none).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Where to write the PNG.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Print the detections drawn as a JSON array on stdout.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// Log to stderr; `-v` raises the level, `LIGHTPLANNER_LOG` (an env-filter) overrides.
@@ -103,6 +155,11 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Skills { robot, json: _ } => skills(&robot),
         Command::Call { robot, scene, seed, state, calls, json } => {
             call(&robot, World { scene: scene.as_deref(), seed }, &calls, state, json)
+        }
+        Command::Tasks { json } => tasks(json),
+        Command::Oracle { tasks, seed, robot, json } => oracle(&tasks, seed, &robot, json),
+        Command::Render { scene, task, seed, output, json } => {
+            render(scene.as_deref(), task.as_deref(), seed, &output, json)
         }
     }
 }
@@ -196,4 +253,131 @@ fn call(robot: &str, world: World<'_>, calls: &[String], state: bool, json: bool
         writeln!(stdout, "{}", serde_json::json!({"calls": parsed.len(), "failed": failed}))?;
     }
     Ok(if failed == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}
+
+fn tasks(json: bool) -> Result<ExitCode> {
+    let tasks = task::builtin()?;
+    if json {
+        let rows: Vec<serde_json::Value> = tasks
+            .iter()
+            .map(|t| {
+                serde_json::json!({
+                    "name": t.name(),
+                    "category": t.spec.category,
+                    "length": t.length(),
+                    "class": t.horizon_class(),
+                    "horizon": t.spec.horizon,
+                    "scene": t.spec.scene,
+                    "skills": t.skills(),
+                    "instruction": t.spec.instruction,
+                })
+            })
+            .collect();
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    let width = tasks.iter().map(|t| t.name().len()).max().unwrap_or(4).max(4);
+    println!("{:width$}  {:8} {:>3} {:7} {:15} INSTRUCTION", "NAME", "CATEGORY", "LEN", "CLASS", "SCENE");
+    for t in &tasks {
+        let category = serde_json::to_value(t.spec.category)?;
+        let class = serde_json::to_value(t.horizon_class())?;
+        println!(
+            "{:width$}  {:8} {:>3} {:7} {:15} {}",
+            t.name(),
+            category.as_str().unwrap_or_default(),
+            t.length(),
+            class.as_str().unwrap_or_default(),
+            t.spec.scene,
+            t.spec.instruction
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn oracle(references: &[String], seed: u64, robot: &str, json: bool) -> Result<ExitCode> {
+    let tasks = if references.is_empty() {
+        task::builtin()?
+    } else {
+        references.iter().map(|r| Task::load(r)).collect::<Result<Vec<_>, _>>()?
+    };
+    let mut stdout = std::io::stdout().lock();
+    let mut failures = 0;
+    for task in &tasks {
+        let run = oracle::solve(task, seed, robot).with_context(|| format!("task '{}'", task.name()))?;
+        if !run.success() {
+            failures += 1;
+        }
+        if json {
+            let mut value = serde_json::to_value(&run)?;
+            value["success"] = run.success().into();
+            writeln!(stdout, "{}", serde_json::to_string(&value)?)?;
+        } else {
+            writeln!(
+                stdout,
+                "{} {:28} seed {seed}: {} calls for {} plan steps ({} re-detections), goal {}/{}",
+                if run.success() { "ok  " } else { "FAIL" },
+                task.name(),
+                run.turns.len(),
+                task.spec.plan.len(),
+                run.redetections,
+                run.goal.checks.iter().filter(|c| c.holds).count(),
+                run.goal.checks.len(),
+            )?;
+            if let Some(stuck) = &run.stuck {
+                writeln!(stdout, "     stopped at {stuck}")?;
+            }
+            for check in run.goal.failed() {
+                writeln!(stdout, "     not {}: {}", check.predicate, check.reason)?;
+            }
+        }
+        stdout.flush()?;
+    }
+    if !json {
+        eprintln!("{} of {} tasks solved at seed {seed}", tasks.len() - failures, tasks.len());
+    }
+    Ok(if failures == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}
+
+fn render(scene: Option<&str>, task: Option<&str>, seed: u64, output: &Path, json: bool) -> Result<ExitCode> {
+    let scene = match (scene, task) {
+        (_, Some(reference)) => Task::load(reference)?.scene,
+        (Some(reference), None) => {
+            let location = sim::scene_location(reference).with_context(|| {
+                format!(
+                    "unknown scene '{reference}': not built in ({}) and not a file",
+                    sim::builtin_scenes().join(", ")
+                )
+            })?;
+            sim::load_scene(&location).map_err(anyhow::Error::msg)?
+        }
+        (None, None) => bail!("give --scene or --task"),
+    };
+    let mut world = lightplanner_sim::World::new(&scene, seed).with_context(|| format!("scene '{}'", scene.name))?;
+    let detections = scene_detections(&mut world, &scene);
+    let png = world.render_png(&detections);
+    std::fs::write(output, png).with_context(|| format!("cannot write {}", output.display()))?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&detections)?);
+    }
+    eprintln!("wrote {} ({} detections, scene '{}', seed {seed})", output.display(), detections.len(), scene.name);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// What the camera finds when asked for every object by name, once each: the noise a planner
+/// meets at this seed (misses, jitter, false positives) included. Duplicates are dropped.
+fn scene_detections(world: &mut lightplanner_sim::World, scene: &lightplanner_sim::Scene) -> Vec<Detection> {
+    let mut out: Vec<Detection> = Vec::new();
+    let mut asked: Vec<&str> = Vec::new();
+    for object in &scene.objects {
+        if asked.contains(&object.name.as_str()) {
+            continue;
+        }
+        asked.push(&object.name);
+        for d in world.detect(&object.name) {
+            if !out.iter().any(|o| o.label == d.label && o.bbox == d.bbox) {
+                out.push(d);
+            }
+        }
+    }
+    out
 }

@@ -280,6 +280,16 @@ fn classify(err: &wasmtime::Error, state: &HostState, limits: &Limits) -> (Cause
         Some(Trap::Interrupt) => (Cause::Timeout, format!("it ran past its {} ms deadline", limits.timeout_ms)),
         Some(trap) => (Cause::Trap, format!("it trapped ({trap})")),
         None => {
+            // wasmtime's hostcall-fuel error type is private; its message is stable.
+            if format!("{err:#}").contains("fuel allocated for hostcalls") {
+                return (
+                    Cause::InvalidOutput,
+                    format!(
+                        "it passed more than {} bytes across the sandbox boundary",
+                        limits.max_output_bytes.max(1 << 16)
+                    ),
+                );
+            }
             if let Some(fault) = state.faults.iter().find(|f| f.cause == Cause::Timeout) {
                 return (Cause::Timeout, fault.message.clone());
             }

@@ -8,10 +8,13 @@ pub mod capability;
 pub mod catalog;
 pub mod check;
 pub mod dispatch;
+pub mod goal;
 pub mod manifest;
+pub mod oracle;
 pub mod outcome;
 pub mod runtime;
 pub mod schema;
+pub mod task;
 
 pub use dispatch::Robot;
 pub use outcome::{Cause, Outcome, Status};

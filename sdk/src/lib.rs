@@ -7,15 +7,15 @@
 //! The host's capabilities appear as plain safe functions in [`perception`], [`arm`],
 //! [`evaluator`] and [`log`].
 //!
-//! ```ignore
-//! use lightplanner_sdk::{Outcome, Skill, JsonSchema, Deserialize};
+//! ```
+//! use lightplanner_sdk::{Outcome, Skill};
 //!
-//! /// Arguments of `wave`.
-//! #[derive(Deserialize, JsonSchema)]
-//! #[serde(deny_unknown_fields)]
-//! pub struct WaveArgs {
-//!     /// How many times to wave.
-//!     times: u32,
+//! lightplanner_sdk::skill_args! {
+//!     /// Arguments of `wave`.
+//!     pub struct WaveArgs {
+//!         /// How many times to wave.
+//!         times: u32,
+//!     }
 //! }
 //!
 //! pub struct Wave;
@@ -23,10 +23,17 @@
 //!     const NAME: &'static str = "wave";
 //!     const DESCRIPTION: &'static str = "Wave the gripper.";
 //!     type Args = WaveArgs;
-//!     fn run(args: WaveArgs) -> Outcome { Outcome::success() }
+//!     fn run(args: WaveArgs) -> Outcome {
+//!         Outcome::success().with_feedback(format!("waved {} times", args.times))
+//!     }
 //! }
 //!
 //! lightplanner_sdk::export_pack!(Wave);
+//!
+//! let schema = lightplanner_sdk::parameters_schema::<WaveArgs>();
+//! assert_eq!(schema["required"], lightplanner_sdk::json!(["times"]));
+//! assert_eq!(schema["additionalProperties"], false);
+//! # fn main() {}
 //! ```
 
 extern crate self as lightplanner_sdk;
@@ -113,14 +120,16 @@ pub use wit_bindgen as __wit_bindgen;
 /// SDK's re-exports and rejects unknown fields (the schema gets `additionalProperties: false`).
 /// Doc comments on the struct's fields become the parameter descriptions the LLM sees.
 ///
-/// ```ignore
+/// ```
 /// lightplanner_sdk::skill_args! {
 ///     /// Arguments of `pick`.
 ///     pub struct PickArgs {
 ///         /// The object to pick up.
-///         object: ObjectName,
+///         object: lightplanner_sdk::ObjectName,
 ///     }
 /// }
+/// let schema = lightplanner_sdk::parameters_schema::<PickArgs>();
+/// assert_eq!(schema["properties"]["object"]["description"], "The object to pick up.");
 /// ```
 #[macro_export]
 macro_rules! skill_args {

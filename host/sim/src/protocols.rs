@@ -52,14 +52,15 @@ fn drawer(w: &mut World, bbox: [f64; 4], dx: f64) -> Result<(), SimError> {
     w.home()
 }
 
-/// open(object, box of the handle): grasp the handle, pull 15 cm toward the robot, release.
+/// open(object, box of the handle): grasp the handle, pull 10 cm toward the robot, release
+/// (the tabletop pack's distance: 15 cm would leave the ur3-tabletop workspace).
 pub fn open_drawer(w: &mut World, bbox: [f64; 4]) -> Result<(), SimError> {
-    drawer(w, bbox, -0.15)
+    drawer(w, bbox, -0.10)
 }
 
-/// close(object, box of the handle): grasp the handle, push 15 cm away, release.
+/// close(object, box of the handle): grasp the handle, push 10 cm away, release.
 pub fn close_drawer(w: &mut World, bbox: [f64; 4]) -> Result<(), SimError> {
-    drawer(w, bbox, 0.15)
+    drawer(w, bbox, 0.10)
 }
 
 /// pushButton(object, box): close the fingers; above p; down to p.z - 5 mm; up; home.

@@ -170,16 +170,23 @@ pub fn inspect(location: &Location, grant: &Grant<'_>) -> (Option<LoadedPack>, V
             Err(e) => problems.push(Problem::new(e.file, e.field, e.reason)),
         }
     }
-    if !problems.is_empty() {
-        return (None, problems);
-    }
+    // Keep going past schema and grant problems so `check` reports the export mismatches too;
+    // without every import in the linker the component cannot be instantiated at all.
     let pre = match grant.linker.instantiate_pre(&component).and_then(SkillPackPre::new) {
         Ok(pre) => pre,
-        Err(e) => return (None, vec![Problem::new(&component_file, "-", root_message(&e))]),
+        Err(e) => {
+            if problems.is_empty() {
+                problems.push(Problem::new(&component_file, "-", root_message(&e)));
+            }
+            return (None, problems);
+        }
     };
     let exported = match list_skills(&pre) {
         Ok(list) => list,
-        Err(reason) => return (None, vec![Problem::new(&component_file, "list-skills", reason)]),
+        Err(reason) => {
+            problems.push(Problem::new(&component_file, "list-skills", reason));
+            return (None, problems);
+        }
     };
     compare_exports(location, &manifest, &schemas, &exported, &mut problems);
     if !problems.is_empty() {

@@ -12,8 +12,10 @@ const GRASP_DEPTH: f64 = 0.015;
 const MIN_GRASP_Z: f64 = 0.005;
 /// Height above the support surface at which `put` opens the gripper.
 const RELEASE_HEIGHT: f64 = 0.03;
-/// How far a drawer is pulled or pushed (metres, along the robot's x axis).
-const DRAWER_TRAVEL: f64 = 0.15;
+/// How far a drawer is pulled or pushed (metres, along the robot's x axis). The drawer stops
+/// at the end of its travel; the pull must stay inside the workspace (x >= 0.05 on
+/// ur3-tabletop), which 15 cm from a handle at x = 0.19 did not.
+const DRAWER_TRAVEL: f64 = 0.10;
 /// How deep a button is pressed below its top (metres).
 const PRESS_DEPTH: f64 = 0.005;
 /// Spacing of the wiping passes (metres).
@@ -189,7 +191,10 @@ fn slide_drawer(args: &DrawerArgs, dx: f64, verb: &str) -> Outcome {
         }
         move_to(p.x + dx, p.y, grip_z)?;
         arm::open_gripper()?;
-        let end = lightplanner_sdk::Vec3 { x: p.x + dx, y: p.y, z: p.z };
+        // The drawer stops at the end of its travel and the tool with it: retreat straight up
+        // from where the tool is, not from the commanded end point (a diagonal into the cabinet).
+        let now = arm::current_pose()?;
+        let end = lightplanner_sdk::Vec3 { x: now.x, y: now.y, z: p.z };
         retreat(&end)?;
         Ok(done(check_with_evaluator(&format!("{verb} {}", args.object))?))
     })

@@ -1,0 +1,365 @@
+//! Task files (`tasks/*.json`, schema `schemas/task.schema.json`): an instruction for the
+//! planner, the scene it runs in, goal predicates over the final state and a reference plan
+//! written against scene object ids. Shipped tasks are embedded in the binary and found by
+//! name from any directory; a path always overrides.
+
+use crate::capability::sim;
+use crate::catalog::{self, Location};
+use crate::goal::Predicate;
+use lightplanner_sim::perception;
+use lightplanner_sim::{Category, Scene};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// The detection skill: plan steps naming it carry a query instead of a target.
+pub const DETECT: &str = "2dDetection";
+/// The skill that ends a task.
+pub const FINISH: &str = "taskFinish";
+/// The skill that puts the held object somewhere (its arguments differ from the others').
+pub const PUT: &str = "put";
+
+/// A task file that cannot be used, naming the file and the field at fault.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{file}: {field}: {reason}")]
+pub struct TaskError {
+    /// The task file.
+    pub file: String,
+    /// Where in it (`plan[2].target`), or `-` for the whole file.
+    pub field: String,
+    /// What is wrong.
+    pub reason: String,
+}
+
+/// How much reasoning a task asks of the planner (the paper's two task subsets).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TaskCategory {
+    /// Simple semantic mapping: the instruction names the objects.
+    Simple,
+    /// Dynamic semantic reasoning: the planner must work out which object is meant
+    /// (largest, leftmost, the one on top, ...) from the detections.
+    Dynamic,
+}
+
+/// The paper's horizon classes by action-chain length.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HorizonClass {
+    /// 2-4 actions.
+    Short,
+    /// 5-6 actions.
+    Medium,
+    /// 7 actions or more.
+    Long,
+}
+
+impl HorizonClass {
+    /// The class of an action chain of `length` actions.
+    pub fn of(length: usize) -> HorizonClass {
+        match length {
+            0..=4 => HorizonClass::Short,
+            5..=6 => HorizonClass::Medium,
+            _ => HorizonClass::Long,
+        }
+    }
+}
+
+/// One step of a reference plan. A detection step names its query (`object`); an action step
+/// names its `target` object id, and the box is resolved at run time from the detections; a
+/// `put` also names the id it is `holding`; `taskFinish` names nothing.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanStep {
+    /// The skill to call.
+    pub skill: String,
+    /// Detection only: the query, e.g. "block".
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub object: Option<String>,
+    /// Action only: the scene id of the object acted on (for `put`: where it goes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target: Option<String>,
+    /// `put` only: the scene id of the held object.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub holding: Option<String>,
+    /// Action only: the detection label whose box to use, when it is not the target's name
+    /// (default: the name, or "<name> handle" for `open`/`close` on a drawer).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label: Option<String>,
+}
+
+impl PlanStep {
+    /// Whether this step is a detection.
+    pub fn is_detection(&self) -> bool {
+        self.skill == DETECT
+    }
+
+    /// Whether this step counts toward the action-chain length (everything but `taskFinish`).
+    pub fn counts(&self) -> bool {
+        self.skill != FINISH
+    }
+}
+
+/// A task file as written.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskSpec {
+    /// Editor hint; ignored.
+    #[serde(rename = "$schema", default, skip_serializing_if = "Option::is_none")]
+    pub schema: Option<String>,
+    /// Task name: the file stem.
+    pub name: String,
+    /// What the planner is told to do.
+    pub instruction: String,
+    /// A built-in scene name, or a path relative to the task file.
+    pub scene: String,
+    /// Simple mapping or dynamic reasoning.
+    pub category: TaskCategory,
+    /// The most steps a planner may take before the trial counts as failed.
+    pub horizon: usize,
+    /// Free text for people.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    /// What must hold in the final state.
+    pub goal: Vec<Predicate>,
+    /// A plan that achieves the goal.
+    pub plan: Vec<PlanStep>,
+}
+
+/// A task, loaded and checked against its scene.
+#[derive(Debug, Clone)]
+pub struct Task {
+    /// The file as written.
+    pub spec: TaskSpec,
+    /// Where it came from.
+    pub location: Location,
+    /// Its scene.
+    pub scene: Scene,
+    /// Where the scene came from.
+    pub scene_location: Location,
+}
+
+impl Task {
+    /// The task's name.
+    pub fn name(&self) -> &str {
+        &self.spec.name
+    }
+
+    /// Action-chain length of the reference plan: detections included, `taskFinish` not (the
+    /// paper's count, which decides the horizon class).
+    pub fn length(&self) -> usize {
+        self.spec.plan.iter().filter(|s| s.counts()).count()
+    }
+
+    /// Short, medium or long.
+    pub fn horizon_class(&self) -> HorizonClass {
+        HorizonClass::of(self.length())
+    }
+
+    /// The distinct skills of the reference plan, in first-use order.
+    pub fn skills(&self) -> Vec<&str> {
+        let mut out: Vec<&str> = Vec::new();
+        for step in &self.spec.plan {
+            if !out.contains(&step.skill.as_str()) {
+                out.push(&step.skill);
+            }
+        }
+        out
+    }
+
+    /// The scene object with this id.
+    pub fn object(&self, id: &str) -> Option<&lightplanner_sim::ObjectSpec> {
+        self.scene.objects.iter().find(|o| o.id == id)
+    }
+
+    /// The detection label an action step chooses its box by.
+    pub fn label_for(&self, step: &PlanStep) -> Option<String> {
+        if let Some(label) = &step.label {
+            return Some(label.clone());
+        }
+        let object = self.object(step.target.as_deref()?)?;
+        let handle = object.category == Category::Drawer && matches!(step.skill.as_str(), "open" | "close");
+        Some(if handle { format!("{} handle", object.name) } else { object.name.clone() })
+    }
+
+    /// Load a task by built-in name or path, with its scene, and check it.
+    pub fn load(reference: &str) -> Result<Task, TaskError> {
+        let location = location(reference).ok_or_else(|| TaskError {
+            file: reference.to_string(),
+            field: "-".into(),
+            reason: format!("not a built-in task ({}) and not a file", builtin_tasks().join(", ")),
+        })?;
+        Task::load_from(&location)
+    }
+
+    /// Load the task file at `location`, with its scene, and check it.
+    pub fn load_from(location: &Location) -> Result<Task, TaskError> {
+        let err = |field: &str, reason: String| TaskError { file: location.to_string(), field: field.into(), reason };
+        let text = location.read_text().map_err(|e| err("-", format!("cannot read: {e}")))?;
+        let spec = parse(&text).map_err(|(field, reason)| err(&field, reason))?;
+        let scene_location = if catalog::is_path(&spec.scene) {
+            location.sibling(&spec.scene)
+        } else {
+            sim::scene_location(&spec.scene).ok_or_else(|| {
+                err("scene", format!("'{}' is not a built-in scene ({})", spec.scene, sim::builtin_scenes().join(", ")))
+            })?
+        };
+        let scene = sim::load_scene(&scene_location).map_err(|e| err("scene", e))?;
+        let task = Task { spec, location: location.clone(), scene, scene_location };
+        task.validate().map_err(|(field, reason)| err(&field, reason))?;
+        Ok(task)
+    }
+
+    /// Rules the schema cannot express: the name is the file stem, ids exist in the scene with
+    /// the right category, every step has the fields its skill needs, every detection query
+    /// finds something, the plan ends with `taskFinish` and fits the horizon.
+    fn validate(&self) -> Result<(), (String, String)> {
+        let spec = &self.spec;
+        let stem = self.location.file_name();
+        let stem = stem.strip_suffix(".json").unwrap_or(&stem);
+        if spec.name != stem {
+            return Err(("name".into(), format!("is '{}' but the file is '{stem}.json'", spec.name)));
+        }
+        if spec.instruction.trim().is_empty() {
+            return Err(("instruction".into(), "is empty".into()));
+        }
+        let known = |field: String, id: &str, categories: &[Category]| -> Result<(), (String, String)> {
+            let Some(o) = self.object(id) else {
+                let ids: Vec<&str> = self.scene.objects.iter().map(|o| o.id.as_str()).collect();
+                return Err((
+                    field,
+                    format!("'{id}' is not an object of scene '{}' ({})", self.scene.name, ids.join(", ")),
+                ));
+            };
+            if !categories.is_empty() && !categories.contains(&o.category) {
+                let names: Vec<&str> = categories.iter().map(|c| c.as_str()).collect();
+                return Err((field, format!("'{id}' is a {}, expected {}", o.category.as_str(), names.join(" or "))));
+            }
+            Ok(())
+        };
+        if spec.goal.is_empty() {
+            return Err(("goal".into(), "has no predicates".into()));
+        }
+        for (i, predicate) in spec.goal.iter().enumerate() {
+            for (id, categories) in predicate.requirements() {
+                known(format!("goal[{i}].{}", predicate.key()), id, categories)?;
+            }
+        }
+        for (i, step) in spec.plan.iter().enumerate() {
+            let at = |f: &str| format!("plan[{i}].{f}");
+            let forbid = |f: &str, present: bool| {
+                if present { Err((at(f), format!("does not apply to {}", step.skill))) } else { Ok(()) }
+            };
+            match step.skill.as_str() {
+                DETECT => {
+                    forbid("target", step.target.is_some())?;
+                    forbid("holding", step.holding.is_some())?;
+                    forbid("label", step.label.is_some())?;
+                    let query = step.object.as_deref().ok_or((at("object"), "a detection needs a query".into()))?;
+                    let finds = self.scene.objects.iter().any(|o| {
+                        perception::matches(query, &o.name, o.category, false)
+                            || (o.category == Category::Drawer && perception::matches(query, &o.name, o.category, true))
+                    });
+                    if !finds {
+                        return Err((at("object"), format!("the query '{query}' matches no object of the scene")));
+                    }
+                }
+                FINISH => {
+                    forbid("object", step.object.is_some())?;
+                    forbid("target", step.target.is_some())?;
+                    forbid("holding", step.holding.is_some())?;
+                    forbid("label", step.label.is_some())?;
+                }
+                skill => {
+                    forbid("object", step.object.is_some())?;
+                    let target = step.target.as_deref().ok_or((at("target"), format!("{skill} needs a target id")))?;
+                    let categories: &[Category] = match skill {
+                        "pick" => &[Category::Block],
+                        "open" | "close" => &[Category::Drawer],
+                        "pushButton" => &[Category::Button],
+                        "wipe" => &[Category::Stain],
+                        _ => &[],
+                    };
+                    known(at("target"), target, categories)?;
+                    match (skill == PUT, step.holding.as_deref()) {
+                        (true, Some(held)) => known(at("holding"), held, &[Category::Block])?,
+                        (true, None) => return Err((at("holding"), "put needs the id of the held object".into())),
+                        (false, h) => forbid("holding", h.is_some())?,
+                    }
+                }
+            }
+        }
+        if let Some(i) = self.undetected_step() {
+            return Err((
+                format!("plan[{i}].target"),
+                "no earlier detection step finds this object: a planner would have no box for it".into(),
+            ));
+        }
+        if spec.plan.last().is_none_or(|s| s.skill != FINISH) {
+            return Err(("plan".into(), format!("must end with {FINISH}")));
+        }
+        if let Some(i) = spec.plan.iter().position(|s| s.skill == FINISH)
+            && i + 1 != spec.plan.len()
+        {
+            return Err((format!("plan[{i}]"), format!("{FINISH} may only be the last step")));
+        }
+        if spec.horizon < spec.plan.len() {
+            return Err((
+                "horizon".into(),
+                format!("{} is shorter than the plan ({} steps)", spec.horizon, spec.plan.len()),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Task {
+    /// The first action step with no detection of its target before it, if any.
+    fn undetected_step(&self) -> Option<usize> {
+        let plan = &self.spec.plan;
+        plan.iter().enumerate().find_map(|(i, step)| {
+            let target = self.object(step.target.as_deref()?)?;
+            let label = self.label_for(step)?;
+            let handle = !label.eq_ignore_ascii_case(&target.name);
+            let seen = plan[..i].iter().any(|s| {
+                s.is_detection()
+                    && s.object
+                        .as_deref()
+                        .is_some_and(|q| perception::matches(q, &target.name, target.category, handle))
+            });
+            (!seen).then_some(i)
+        })
+    }
+}
+
+/// Parse a task file's text; errors carry the JSON path of the offending field.
+pub fn parse(text: &str) -> Result<TaskSpec, (String, String)> {
+    let de = &mut serde_json::Deserializer::from_str(text);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        (if path == "." { "-".to_string() } else { path }, e.inner().to_string())
+    })
+}
+
+/// A task by built-in name (`stack-red-on-blue`, from `tasks/`) or by path.
+pub fn location(reference: &str) -> Option<Location> {
+    if catalog::is_path(reference) {
+        return Some(Location::Disk(PathBuf::from(reference)));
+    }
+    let path = format!("tasks/{reference}.json");
+    catalog::builtin_file(&path).map(|_| Location::Builtin(path))
+}
+
+/// Names of the shipped tasks (files directly in `tasks/`; scenes and later suites live in
+/// subfolders).
+pub fn builtin_tasks() -> Vec<String> {
+    catalog::builtin_files("tasks/")
+        .filter_map(|p| {
+            p.strip_prefix("tasks/")?.strip_suffix(".json").filter(|n| !n.contains('/')).map(str::to_string)
+        })
+        .collect()
+}
+
+/// Every shipped task, loaded; the first broken one is an error (a build shipped it).
+pub fn builtin() -> Result<Vec<Task>, TaskError> {
+    builtin_tasks().iter().map(|name| Task::load(name)).collect()
+}

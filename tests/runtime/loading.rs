@@ -1,0 +1,80 @@
+//! Bad component files and inconsistent packs are errors with reasons, never panics
+//! (RELIABILITY.md row 13), and the compiled-code cache makes a second load fast.
+
+use crate::common::{FixtureRepo, MISBEHAVE_SKILLS, quick_limits};
+use lightplanner::Robot;
+use lightplanner::capability::mock::MockBackend;
+use lightplanner::catalog::Location;
+use lightplanner::dispatch::LoadError;
+
+fn load(repo: &FixtureRepo) -> Result<Robot, LoadError> {
+    Robot::load(&Location::Disk(repo.profile()), Box::new(MockBackend::new()))
+}
+
+fn set_component(repo: &FixtureRepo, bytes: &[u8]) {
+    let path = repo.path().join("broken.wasm");
+    std::fs::write(&path, bytes).unwrap();
+    let manifest = std::fs::read_to_string(repo.manifest()).unwrap();
+    let start = manifest.find("path = ").unwrap();
+    let end = start + manifest[start..].find('\n').unwrap();
+    let manifest = format!("{}path = {:?}{}", &manifest[..start], path.display().to_string(), &manifest[end..]);
+    std::fs::write(repo.manifest(), manifest).unwrap();
+}
+
+#[test]
+fn a_truncated_component_is_an_error() {
+    let repo = FixtureRepo::new(MISBEHAVE_SKILLS, &["perception", "arm", "log"], quick_limits());
+    let bytes = std::fs::read(crate::common::MISBEHAVE_WASM).unwrap();
+    set_component(&repo, &bytes[..bytes.len() / 2]);
+    let err = load(&repo).err().expect("a truncated component must not load");
+    assert!(err.to_string().contains("not a loadable WebAssembly component"), "{err}");
+}
+
+#[test]
+fn a_file_that_is_not_wasm_is_an_error() {
+    let repo = FixtureRepo::new(MISBEHAVE_SKILLS, &["perception", "arm", "log"], quick_limits());
+    set_component(&repo, b"#!/bin/sh\necho not wasm\n");
+    let err = load(&repo).err().expect("a non-wasm file must not load");
+    assert!(err.to_string().contains("not a loadable WebAssembly component"), "{err}");
+}
+
+#[test]
+fn a_listed_skill_the_component_does_not_export_is_an_error() {
+    let repo = FixtureRepo::new(MISBEHAVE_SKILLS, &["perception", "arm", "log"], quick_limits());
+    let manifest = std::fs::read_to_string(repo.manifest()).unwrap();
+    let look = std::fs::read_to_string(repo.path().join("plugins/misbehave/schemas/look.json")).unwrap();
+    std::fs::write(repo.path().join("plugins/misbehave/schemas/ghost.json"), look.replace("\"look\"", "\"ghost\""))
+        .unwrap();
+    std::fs::write(repo.manifest(), format!("{manifest}ghost = \"schemas/ghost.json\"\n")).unwrap();
+    let err = load(&repo).err().expect("must not load");
+    let message = err.to_string();
+    assert!(message.contains("skills.ghost: listed in pack.toml but the component does not export it"), "{message}");
+}
+
+#[test]
+fn an_exported_skill_without_a_schema_is_an_error() {
+    let repo = FixtureRepo::new(&["look", "move"], &["perception", "arm", "log"], quick_limits());
+    let err = load(&repo).err().expect("must not load");
+    assert!(err.to_string().contains("the component exports 'trap' but pack.toml gives it no schema file"), "{err}");
+}
+
+#[test]
+fn a_schema_that_drifted_from_the_code_is_an_error() {
+    let repo = FixtureRepo::new(MISBEHAVE_SKILLS, &["perception", "arm", "log"], quick_limits());
+    let path = repo.path().join("plugins/misbehave/schemas/huge.json");
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(&path, text.replace("\"integer\"", "\"number\"")).unwrap();
+    let err = load(&repo).err().expect("must not load");
+    assert!(err.to_string().contains("differs from the schema the component derives from its code"), "{err}");
+}
+
+#[test]
+fn a_malformed_manifest_names_the_file_and_field() {
+    let repo = FixtureRepo::new(MISBEHAVE_SKILLS, &["perception", "arm", "log"], quick_limits());
+    let manifest = std::fs::read_to_string(repo.manifest()).unwrap();
+    std::fs::write(repo.manifest(), manifest.replace("version = \"0.1.0\"", "version = \"one\"\ncolour = 3")).unwrap();
+    let err = load(&repo).err().expect("must not load");
+    let message = err.to_string();
+    assert!(message.contains("pack.toml"), "{message}");
+    assert!(message.contains("version") || message.contains("colour"), "{message}");
+}
