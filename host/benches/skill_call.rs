@@ -24,6 +24,9 @@ fn skill_call(c: &mut Criterion) {
             outcome
         })
     });
+    let none = json!({});
+    c.bench_function("call_without_capability", |b| b.iter(|| robot.call("taskFinish", black_box(&none)).unwrap()));
+    c.bench_function("backend_round_trip", |b| b.iter(|| robot.with_backend(|b| b.gripper()).unwrap()));
     let invalid = json!({"object": "red block", "box": [1, 2, 3]});
     c.bench_function("rejected_invalid_call", |b| b.iter(|| robot.call("pick", black_box(&invalid)).unwrap()));
     c.bench_function("load_robot_warm_cache", |b| {
@@ -40,7 +43,13 @@ fn main() {
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target"))
         .join("criterion");
-    for name in ["validated_skill_call", "rejected_invalid_call", "load_robot_warm_cache"] {
+    for name in [
+        "validated_skill_call",
+        "call_without_capability",
+        "backend_round_trip",
+        "rejected_invalid_call",
+        "load_robot_warm_cache",
+    ] {
         let path = dir.join(name).join("new/estimates.json");
         let Ok(text) = std::fs::read_to_string(&path) else { continue };
         let Ok(estimates) = serde_json::from_str::<serde_json::Value>(&text) else { continue };

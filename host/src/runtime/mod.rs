@@ -26,7 +26,18 @@ pub fn engine() -> &'static Engine {
     ENGINE.get_or_init(|| {
         let mut config = Config::new();
         config.consume_fuel(true).epoch_interruption(true).wasm_component_model(true);
-        let engine = Engine::new(&config).expect("wasmtime engine configuration is valid");
+        // Every skill call is a fresh instance. `LIGHTPLANNER_POOLING=1` makes the pooling
+        // allocator reuse pre-reserved slots instead of mapping memory per call; it measured
+        // slower than mapping on demand on the 2-core reference machine (docs/skill-runtime.md),
+        // so it is opt-in. Where the address space cannot be reserved, fall back.
+        if std::env::var("LIGHTPLANNER_POOLING").is_ok_and(|v| v == "1") {
+            config.allocation_strategy(pooling());
+        }
+        let engine = Engine::new(&config).unwrap_or_else(|err| {
+            tracing::warn!(%err, "pooling allocator unavailable; instances are mapped on demand");
+            config.allocation_strategy(wasmtime::InstanceAllocationStrategy::OnDemand);
+            Engine::new(&config).expect("wasmtime engine configuration is valid")
+        });
         let ticker = engine.weak();
         std::thread::Builder::new()
             .name("lightplanner-epoch".into())
@@ -40,6 +51,20 @@ pub fn engine() -> &'static Engine {
             .expect("spawn epoch ticker");
         engine
     })
+}
+
+/// Instance slots for concurrent skill calls: one per call in flight, across every robot of
+/// the process (tests run many at once). Memories may grow to the profile schema's maximum
+/// (4 GiB); the per-call cap is the store's limiter, so a bomb still reads `oom`.
+fn pooling() -> wasmtime::InstanceAllocationStrategy {
+    let mut pool = wasmtime::PoolingAllocationConfig::new();
+    pool.total_component_instances(128)
+        .total_core_instances(1024)
+        .total_memories(128)
+        .total_tables(512)
+        .max_memory_size(4 << 30)
+        .linear_memory_keep_resident(64 << 10);
+    wasmtime::InstanceAllocationStrategy::Pooling(pool)
 }
 
 /// The folder for compiled components: `$LIGHTPLANNER_CACHE_DIR`, else the user cache folder.
