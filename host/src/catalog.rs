@@ -57,6 +57,17 @@ impl Location {
     }
 }
 
+impl Location {
+    /// The inverse of `Display`: `<built-in>/path` is the catalog's, anything else a disk path
+    /// (how traces record where their task and scene came from).
+    pub fn from_display(text: &str) -> Location {
+        match text.strip_prefix("<built-in>/") {
+            Some(path) => Location::Builtin(path.to_string()),
+            None => Location::Disk(PathBuf::from(text)),
+        }
+    }
+}
+
 impl fmt::Display for Location {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {

@@ -117,6 +117,15 @@ enum Command {
     /// detection of every object at that seed (noisy for seeds other than 0).
     ///
     /// Example: lightplanner render --scene kitchen-drawer -o kitchen.png
+    /// Plan and carry out a task: the LightPlanner loop. Streams the reasoning and each action
+    /// with its outcome; in the simulator the goal checker decides success. Exit 0 when the
+    /// goal is met, 1 when not.
+    ///
+    /// Example: lightplanner run --task-file tasks/stack-red-on-blue.json --model scripted
+    Run(crate::run_cmd::RunArgs),
+    /// Re-execute a trace's actions in a fresh simulator and report whether every outcome is
+    /// the same (exit 0) or not (exit 1).
+    Replay(crate::run_cmd::ReplayArgs),
     Render {
         /// Scene: a built-in name (blocks-basic) or a path to a scene file.
         #[arg(long, conflicts_with = "task", required_unless_present = "task")]
@@ -158,6 +167,8 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Tasks { json } => tasks(json),
         Command::Oracle { tasks, seed, robot, json } => oracle(&tasks, seed, &robot, json),
+        Command::Run(args) => crate::run_cmd::run(args),
+        Command::Replay(args) => crate::run_cmd::replay(args),
         Command::Render { scene, task, seed, output, json } => {
             render(scene.as_deref(), task.as_deref(), seed, &output, json)
         }

@@ -1,6 +1,7 @@
 //! The `lightplanner` command line.
 
 mod cli;
+mod run_cmd;
 
 use clap::Parser;
 use std::process::ExitCode;

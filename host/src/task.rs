@@ -191,6 +191,33 @@ impl Task {
         Task::load_from(&location)
     }
 
+    /// A task from a bare instruction in a scene (`run --task TEXT --scene S`): no goal
+    /// predicates and no reference plan, so success is the model calling `taskFinish`.
+    pub fn adhoc(instruction: &str, scene_location: Location) -> Result<Task, TaskError> {
+        let err =
+            |field: &str, reason: String| TaskError { file: scene_location.to_string(), field: field.into(), reason };
+        if instruction.trim().is_empty() {
+            return Err(TaskError {
+                file: "--task".into(),
+                field: "-".into(),
+                reason: "the instruction is empty".into(),
+            });
+        }
+        let scene = sim::load_scene(&scene_location).map_err(|e| err("-", e))?;
+        let spec = TaskSpec {
+            schema: None,
+            name: "adhoc".into(),
+            instruction: instruction.trim().to_string(),
+            scene: scene.name.clone(),
+            category: TaskCategory::Simple,
+            horizon: 0,
+            description: None,
+            goal: Vec::new(),
+            plan: Vec::new(),
+        };
+        Ok(Task { spec, location: Location::Disk("adhoc".into()), scene, scene_location })
+    }
+
     /// Load the task file at `location`, with its scene, and check it.
     pub fn load_from(location: &Location) -> Result<Task, TaskError> {
         let err = |field: &str, reason: String| TaskError { file: location.to_string(), field: field.into(), reason };

@@ -172,3 +172,64 @@ fn detect_pick_put_moves_the_right_block_into_the_bowl() {
     let others_moved = objects.iter().filter(|o| o["id"] != "red_block").any(|o| o["inside"] == "bowl");
     assert!(!others_moved);
 }
+
+#[test]
+fn run_scripted_prints_only_json_with_json_and_the_trace_replays() {
+    let dir = tempfile::tempdir().unwrap();
+    let trace = dir.path().join("run.jsonl");
+    let (code, stdout, stderr) = run(bin()
+        .current_dir(dir.path())
+        .args(["run", "--task", "stack-red-on-blue", "--model", "scripted", "--seed", "1", "--json", "--trace"])
+        .arg(&trace));
+    assert_eq!(code, 0, "{stderr}");
+    let summary = json_lines(&stdout);
+    assert_eq!(summary.len(), 1, "stdout must hold only the summary: {stdout}");
+    assert_eq!(summary[0]["success"], true);
+    assert!(stderr.contains("[action]"), "the reasoning streams to stderr: {stderr}");
+    let (code, stdout, _) = run(bin().args(["replay", "--json"]).arg(&trace));
+    assert_eq!(code, 0, "{stdout}");
+    assert_eq!(json_lines(&stdout)[0]["same"], true);
+    // The model outputs replay into the same run.
+    let spec = format!("replay:{}", trace.display());
+    let (code, stdout, stderr) =
+        run(bin().args(["run", "--task", "stack-red-on-blue", "--seed", "1", "--json", "--model", &spec]));
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(json_lines(&stdout)[0]["steps"], summary[0]["steps"]);
+}
+
+#[test]
+fn run_exits_1_when_the_goal_is_not_met_and_2_for_bad_usage() {
+    let (code, stdout, _) = run(bin().args(["run", "--task", "sort-by-size", "--max-steps", "2"]));
+    assert_eq!(code, 1, "{stdout}");
+    assert!(stdout.contains("FAILED"), "{stdout}");
+    let (code, _, stderr) = run(bin().args(["run", "--task", "no-such-task"]));
+    assert_eq!(code, 2);
+    assert!(stderr.contains("no-such-task"), "{stderr}");
+    let (code, _, stderr) =
+        run(bin().args(["run", "--task", "Put the red block in the bowl.", "--scene", "blocks-basic"]));
+    assert_eq!(code, 2, "scripted needs a plan");
+    assert!(stderr.contains("reference plan"), "{stderr}");
+    let (code, _, stderr) = run(bin().args(["run", "--task", "stack-red-on-blue", "--model", "gpt"]));
+    assert_eq!(code, 2);
+    assert!(stderr.contains("expected scripted"), "{stderr}");
+}
+
+#[test]
+fn approve_no_skips_the_action_and_stop_ends_the_run() {
+    use std::io::Write as _;
+    let mut child = bin()
+        .args(["run", "--task", "pick-largest-block", "--approve", "--json"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The detection needs no approval; the pick is declined, the retried pick stops the run.
+    child.stdin.take().unwrap().write_all(b"n\ns\n").unwrap();
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{stdout}");
+    let summary = &json_lines(&stdout)[0];
+    assert_eq!(summary["end"], "stopped");
+    assert_eq!(summary["actions"], 1, "only the detection ran: {summary}");
+}

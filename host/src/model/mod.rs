@@ -1,0 +1,108 @@
+//! Models behind one trait, so the planner does not care where the next reply comes from:
+//! `scripted` (the simulator's oracle), `replay:PATH` (a recorded trace's replies, for
+//! byte-identical reruns), `openai:URL[#model]` (any OpenAI-compatible chat endpoint). The
+//! local candle model plugs in here too.
+
+pub mod openai;
+pub mod replay;
+pub mod scripted;
+
+use crate::planner::prompt::Message;
+use serde_json::Value;
+
+/// What a model is asked at one step.
+pub struct Request<'a> {
+    /// 1-based step.
+    pub step: usize,
+    /// The chat so far (system first).
+    pub messages: &'a [Message],
+    /// The functions, OpenAI tools format.
+    pub tools: &'a [Value],
+    /// The chat rendered through the chat template (what a local model tokenizes).
+    pub rendered: &'a str,
+    /// Every step so far, for models that read structure rather than text (`scripted`).
+    pub history: &'a [crate::oracle::Turn],
+}
+
+/// A model's reply.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Reply {
+    /// The full text.
+    pub text: String,
+    /// Tokens generated, when known.
+    pub tokens: Option<usize>,
+    /// Milliseconds spent on the prompt (local models).
+    pub prefill_ms: f64,
+    /// Milliseconds spent generating.
+    pub decode_ms: f64,
+}
+
+/// Why a model gave no reply.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// The model has nothing more to say (a replay ran out, the oracle is stuck).
+    #[error("the model gave up: {0}")]
+    GaveUp(String),
+    /// The model could not be reached or answered with an error.
+    #[error("{0}")]
+    Failed(String),
+    /// The model spec is malformed.
+    #[error("model spec '{spec}': {reason}")]
+    Spec {
+        /// The spec.
+        spec: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// A source of replies. `on_token` receives the text as it is generated (streaming).
+pub trait Model {
+    /// The spec it was made from, for traces.
+    fn spec(&self) -> String;
+    /// The next reply.
+    fn generate(&mut self, request: &Request<'_>, on_token: &mut dyn FnMut(&str)) -> Result<Reply, ModelError>;
+}
+
+/// The parsed form of a `--model` spec.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ModelSpec {
+    /// The oracle.
+    Scripted,
+    /// Replies of a recorded trace.
+    Replay(std::path::PathBuf),
+    /// An OpenAI-compatible endpoint and an optional model name.
+    OpenAi {
+        /// Base URL, e.g. `http://127.0.0.1:8080/v1`.
+        url: String,
+        /// Model name sent in the request.
+        model: Option<String>,
+    },
+}
+
+impl std::str::FromStr for ModelSpec {
+    type Err = ModelError;
+    fn from_str(spec: &str) -> Result<Self, ModelError> {
+        let bad = |reason: &str| ModelError::Spec { spec: spec.to_string(), reason: reason.to_string() };
+        if spec == "scripted" {
+            return Ok(ModelSpec::Scripted);
+        }
+        if let Some(path) = spec.strip_prefix("replay:") {
+            if path.is_empty() {
+                return Err(bad("replay:PATH needs the path of a trace"));
+            }
+            return Ok(ModelSpec::Replay(path.into()));
+        }
+        if let Some(rest) = spec.strip_prefix("openai:") {
+            let (url, model) = match rest.split_once('#') {
+                Some((url, model)) => (url, Some(model.to_string()).filter(|m| !m.is_empty())),
+                None => (rest, None),
+            };
+            if !url.starts_with("http://") && !url.starts_with("https://") {
+                return Err(bad("openai:URL needs an http:// or https:// URL"));
+            }
+            return Ok(ModelSpec::OpenAi { url: url.trim_end_matches('/').to_string(), model });
+        }
+        Err(bad("expected scripted, replay:PATH or openai:URL[#model]"))
+    }
+}

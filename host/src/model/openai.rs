@@ -1,0 +1,188 @@
+//! `openai:URL[#model]`: any OpenAI-compatible chat-completions endpoint (llama.cpp server,
+//! vLLM, Ollama, a hosted GPT-4). Streams by default (server-sent events), sends the skills
+//! as `tools`, times out, retries transient failures, and reads the API key from
+//! `LIGHTPLANNER_API_KEY` (else `OPENAI_API_KEY`). A tool call in the answer is turned into
+//! our `[action]` text, so one parser serves every model. Plain `http://` is built in; build
+//! with `--features tls` for `https://` endpoints.
+
+use super::{Model, ModelError, Reply, Request};
+use serde_json::{Value, json};
+use std::io::{BufRead, BufReader, Read};
+use std::time::{Duration, Instant};
+
+/// How the endpoint is used.
+#[derive(Debug, Clone)]
+pub struct OpenAiOptions {
+    /// Stream the answer (server-sent events).
+    pub stream: bool,
+    /// The whole request's deadline.
+    pub timeout: Duration,
+    /// Extra tries after a connection error, a timeout, a 429 or a 5xx.
+    pub retries: u32,
+    /// Sampling temperature (0: greedy).
+    pub temperature: f64,
+    /// Sampling seed, sent for servers that honour it.
+    pub seed: u64,
+    /// Longest answer in tokens.
+    pub max_tokens: u32,
+}
+
+impl Default for OpenAiOptions {
+    fn default() -> Self {
+        Self { stream: true, timeout: Duration::from_secs(120), retries: 2, temperature: 0.0, seed: 0, max_tokens: 512 }
+    }
+}
+
+/// A chat-completions endpoint.
+pub struct OpenAiModel {
+    url: String,
+    model: Option<String>,
+    key: Option<String>,
+    options: OpenAiOptions,
+    agent: ureq::Agent,
+}
+
+impl OpenAiModel {
+    /// `url` is the API base (`http://host:port/v1`) or the full `/chat/completions` URL.
+    pub fn new(url: &str, model: Option<String>, options: OpenAiOptions) -> Self {
+        let endpoint =
+            if url.ends_with("/chat/completions") { url.to_string() } else { format!("{url}/chat/completions") };
+        let key = std::env::var("LIGHTPLANNER_API_KEY").or_else(|_| std::env::var("OPENAI_API_KEY")).ok();
+        let agent = ureq::Agent::config_builder()
+            .timeout_global(Some(options.timeout))
+            .http_status_as_error(false)
+            .build()
+            .into();
+        Self { url: endpoint, model, key, options, agent }
+    }
+
+    fn body(&self, request: &Request<'_>) -> Value {
+        let mut body = json!({
+            "model": self.model.clone().unwrap_or_else(|| "default".into()),
+            "messages": request.messages,
+            "tools": request.tools,
+            "stream": self.options.stream,
+            "temperature": self.options.temperature,
+            "seed": self.options.seed,
+            "max_tokens": self.options.max_tokens,
+        });
+        if request.tools.is_empty() {
+            body.as_object_mut().unwrap().remove("tools");
+        }
+        body
+    }
+
+    fn once(&self, body: &str, on_token: &mut dyn FnMut(&str)) -> Result<Reply, Attempt> {
+        let started = Instant::now();
+        let mut call = self.agent.post(&self.url).header("Content-Type", "application/json");
+        if let Some(key) = &self.key {
+            call = call.header("Authorization", &format!("Bearer {key}"));
+        }
+        let mut response = call.send(body).map_err(|e| Attempt::Retry(format!("{}: {e}", self.url)))?;
+        let status = response.status().as_u16();
+        if status != 200 {
+            let mut text = String::new();
+            let _ = response.body_mut().as_reader().take(2000).read_to_string(&mut text);
+            let why = format!("{} answered HTTP {status}: {}", self.url, text.trim());
+            return Err(if status == 429 || status >= 500 { Attempt::Retry(why) } else { Attempt::Fatal(why) });
+        }
+        let reader = response.body_mut().as_reader();
+        let mut answer = Answer::default();
+        if self.options.stream {
+            for line in BufReader::new(reader).lines() {
+                let line = line.map_err(|e| Attempt::Retry(format!("{}: reading the stream: {e}", self.url)))?;
+                let Some(data) = line.strip_prefix("data:").map(str::trim) else { continue };
+                if data == "[DONE]" {
+                    break;
+                }
+                let chunk: Value = serde_json::from_str(data)
+                    .map_err(|e| Attempt::Fatal(format!("{}: a stream chunk is not JSON ({e}): {data}", self.url)))?;
+                answer.absorb(&chunk["choices"][0]["delta"], on_token);
+            }
+        } else {
+            let mut text = String::new();
+            BufReader::new(reader)
+                .read_to_string(&mut text)
+                .map_err(|e| Attempt::Retry(format!("{}: reading the answer: {e}", self.url)))?;
+            let value: Value = serde_json::from_str(&text)
+                .map_err(|e| Attempt::Fatal(format!("{}: the answer is not JSON ({e})", self.url)))?;
+            let message = &value["choices"][0]["message"];
+            if message.is_null() {
+                return Err(Attempt::Fatal(format!("{}: the answer has no choices[0].message: {text}", self.url)));
+            }
+            answer.absorb(message, on_token);
+            answer.tokens = value["usage"]["completion_tokens"].as_u64().map(|n| n as usize);
+        }
+        let text = answer.into_text(on_token);
+        Ok(Reply { text, tokens: None, prefill_ms: 0.0, decode_ms: started.elapsed().as_secs_f64() * 1e3 })
+    }
+}
+
+enum Attempt {
+    Retry(String),
+    Fatal(String),
+}
+
+/// The pieces of an answer: content text and tool calls (streamed in fragments).
+#[derive(Default)]
+struct Answer {
+    content: String,
+    calls: Vec<(String, String)>,
+    tokens: Option<usize>,
+}
+
+impl Answer {
+    fn absorb(&mut self, delta: &Value, on_token: &mut dyn FnMut(&str)) {
+        if let Some(text) = delta["content"].as_str() {
+            on_token(text);
+            self.content.push_str(text);
+        }
+        for (i, call) in delta["tool_calls"].as_array().into_iter().flatten().enumerate() {
+            let index = call["index"].as_u64().map_or(i, |n| n as usize);
+            while self.calls.len() <= index {
+                self.calls.push(Default::default());
+            }
+            let slot = &mut self.calls[index];
+            slot.0.push_str(call["function"]["name"].as_str().unwrap_or(""));
+            slot.1.push_str(call["function"]["arguments"].as_str().unwrap_or(""));
+        }
+    }
+
+    /// Content, then each tool call written as an `[action]` block (parsed like any reply).
+    fn into_text(self, on_token: &mut dyn FnMut(&str)) -> String {
+        let mut text = self.content;
+        for (name, arguments) in self.calls {
+            let arguments: Value = serde_json::from_str(&arguments).unwrap_or(Value::String(arguments));
+            let block = format!("\n[action]{}[/action]", json!({"name": name, "arguments": arguments}));
+            on_token(&block);
+            text.push_str(&block);
+        }
+        text
+    }
+}
+
+impl Model for OpenAiModel {
+    fn spec(&self) -> String {
+        match &self.model {
+            Some(m) => format!("openai:{}#{m}", self.url),
+            None => format!("openai:{}", self.url),
+        }
+    }
+
+    fn generate(&mut self, request: &Request<'_>, on_token: &mut dyn FnMut(&str)) -> Result<Reply, ModelError> {
+        let body = self.body(request).to_string();
+        let mut last = String::new();
+        for attempt in 0..=self.options.retries {
+            if attempt > 0 {
+                tracing::warn!(attempt, error = %last, "retrying the model request");
+                std::thread::sleep(Duration::from_millis(250 << attempt.min(4)));
+            }
+            match self.once(&body, on_token) {
+                Ok(reply) => return Ok(reply),
+                Err(Attempt::Fatal(why)) => return Err(ModelError::Failed(why)),
+                Err(Attempt::Retry(why)) => last = why,
+            }
+        }
+        Err(ModelError::Failed(format!("{last} (after {} tries)", self.options.retries + 1)))
+    }
+}

@@ -1,0 +1,248 @@
+//! The memory module: what the model is told about the steps already taken.
+//!
+//! `compact` (default) keeps a bounded record so the prompt stops growing with the step count:
+//! the step count and what already succeeded (counts per skill), what the gripper holds, the
+//! last [`RECENT`] steps as one line each, and the latest detection's boxes stated as facts.
+//! With derived attributes on, each box also carries its centre and area in pixels: a
+//! lightweight model compares numbers far better than it multiplies them (measured on stock
+//! Qwen2.5-Coder-1.5B: "largest/smallest" right 3/10 without areas). `full` keeps the whole
+//! chat history instead (the paper's "without memory" ablation): it grows every step.
+
+use super::parse::ParsedAction;
+use crate::outcome::Outcome;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::fmt::Write;
+
+/// Steps shown one line each in compact memory.
+pub const RECENT: usize = 1;
+/// Longest feedback text kept per step (characters).
+const FEEDBACK_CHARS: usize = 160;
+
+/// How the past is given to the model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum MemoryMode {
+    /// A bounded summary in the user turn.
+    Compact,
+    /// The whole chat history.
+    Full,
+}
+
+/// What one step left behind.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    /// 1-based step number.
+    pub step: usize,
+    /// The model's raw reply (only the full history shows it back).
+    pub reply: String,
+    /// The action, when one was parsed.
+    pub action: Option<ParsedAction>,
+    /// What happened: the skill's outcome, or the parse/validation feedback.
+    pub outcome: Outcome,
+}
+
+/// One detection in a result, as memory states it.
+#[derive(Debug, Clone, PartialEq)]
+struct Seen {
+    label: String,
+    bbox: [f64; 4],
+}
+
+/// The planner's memory of one run.
+#[derive(Debug, Clone)]
+pub struct Memory {
+    mode: MemoryMode,
+    derived: bool,
+    records: Vec<StepRecord>,
+}
+
+impl Memory {
+    /// An empty memory.
+    pub fn new(mode: MemoryMode, derived: bool) -> Self {
+        Self { mode, derived, records: Vec::new() }
+    }
+
+    /// Which mode.
+    pub fn mode(&self) -> MemoryMode {
+        self.mode
+    }
+
+    /// Remember a step.
+    pub fn record(&mut self, record: StepRecord) {
+        self.records.push(record);
+    }
+
+    /// Every step so far.
+    pub fn records(&self) -> &[StepRecord] {
+        &self.records
+    }
+
+    /// The compact memory text for the user turn (`Memories: ...`).
+    pub fn compact_text(&self, max_steps: usize) -> String {
+        let mut out = String::new();
+        let next = self.records.len() + 1;
+        if self.records.is_empty() {
+            let _ = write!(out, "None yet. This is step 1 of at most {max_steps}.");
+            return out;
+        }
+        let failed = self.records.iter().filter(|r| !r.outcome.is_success()).count();
+        let _ = writeln!(
+            out,
+            "This is step {next} of at most {max_steps}. {} steps taken: {} succeeded, {failed} failed.",
+            self.records.len(),
+            self.records.len() - failed
+        );
+        let mut done: BTreeMap<&str, usize> = BTreeMap::new();
+        for r in &self.records {
+            if let Some(a) = r.action.as_ref().filter(|_| r.outcome.is_success()) {
+                *done.entry(a.name.as_str()).or_default() += 1;
+            }
+        }
+        let done: Vec<String> = done.iter().map(|(name, n)| format!("{name} x{n}")).collect();
+        let _ = writeln!(out, "Succeeded so far: {}.", done.join(", "));
+        let _ = writeln!(out, "Holding: {}.", self.holding().unwrap_or("nothing"));
+        let _ = writeln!(out, "Last step:");
+        for r in &self.records[self.records.len().saturating_sub(RECENT)..] {
+            let _ = writeln!(out, "- step {}: {}", r.step, step_line(r));
+        }
+        if let Some((record, seen)) = self.latest_detection() {
+            let query = record.action.as_ref().and_then(|a| a.arguments.get("object")).and_then(Value::as_str);
+            let _ = writeln!(
+                out,
+                "Latest detection (step {}, \"{}\"), {} found; copy a box from here:",
+                record.step,
+                query.unwrap_or("?"),
+                seen.len()
+            );
+            for s in &seen {
+                let _ = writeln!(out, "- {}", self.describe(s));
+            }
+        }
+        out.trim_end().to_string()
+    }
+
+    /// The reply and feedback pairs of the full history, oldest first (for `--memory full`).
+    pub fn history(&self) -> Vec<(String, String)> {
+        self.records.iter().map(|r| (r.reply.clone(), result_text(&r.outcome, self.derived))).collect()
+    }
+
+    fn describe(&self, s: &Seen) -> String {
+        let b = s.bbox;
+        let boxed = format!("[{}, {}, {}, {}]", num(b[0]), num(b[1]), num(b[2]), num(b[3]));
+        if !self.derived {
+            return format!("{}: box {boxed}", s.label);
+        }
+        let (cx, cy) = ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
+        let area = (b[2] - b[0]).max(0.0) * (b[3] - b[1]).max(0.0);
+        format!("{}: box {boxed}, centre ({}, {}), area {} px2", s.label, num(cx), num(cy), num(area.round()))
+    }
+
+    /// What the gripper holds, from the actions that succeeded: pick takes, put releases.
+    fn holding(&self) -> Option<&str> {
+        let mut held = None;
+        for r in self.records.iter().filter(|r| r.outcome.is_success()) {
+            let Some(a) = &r.action else { continue };
+            match a.name.as_str() {
+                "pick" => held = a.arguments.get("object").and_then(Value::as_str),
+                "put" => held = None,
+                _ => {}
+            }
+        }
+        held
+    }
+
+    fn latest_detection(&self) -> Option<(&StepRecord, Vec<Seen>)> {
+        self.records.iter().rev().find_map(|r| detections(&r.outcome).map(|seen| (r, seen)))
+    }
+}
+
+/// The detections in a successful detection outcome.
+fn detections(outcome: &Outcome) -> Option<Vec<Seen>> {
+    if !outcome.is_success() {
+        return None;
+    }
+    let list = outcome.result.as_ref()?.as_array()?;
+    let seen: Vec<Seen> = list
+        .iter()
+        .filter_map(|d| {
+            let label = d.get("label")?.as_str()?.to_string();
+            let b = d.get("box")?.as_array()?;
+            let mut bbox = [0.0; 4];
+            for (slot, v) in bbox.iter_mut().zip(b) {
+                *slot = v.as_f64()?;
+            }
+            (b.len() == 4).then_some(Seen { label, bbox })
+        })
+        .collect();
+    (!seen.is_empty()).then_some(seen)
+}
+
+/// `name("value", ...) -> success|failed: feedback`, boxes left out, the feedback shortened.
+fn step_line(r: &StepRecord) -> String {
+    let call = match &r.action {
+        Some(a) => {
+            let args: Vec<String> = a
+                .arguments
+                .as_object()
+                // The box of a step already taken is no longer needed; the names say what it did.
+                .map(|o| o.iter().filter(|(k, _)| *k != "box").map(|(_, v)| compact_json(v)).collect())
+                .unwrap_or_default();
+            format!("{}({})", a.name, args.join(", "))
+        }
+        None => "(no valid action)".to_string(),
+    };
+    let status = if r.outcome.is_success() { "success" } else { "FAILED" };
+    let note = match (detections(&r.outcome), &r.outcome.feedback) {
+        (Some(seen), _) => format!("{} found (below)", seen.len()),
+        (None, Some(text)) => shorten(text),
+        (None, None) => String::new(),
+    };
+    if note.is_empty() { format!("{call} -> {status}") } else { format!("{call} -> {status}: {note}") }
+}
+
+/// The result as the full history shows it (and as a tool message would carry it).
+pub fn result_text(outcome: &Outcome, derived: bool) -> String {
+    let status = if outcome.is_success() { "success" } else { "failed" };
+    let mut out = format!("[results]{status}");
+    if let Some(feedback) = &outcome.feedback {
+        let _ = write!(out, ": {feedback}");
+    }
+    if let Some(seen) = detections(outcome) {
+        let memory = Memory::new(MemoryMode::Full, derived);
+        for s in &seen {
+            let _ = write!(out, "\n- {}", memory.describe(s));
+        }
+    } else if let Some(result) = &outcome.result {
+        let _ = write!(out, " {}", compact_json(result));
+    }
+    out.push_str("[/results]");
+    out
+}
+
+fn compact_json(v: &Value) -> String {
+    match v {
+        Value::String(s) => format!("\"{s}\""),
+        Value::Array(items) => {
+            let parts: Vec<String> = items.iter().map(compact_json).collect();
+            format!("[{}]", parts.join(", "))
+        }
+        Value::Number(n) => n.as_f64().map_or_else(|| n.to_string(), num),
+        other => other.to_string(),
+    }
+}
+
+fn shorten(text: &str) -> String {
+    let text = text.trim();
+    if text.chars().count() <= FEEDBACK_CHARS {
+        return text.to_string();
+    }
+    let cut: String = text.chars().take(FEEDBACK_CHARS).collect();
+    format!("{cut}...")
+}
+
+/// A pixel number without a useless fraction.
+fn num(x: f64) -> String {
+    if (x - x.round()).abs() < 1e-9 { format!("{}", x.round() as i64) } else { format!("{x:.1}") }
+}

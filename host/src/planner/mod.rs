@@ -1,0 +1,429 @@
+//! The LightPlanner loop. Each step: build the prompt (system + tools + `Task goal` + memory),
+//! ask the model, parse one action, validate it against its skill's schema, dispatch it,
+//! remember the outcome, until `taskFinish` succeeds or the step limit is reached. A reply
+//! that does not parse, names an unknown skill or violates the schema moves nothing: it
+//! becomes the step's execution feedback so the model can correct itself (bounded by
+//! [`RunOptions::max_invalid`] in a row, counted as retries).
+
+pub mod memory;
+pub mod parse;
+pub mod prompt;
+pub mod rerun;
+pub mod trace;
+
+use crate::dispatch::Robot;
+use crate::goal::{self, GoalReport};
+use crate::model::{Model, ModelError, Request};
+use crate::oracle::{self, Turn};
+use crate::outcome::{Cause, Outcome};
+use crate::task::Task;
+use memory::{Memory, MemoryMode, StepRecord};
+use parse::ParsedAction;
+use prompt::{ChatTemplate, Message};
+use serde::Serialize;
+use std::time::Instant;
+use trace::{Event, PhaseTimes, TraceWriter};
+
+/// How a run is planned.
+pub struct RunOptions {
+    /// Most model calls.
+    pub max_steps: usize,
+    /// Invalid replies (unparsable, unknown skill, schema violation) in a row before giving up.
+    pub max_invalid: usize,
+    /// Compact or full memory.
+    pub memory: MemoryMode,
+    /// Box centres and areas in memory.
+    pub derived: bool,
+    /// Include the one-shot worked example in the system prompt.
+    pub example: bool,
+    /// The chat template.
+    pub template: ChatTemplate,
+    /// World seed (recorded in the trace).
+    pub seed: u64,
+    /// Robot profile reference (recorded in the trace).
+    pub robot: String,
+    /// Ask the observer before each arm action.
+    pub approve: bool,
+}
+
+/// What the operator said about an arm action (`--approve`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Approval {
+    /// Run it.
+    Yes,
+    /// Skip it; the model is told.
+    No,
+    /// End the run (the arm goes home).
+    Stop,
+}
+
+/// Who watches a run: the terminal, a test, a web UI.
+pub trait Observer {
+    /// Model text as it is generated.
+    fn token(&mut self, _text: &str) {}
+    /// Each trace event, as it happens.
+    fn event(&mut self, _event: &Event) {}
+    /// Whether to run an arm action; asked only when approval is on.
+    fn approve(&mut self, _action: &ParsedAction) -> Approval {
+        Approval::Yes
+    }
+    /// Whether the user asked to stop (Ctrl-C); checked between steps.
+    fn should_stop(&self) -> bool {
+        false
+    }
+}
+
+/// An observer that watches nothing.
+pub struct Quiet;
+impl Observer for Quiet {}
+
+/// Why a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EndReason {
+    /// `taskFinish` succeeded.
+    Finished,
+    /// The step limit was reached.
+    StepLimit,
+    /// Too many invalid replies in a row.
+    InvalidReplies,
+    /// The model gave no reply.
+    ModelError,
+    /// The operator or Ctrl-C stopped it.
+    Stopped,
+}
+
+/// The result of one run: the `--json` summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Task name.
+    pub task: String,
+    /// World seed.
+    pub seed: u64,
+    /// Model spec.
+    pub model: String,
+    /// The goal is met (and the run finished).
+    pub success: bool,
+    /// Why it ended.
+    pub end: EndReason,
+    /// Detail for the end (a model error, the step limit).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub detail: Option<String>,
+    /// Model calls made.
+    pub steps: usize,
+    /// Skill calls executed.
+    pub actions: usize,
+    /// Actions completed before the first failed one, over the task's chain length (paper's CR).
+    pub completion_rate: f64,
+    /// Replies that moved nothing (parse errors, unknown skills, violations).
+    pub retries: usize,
+    /// Executed skill calls that failed.
+    pub failed_actions: usize,
+    /// Reference-dialect repairs made (string boxes).
+    pub repairs: usize,
+    /// The goal checker's report (none for an ad-hoc instruction without goals).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub goal: Option<GoalReport>,
+    /// Milliseconds per phase, summed over the run.
+    pub times: PhaseTimes,
+    /// Wall-clock milliseconds of the whole run.
+    pub wall_ms: f64,
+}
+
+/// What a run cannot do without: a broken trace file or template, a world that cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    /// The trace could not be written.
+    #[error(transparent)]
+    Trace(#[from] trace::TraceError),
+    /// The chat template failed to render.
+    #[error(transparent)]
+    Template(#[from] prompt::TemplateError),
+    /// The simulator could not be read.
+    #[error(transparent)]
+    World(#[from] oracle::RunError),
+}
+
+/// Whether a skill moves the arm (and so needs approval under `--approve`): everything but
+/// perception and `taskFinish`.
+pub fn moves_arm(skill: &str) -> bool {
+    skill != "taskFinish" && !skill.to_ascii_lowercase().contains("detection")
+}
+
+/// One planner run of `task` on `robot` with `model`.
+pub struct Planner<'a> {
+    robot: &'a Robot,
+    task: &'a Task,
+    options: RunOptions,
+    trace: Option<TraceWriter>,
+    tools: Vec<serde_json::Value>,
+    system: String,
+}
+
+impl<'a> Planner<'a> {
+    /// Prepare a run; `trace` receives every event.
+    pub fn new(robot: &'a Robot, task: &'a Task, options: RunOptions, trace: Option<TraceWriter>) -> Self {
+        let mut system = prompt::SYSTEM.to_string();
+        if options.example {
+            system.push_str("\n\n");
+            system.push_str(prompt::EXAMPLE);
+        }
+        Self { robot, task, tools: robot.tools(), options, trace, system }
+    }
+
+    fn emit(&mut self, observer: &mut dyn Observer, event: Event) -> Result<(), PlanError> {
+        if let Some(trace) = &mut self.trace {
+            trace.write(&event)?;
+        }
+        observer.event(&event);
+        Ok(())
+    }
+
+    /// The chat for the next step, and the memory part of it.
+    fn messages(&self, memory: &Memory) -> (Vec<Message>, String) {
+        let mut messages = vec![Message::new("system", &self.system)];
+        let instruction = &self.task.spec.instruction;
+        match memory.mode() {
+            MemoryMode::Compact => {
+                let text = memory.compact_text(self.options.max_steps);
+                messages.push(Message::new("user", prompt::user_turn(instruction, &text)));
+                (messages, text)
+            }
+            MemoryMode::Full => {
+                messages.push(Message::new("user", prompt::user_turn(instruction, "see the conversation.")));
+                let mut text = String::new();
+                for (reply, result) in memory.history() {
+                    text.push_str(&reply);
+                    text.push('\n');
+                    text.push_str(&result);
+                    text.push('\n');
+                    messages.push(Message::new("assistant", reply));
+                    messages.push(Message::new("user", result));
+                }
+                (messages, text)
+            }
+        }
+    }
+
+    /// Run to the end. Only infrastructure failures are errors; everything the model does
+    /// wrong ends up in the summary.
+    pub fn run(&mut self, model: &mut dyn Model, observer: &mut dyn Observer) -> Result<Summary, PlanError> {
+        let started = Instant::now();
+        let o = &self.options;
+        let start = Event::Start {
+            version: trace::TRACE_VERSION,
+            task: self.task.name().to_string(),
+            instruction: self.task.spec.instruction.clone(),
+            task_ref: (!self.task.spec.plan.is_empty()).then(|| self.task.location.to_string()),
+            scene: self.task.scene_location.to_string(),
+            robot: o.robot.clone(),
+            seed: o.seed,
+            model: model.spec(),
+            memory: o.memory,
+            derived: o.derived,
+            max_steps: o.max_steps,
+        };
+        self.emit(observer, start)?;
+        let mut memory = Memory::new(self.options.memory, self.options.derived);
+        let mut history: Vec<Turn> = Vec::new();
+        let mut totals = PhaseTimes::default();
+        let (mut retries, mut invalid_in_row, mut repairs, mut failed_actions) = (0, 0, 0, 0);
+        let mut first_failure: Option<usize> = None;
+        let mut end = EndReason::StepLimit;
+        let mut detail = Some(format!("the step limit ({}) was reached", self.options.max_steps));
+        let mut steps = 0;
+        for step in 1..=self.options.max_steps {
+            if observer.should_stop() {
+                (end, detail) = (EndReason::Stopped, Some("stopped by the user".into()));
+                break;
+            }
+            steps = step;
+            let (messages, memory_text) = self.messages(&memory);
+            let rendered = self.options.template.render(&messages, &self.tools)?;
+            self.emit(
+                observer,
+                Event::Prompt {
+                    step,
+                    sha256: crate::runtime::sha256_hex(rendered.as_bytes()),
+                    chars: rendered.chars().count(),
+                    memory_chars: memory_text.chars().count(),
+                    memory: memory_text,
+                },
+            )?;
+            let request =
+                Request { step, messages: &messages, tools: &self.tools, rendered: &rendered, history: &history };
+            let reply = match model.generate(&request, &mut |t| observer.token(t)) {
+                Ok(reply) => reply,
+                Err(err) => {
+                    let gave_up = matches!(err, ModelError::GaveUp(_));
+                    (end, detail) = (EndReason::ModelError, Some(err.to_string()));
+                    tracing::warn!(gave_up, error = %err, "the model gave no reply");
+                    break;
+                }
+            };
+            self.emit(
+                observer,
+                Event::ModelOutput {
+                    step,
+                    text: reply.text.clone(),
+                    tokens: reply.tokens,
+                    prefill_ms: reply.prefill_ms,
+                    decode_ms: reply.decode_ms,
+                },
+            )?;
+            let mut times =
+                PhaseTimes { prefill_ms: reply.prefill_ms, decode_ms: reply.decode_ms, ..Default::default() };
+            let t = Instant::now();
+            let parsed = parse::parse(&reply.text);
+            times.parse_ms = ms(t);
+            let (outcome, executed, action) = match parsed {
+                Err(err) => {
+                    self.emit(
+                        observer,
+                        Event::Action {
+                            step,
+                            action: None,
+                            parse_error: Some(err.clone()),
+                            violations: vec![],
+                            valid: false,
+                        },
+                    )?;
+                    (Some(Outcome::host_failure("(none)", Cause::InvalidArgs, err.to_string())), false, None)
+                }
+                Ok(action) => {
+                    repairs += action.repairs.len();
+                    let t = Instant::now();
+                    let check =
+                        self.robot.pack_of(&action.name).map(|p| p.schemas[&action.name].validate(&action.arguments));
+                    times.validate_ms = ms(t);
+                    let violations = check.clone().unwrap_or_default();
+                    let valid = check.as_ref().is_some_and(Vec::is_empty);
+                    self.emit(
+                        observer,
+                        Event::Action {
+                            step,
+                            action: Some(action.clone()),
+                            parse_error: None,
+                            violations: violations.clone(),
+                            valid,
+                        },
+                    )?;
+                    let (outcome, executed) = self.execute(&action, valid, observer, &mut times);
+                    (outcome, executed, Some(action))
+                }
+            };
+            let Some(outcome) = outcome else {
+                (end, detail) = (EndReason::Stopped, Some("stopped by the operator".into()));
+                break;
+            };
+            totals.add(&times);
+            self.emit(observer, Event::Outcome { step, outcome: outcome.clone(), executed, times })?;
+            if executed {
+                invalid_in_row = 0;
+                if !outcome.is_success() {
+                    failed_actions += 1;
+                    first_failure.get_or_insert(history.iter().filter(|t| counts(&t.skill)).count());
+                }
+                let action = action.as_ref().expect("executed actions parsed");
+                history.push(Turn {
+                    skill: action.name.clone(),
+                    args: action.arguments.clone(),
+                    outcome: outcome.clone(),
+                });
+            } else if outcome.cause == Some(Cause::InvalidArgs) {
+                retries += 1;
+                invalid_in_row += 1;
+            }
+            let finished = executed && outcome.is_success() && action.as_ref().is_some_and(|a| a.name == "taskFinish");
+            memory.record(StepRecord { step, reply: reply.text, action, outcome });
+            if finished {
+                (end, detail) = (EndReason::Finished, None);
+                break;
+            }
+            if invalid_in_row >= self.options.max_invalid {
+                let why = format!("{invalid_in_row} invalid replies in a row");
+                (end, detail) = (EndReason::InvalidReplies, Some(why));
+                break;
+            }
+        }
+        if end == EndReason::Stopped {
+            let _ = self.robot.with_backend(|b| b.home());
+        }
+        let goal = if self.task.spec.goal.is_empty() {
+            None
+        } else {
+            Some(goal::evaluate(&self.task.spec.goal, &oracle::world_state(self.robot)?))
+        };
+        let finished = end == EndReason::Finished;
+        let success = finished && goal.as_ref().is_none_or(GoalReport::achieved);
+        let length = self.task.length().max(1);
+        let done = first_failure
+            .unwrap_or_else(|| history.iter().filter(|t| counts(&t.skill) && t.outcome.is_success()).count());
+        let completion_rate = if success { 1.0 } else { (done as f64 / length as f64).min(1.0) };
+        let summary = Summary {
+            task: self.task.name().to_string(),
+            seed: self.options.seed,
+            model: model.spec(),
+            success,
+            end,
+            detail,
+            steps,
+            actions: history.len(),
+            completion_rate,
+            retries,
+            failed_actions,
+            repairs,
+            goal,
+            times: totals,
+            wall_ms: ms(started),
+        };
+        self.emit(observer, Event::End { summary: serde_json::to_value(&summary).expect("summary serializes") })?;
+        Ok(summary)
+    }
+
+    /// Dispatch a parsed action; `None` when the operator stopped the run.
+    fn execute(
+        &self,
+        action: &ParsedAction,
+        valid: bool,
+        observer: &mut dyn Observer,
+        times: &mut PhaseTimes,
+    ) -> (Option<Outcome>, bool) {
+        if self.robot.pack_of(&action.name).is_none() {
+            let known = self.robot.skill_names().join(", ");
+            let why = format!("There is no function '{}'. The functions are: {known}.", action.name);
+            return (Some(Outcome::host_failure(&action.name, Cause::InvalidArgs, why)), false);
+        }
+        if valid && self.options_approve() && moves_arm(&action.name) {
+            match observer.approve(action) {
+                Approval::Yes => {}
+                Approval::No => {
+                    let why = "The operator declined this action; choose another or call taskFinish.";
+                    return (Some(Outcome::host_failure(&action.name, Cause::Denied, why)), false);
+                }
+                Approval::Stop => return (None, false),
+            }
+        }
+        let t = Instant::now();
+        // An invalid call still goes through `Robot::call`, which refuses it before any WASM
+        // runs and words the violations the same way everywhere.
+        let outcome = self.robot.call(&action.name, &action.arguments).expect("the skill exists");
+        if valid {
+            times.skill_ms = ms(t);
+        }
+        (Some(outcome), valid)
+    }
+
+    fn options_approve(&self) -> bool {
+        self.options.approve
+    }
+}
+
+/// Whether a skill counts toward the chain length (the paper's count: `taskFinish` does not).
+fn counts(skill: &str) -> bool {
+    skill != "taskFinish"
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}

@@ -1,0 +1,174 @@
+//! Prompt building: the system instructions (the paper's three reasoning levels and our action
+//! format), the user turn in the reference protocol (`Task goal: ...\nMemories: ...`), and the
+//! rendering of the chat through the model's own chat template with minijinja (tools
+//! included), with a built-in ChatML template in Qwen2.5's tool style as the fallback.
+
+use minijinja::{Environment, context};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+/// One chat message.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Message {
+    /// `system`, `user` or `assistant`.
+    pub role: String,
+    /// The text.
+    pub content: String,
+}
+
+impl Message {
+    /// A message with `role`.
+    pub fn new(role: &str, content: impl Into<String>) -> Self {
+        Self { role: role.to_string(), content: content.into() }
+    }
+}
+
+/// The system instructions: who the model is, how to reason, how to write the action.
+pub const SYSTEM: &str = "\
+You are LightPlanner, the task planner of a robot arm with a camera. You reach the task goal by \
+calling the provided functions, one per reply. Detection returns every matching object with its \
+box [x0, y0, x1, y1] in pixels (x grows to the right of the image, y downwards); an action needs \
+the box of the object it acts on, copied from the latest detection.
+
+Before each action, reason at three levels, one short line each:
+Feedback: what the last step's result says; if it failed, why, and how to fix it.
+Goal: which part of the task goal is done and what the next action must achieve.
+Parameters: check each argument; choose the box the task asks for (compare centres for \
+left/right, areas for large/small) and copy its four numbers exactly.
+Then write exactly one action on its own line:
+[action]{\"name\": \"<function name>\", \"arguments\": {<arguments as JSON>}}[/action]
+When the goal is reached, call taskFinish.";
+
+/// A worked example (one-shot), as the paper's GPT-4 + LightPlanner setting allows.
+pub const EXAMPLE: &str = "\
+Example. Task goal: Put the smaller block in the bowl.
+Memories: This is step 2 of at most 12. 1 steps taken: 1 succeeded, 0 failed.
+Latest detection (step 1, \"block\"), 2 found; copy a box from here:
+- red block: box [300, 200, 340, 240], centre (320, 220), area 1600 px2
+- blue block: box [400, 210, 460, 270], centre (430, 240), area 3600 px2
+Reply:
+Feedback: the detection succeeded and found two blocks.
+Goal: the smaller block must go into the bowl; first pick it.
+Parameters: the red block's area 1600 is smaller than the blue block's 3600, so its box is [300, 200, 340, 240].
+[action]{\"name\": \"pick\", \"arguments\": {\"object\": \"red block\", \"box\": [300, 200, 340, 240]}}[/action]";
+
+/// The user turn of the reference protocol.
+pub fn user_turn(instruction: &str, memory: &str) -> String {
+    format!("Task goal: {instruction}\nMemories: {memory}")
+}
+
+/// The built-in ChatML template, with tools in Qwen2.5's `<tools>` style.
+pub const CHATML: &str = r#"{%- if tools %}<|im_start|>system
+{% if messages[0].role == "system" %}{{ messages[0].content }}{% else %}You are a helpful assistant.{% endif %}
+
+# Tools
+
+You are provided with function signatures within <tools></tools> XML tags:
+<tools>
+{%- for tool in tools %}
+{{ tool | tojson }}
+{%- endfor %}
+</tools><|im_end|>
+{% elif messages[0].role == "system" %}<|im_start|>system
+{{ messages[0].content }}<|im_end|>
+{% endif -%}
+{%- for message in messages %}{% if message.role != "system" %}<|im_start|>{{ message.role }}
+{{ message.content }}<|im_end|>
+{% endif %}{% endfor -%}
+{%- if add_generation_prompt %}<|im_start|>assistant
+{% endif -%}"#;
+
+/// Why a chat template could not be used.
+#[derive(Debug, thiserror::Error)]
+#[error("chat template: {0}")]
+pub struct TemplateError(String);
+
+/// A chat template, compiled once per run.
+pub struct ChatTemplate {
+    env: Environment<'static>,
+    /// Where it came from (`built-in ChatML`, `GGUF metadata`, a file).
+    pub origin: String,
+}
+
+impl ChatTemplate {
+    /// Compile a Jinja chat template (as found in GGUF metadata or `tokenizer_config.json`).
+    pub fn new(source: &str, origin: &str) -> Result<Self, TemplateError> {
+        let mut env = Environment::new();
+        env.set_unknown_method_callback(minijinja_contrib::pycompat::unknown_method_callback);
+        env.add_function("raise_exception", |msg: String| -> Result<String, minijinja::Error> {
+            Err(minijinja::Error::new(minijinja::ErrorKind::InvalidOperation, msg))
+        });
+        env.add_template_owned("chat", source.to_string()).map_err(|e| TemplateError(e.to_string()))?;
+        Ok(Self { env, origin: origin.to_string() })
+    }
+
+    /// A template from a file: a `tokenizer_config.json` (its `chat_template`, a string or the
+    /// `tool_use`/`default` entry of a list) or a Jinja file.
+    pub fn from_file(path: &std::path::Path) -> Result<Self, TemplateError> {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| TemplateError(format!("{name}: {e}")))?;
+        if !name.ends_with(".json") {
+            return Self::new(&text, &name);
+        }
+        let config: Value = serde_json::from_str(&text).map_err(|e| TemplateError(format!("{name}: not JSON: {e}")))?;
+        let source = match &config["chat_template"] {
+            Value::String(s) => s.clone(),
+            Value::Array(list) => ["tool_use", "default"]
+                .iter()
+                .find_map(|want| {
+                    list.iter().find(|t| t["name"] == *want).and_then(|t| t["template"].as_str()).map(str::to_string)
+                })
+                .ok_or_else(|| TemplateError(format!("{name}: chat_template: no 'tool_use' or 'default' entry")))?,
+            _ => return Err(TemplateError(format!("{name}: chat_template: missing (expected a string)"))),
+        };
+        Self::new(&source, &name)
+    }
+
+    /// The built-in ChatML template.
+    pub fn chatml() -> Self {
+        Self::new(CHATML, "built-in ChatML").expect("the built-in template compiles")
+    }
+
+    /// Render `messages` with `tools`, ending with the assistant's generation prompt.
+    pub fn render(&self, messages: &[Message], tools: &[Value]) -> Result<String, TemplateError> {
+        let template = self.env.get_template("chat").map_err(|e| TemplateError(e.to_string()))?;
+        template
+            .render(context! {
+                messages => messages,
+                tools => tools,
+                add_generation_prompt => true,
+                bos_token => "",
+                eos_token => "<|im_end|>",
+            })
+            .map_err(|e| TemplateError(format!("{e:#}")))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn chatml_carries_system_tools_and_turns() {
+        let t = ChatTemplate::chatml();
+        let tools = vec![json!({"type": "function", "function": {"name": "pick"}})];
+        let text = t.render(&[Message::new("system", "SYS"), Message::new("user", "Task goal: x")], &tools).unwrap();
+        assert!(text.starts_with("<|im_start|>system\nSYS\n\n# Tools"), "{text}");
+        assert!(text.contains("{\"function\":{\"name\":\"pick\"},\"type\":\"function\"}") || text.contains("\"pick\""));
+        assert!(text.contains("<|im_start|>user\nTask goal: x<|im_end|>\n"));
+        assert!(text.ends_with("<|im_start|>assistant\n"), "{text}");
+    }
+
+    #[test]
+    fn a_template_using_python_methods_renders() {
+        let src = "{% for m in messages %}{{ m.role.upper() }}:{{ m.content.strip() }}|{% endfor %}";
+        let t = ChatTemplate::new(src, "test").unwrap();
+        assert_eq!(t.render(&[Message::new("user", " hi ")], &[]).unwrap(), "USER:hi|");
+    }
+
+    #[test]
+    fn a_broken_template_is_an_error() {
+        assert!(ChatTemplate::new("{% for %}", "test").is_err());
+    }
+}
