@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use std::any::Any;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, mpsc};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// A point or vector in the robot frame, metres.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -149,6 +149,37 @@ pub enum WorkerError {
 
 type Job = Box<dyn FnOnce(&mut dyn Backend) + Send>;
 
+/// How long either side of the backend hand-off spins before sleeping. A skill's capability
+/// calls come in quick succession; waking a sleeping thread costs tens of microseconds on a
+/// 2-core machine (measured: half of a validated skill call's time), a short spin does not.
+const SPIN: Duration = Duration::from_micros(200);
+
+/// The worker's next job: spin briefly after the previous one, then sleep until one comes.
+fn next_job(queue: &mpsc::Receiver<Job>) -> Option<Job> {
+    let started = Instant::now();
+    loop {
+        match queue.try_recv() {
+            Ok(job) => return Some(job),
+            Err(mpsc::TryRecvError::Disconnected) => return None,
+            Err(mpsc::TryRecvError::Empty) if started.elapsed() < SPIN => std::hint::spin_loop(),
+            Err(mpsc::TryRecvError::Empty) => return queue.recv().ok(),
+        }
+    }
+}
+
+/// The caller's wait for an answer: spin briefly, then sleep until it comes or `timeout` ends.
+fn wait_answer<R>(answer: &mpsc::Receiver<R>, timeout: Duration) -> Result<R, mpsc::RecvTimeoutError> {
+    let started = Instant::now();
+    loop {
+        match answer.try_recv() {
+            Ok(value) => return Ok(value),
+            Err(mpsc::TryRecvError::Disconnected) => return Err(mpsc::RecvTimeoutError::Disconnected),
+            Err(mpsc::TryRecvError::Empty) if started.elapsed() < SPIN.min(timeout) => std::hint::spin_loop(),
+            Err(mpsc::TryRecvError::Empty) => return answer.recv_timeout(timeout.saturating_sub(started.elapsed())),
+        }
+    }
+}
+
 /// Runs a backend on its own thread; every call waits at most `timeout`.
 pub struct BackendWorker {
     jobs: mpsc::Sender<Job>,
@@ -166,7 +197,7 @@ impl BackendWorker {
             .name("lightplanner-backend".into())
             .spawn(move || {
                 let mut backend = backend;
-                for job in queue {
+                while let Some(job) = next_job(&queue) {
                     job(backend.as_mut());
                 }
             })
@@ -189,7 +220,7 @@ impl BackendWorker {
         if self.jobs.send(job).is_err() {
             return Err(WorkerError::Unavailable("its thread has ended".into()));
         }
-        match answer.recv_timeout(self.timeout) {
+        match wait_answer(&answer, self.timeout) {
             Ok(value) => Ok(value),
             Err(mpsc::RecvTimeoutError::Timeout) => {
                 self.hung.store(true, Ordering::Release);

@@ -26,15 +26,22 @@ pub fn engine() -> &'static Engine {
     ENGINE.get_or_init(|| {
         let mut config = Config::new();
         config.consume_fuel(true).epoch_interruption(true).wasm_component_model(true);
-        // Every skill call is a fresh instance. `LIGHTPLANNER_POOLING=1` makes the pooling
-        // allocator reuse pre-reserved slots instead of mapping memory per call; it measured
-        // slower than mapping on demand on the 2-core reference machine (docs/skill-runtime.md),
-        // so it is opt-in. Where the address space cannot be reserved, fall back.
-        if std::env::var("LIGHTPLANNER_POOLING").is_ok_and(|v| v == "1") {
-            config.allocation_strategy(pooling());
-        }
-        let engine = Engine::new(&config).unwrap_or_else(|err| {
-            tracing::warn!(%err, "pooling allocator unavailable; instances are mapped on demand");
+        // Every skill call is a fresh instance. The pooling allocator reuses pre-reserved
+        // slots and, where the kernel has PAGEMAP_SCAN (Linux 6.7+), resets only the pages a
+        // call dirtied, in place: no unmap, so no TLB shootdown across cores. Measured on 2
+        // cores: a validated skill call 18-21 µs this way, 83-90 µs mapping on demand
+        // (docs/skill-runtime.md). Without PAGEMAP_SCAN, or with LIGHTPLANNER_POOLING=0, or
+        // where the address space cannot be reserved, instances are mapped on demand.
+        let pooling_wanted = std::env::var("LIGHTPLANNER_POOLING").map_or(true, |v| v != "0");
+        let pooled = pooling_wanted
+            .then(|| {
+                config.allocation_strategy(pooling());
+                Engine::new(&config)
+                    .inspect_err(|err| tracing::info!(%err, "pooling allocator unavailable; mapping on demand"))
+                    .ok()
+            })
+            .flatten();
+        let engine = pooled.unwrap_or_else(|| {
             config.allocation_strategy(wasmtime::InstanceAllocationStrategy::OnDemand);
             Engine::new(&config).expect("wasmtime engine configuration is valid")
         });
@@ -63,7 +70,11 @@ fn pooling() -> wasmtime::InstanceAllocationStrategy {
         .total_memories(128)
         .total_tables(512)
         .max_memory_size(4 << 30)
-        .linear_memory_keep_resident(64 << 10);
+        // Reset only the pages a call dirtied, in place (Linux 6.7+ PAGEMAP_SCAN), instead of
+        // unmapping them: an unmap flushes the TLB of every core the process runs on.
+        .linear_memory_keep_resident(4 << 20)
+        .table_keep_resident(64 << 10)
+        .pagemap_scan(wasmtime::Enabled::Yes);
     wasmtime::InstanceAllocationStrategy::Pooling(pool)
 }
 
