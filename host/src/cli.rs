@@ -122,10 +122,13 @@ enum Command {
     /// goal is met, 1 when not.
     ///
     /// Example: lightplanner run --task-file tasks/stack-red-on-blue.json --model scripted
-    Run(crate::run_cmd::RunArgs),
+    Run(Box<crate::run_cmd::RunArgs>),
     /// Re-execute a trace's actions in a fresh simulator and report whether every outcome is
     /// the same (exit 0) or not (exit 1).
     Replay(crate::run_cmd::ReplayArgs),
+    /// Local models: pull one into the cache, list what is registered and cached.
+    #[command(subcommand)]
+    Model(crate::model_cmd::ModelCommand),
     Render {
         /// Scene: a built-in name (blocks-basic) or a path to a scene file.
         #[arg(long, conflicts_with = "task", required_unless_present = "task")]
@@ -167,8 +170,9 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Tasks { json } => tasks(json),
         Command::Oracle { tasks, seed, robot, json } => oracle(&tasks, seed, &robot, json),
-        Command::Run(args) => crate::run_cmd::run(args),
+        Command::Run(args) => crate::run_cmd::run(*args),
         Command::Replay(args) => crate::run_cmd::replay(args),
+        Command::Model(command) => crate::model_cmd::run(command),
         Command::Render { scene, task, seed, output, json } => {
             render(scene.as_deref(), task.as_deref(), seed, &output, json)
         }

@@ -9,6 +9,7 @@ pub mod catalog;
 pub mod check;
 pub mod dispatch;
 pub mod goal;
+pub mod llm;
 pub mod manifest;
 pub mod model;
 pub mod oracle;

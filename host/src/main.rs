@@ -1,6 +1,7 @@
 //! The `lightplanner` command line.
 
 mod cli;
+mod model_cmd;
 mod run_cmd;
 
 use clap::Parser;

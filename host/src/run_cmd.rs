@@ -41,7 +41,8 @@ pub struct RunArgs {
     /// World seed: placement jitter and perception noise (0: none).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Where replies come from: scripted | replay:TRACE | openai:URL[#model].
+    /// Where replies come from: a registry name (qwen2.5-coder-1.5b-instruct, pulled on first
+    /// use), gguf:PATH, scripted, replay:TRACE or openai:URL[#model].
     #[arg(long, default_value = "scripted")]
     model: String,
     /// Compact bounded memory, or the whole chat history (the paper's ablation).
@@ -63,9 +64,30 @@ pub struct RunArgs {
     /// Write the run's JSONL trace here.
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// Record every rendered prompt in full in the trace.
+    #[arg(long)]
+    trace_prompts: bool,
     /// Ask before each arm action: yes / no / stop.
     #[arg(long)]
     approve: bool,
+    /// Threads for local inference (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Context-size limit in tokens for local models.
+    #[arg(long, default_value_t = 4096)]
+    context: usize,
+    /// Sampling temperature (0: greedy).
+    #[arg(long, default_value_t = 0.0)]
+    temperature: f64,
+    /// Nucleus sampling mass, with a temperature.
+    #[arg(long)]
+    top_p: Option<f64>,
+    /// Sampling seed (the world's seed is --seed).
+    #[arg(long, default_value_t = 0)]
+    model_seed: u64,
+    /// Most tokens per reply.
+    #[arg(long, default_value_t = 384)]
+    max_tokens: usize,
     /// Request non-streaming answers from an openai: model.
     #[arg(long)]
     no_stream: bool,
@@ -179,6 +201,10 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         }
         eprintln!("\nstopping after this step (Ctrl-C again to quit now)");
     });
+    let mut template = match &args.chat_template {
+        Some(path) => ChatTemplate::from_file(path)?,
+        None => ChatTemplate::chatml(),
+    };
     let mut model: Box<dyn Model + '_> = match &spec {
         ModelSpec::Scripted => {
             if task.spec.plan.is_empty() {
@@ -187,6 +213,27 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
             Box::new(ScriptedModel::new(&task, Box::new(SimTruth(&robot))))
         }
         ModelSpec::Replay(path) => Box::new(ReplayModel::open(path)?),
+        ModelSpec::Gguf(_) | ModelSpec::Registry(_) => {
+            if let Some(threads) = args.threads {
+                let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
+            }
+            let path = match &spec {
+                ModelSpec::Gguf(p) => Some(p.as_path()),
+                _ => None,
+            };
+            let mut local = crate::model_cmd::load(&args.model, path, args.context)?;
+            local.options.temperature = args.temperature;
+            local.options.top_p = args.top_p;
+            local.options.seed = args.model_seed;
+            local.options.max_tokens = args.max_tokens;
+            if args.chat_template.is_none() {
+                template = match &local.chat_template {
+                    Some(source) => ChatTemplate::new(source, "GGUF metadata")?,
+                    None => ChatTemplate::chatml(),
+                };
+            }
+            Box::new(local)
+        }
         ModelSpec::OpenAi { url, model } => {
             let options = OpenAiOptions {
                 stream: !args.no_stream,
@@ -203,13 +250,11 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         memory: args.memory,
         derived: args.derived == "on",
         example: args.example == "on",
-        template: match &args.chat_template {
-            Some(path) => ChatTemplate::from_file(path)?,
-            None => ChatTemplate::chatml(),
-        },
+        template,
         seed: args.seed,
         robot: args.robot.clone(),
         approve: args.approve,
+        trace_prompts: args.trace_prompts,
     };
     let trace = args.trace.as_deref().map(TraceWriter::create).transpose()?;
     let out: Box<dyn Write> = if args.json { Box::new(std::io::stderr()) } else { Box::new(std::io::stdout()) };

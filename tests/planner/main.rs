@@ -28,6 +28,7 @@ pub fn options(task: &Task, memory: MemoryMode) -> RunOptions {
         seed: 0,
         robot: "ur3-tabletop".into(),
         approve: false,
+        trace_prompts: false,
     }
 }
 

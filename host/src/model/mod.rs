@@ -1,7 +1,7 @@
 //! Models behind one trait, so the planner does not care where the next reply comes from:
 //! `scripted` (the simulator's oracle), `replay:PATH` (a recorded trace's replies, for
-//! byte-identical reruns), `openai:URL[#model]` (any OpenAI-compatible chat endpoint). The
-//! local candle model plugs in here too.
+//! byte-identical reruns), `openai:URL[#model]` (any OpenAI-compatible chat endpoint), and the
+//! local candle models (`gguf:PATH` or a registry name, see [`crate::llm`]).
 
 pub mod openai;
 pub mod replay;
@@ -71,6 +71,10 @@ pub enum ModelSpec {
     Scripted,
     /// Replies of a recorded trace.
     Replay(std::path::PathBuf),
+    /// A local GGUF file.
+    Gguf(std::path::PathBuf),
+    /// A model of the registry (`models.toml`), pulled into the cache on first use.
+    Registry(String),
     /// An OpenAI-compatible endpoint and an optional model name.
     OpenAi {
         /// Base URL, e.g. `http://127.0.0.1:8080/v1`.
@@ -93,6 +97,15 @@ impl std::str::FromStr for ModelSpec {
             }
             return Ok(ModelSpec::Replay(path.into()));
         }
+        if let Some(path) = spec.strip_prefix("gguf:") {
+            if path.is_empty() {
+                return Err(bad("gguf:PATH needs the path of a .gguf file"));
+            }
+            return Ok(ModelSpec::Gguf(path.into()));
+        }
+        if crate::llm::registry::entries().contains_key(spec) {
+            return Ok(ModelSpec::Registry(spec.to_string()));
+        }
         if let Some(rest) = spec.strip_prefix("openai:") {
             let (url, model) = match rest.split_once('#') {
                 Some((url, model)) => (url, Some(model.to_string()).filter(|m| !m.is_empty())),
@@ -103,6 +116,10 @@ impl std::str::FromStr for ModelSpec {
             }
             return Ok(ModelSpec::OpenAi { url: url.trim_end_matches('/').to_string(), model });
         }
-        Err(bad("expected scripted, replay:PATH or openai:URL[#model]"))
+        let names: Vec<String> = crate::llm::registry::entries().into_keys().collect();
+        Err(bad(&format!(
+            "expected scripted, replay:PATH, gguf:PATH, openai:URL[#model] or a registry name ({})",
+            names.join(", ")
+        )))
     }
 }

@@ -44,6 +44,8 @@ pub struct RunOptions {
     pub robot: String,
     /// Ask the observer before each arm action.
     pub approve: bool,
+    /// Record each rendered prompt in full in the trace (not only its hash).
+    pub trace_prompts: bool,
 }
 
 /// What the operator said about an arm action (`--approve`).
@@ -246,6 +248,7 @@ impl<'a> Planner<'a> {
                     step,
                     sha256: crate::runtime::sha256_hex(rendered.as_bytes()),
                     chars: rendered.chars().count(),
+                    text: self.options.trace_prompts.then(|| rendered.clone()),
                     memory_chars: memory_text.chars().count(),
                     memory: memory_text,
                 },

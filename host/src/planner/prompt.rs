@@ -86,6 +86,8 @@ pub struct TemplateError(String);
 /// A chat template, compiled once per run.
 pub struct ChatTemplate {
     env: Environment<'static>,
+    /// Whether the template places the tools itself; if not, they go into the system message.
+    uses_tools: bool,
     /// Where it came from (`built-in ChatML`, `GGUF metadata`, a file).
     pub origin: String,
 }
@@ -99,7 +101,7 @@ impl ChatTemplate {
             Err(minijinja::Error::new(minijinja::ErrorKind::InvalidOperation, msg))
         });
         env.add_template_owned("chat", source.to_string()).map_err(|e| TemplateError(e.to_string()))?;
-        Ok(Self { env, origin: origin.to_string() })
+        Ok(Self { env, uses_tools: source.contains("tools"), origin: origin.to_string() })
     }
 
     /// A template from a file: a `tokenizer_config.json` (its `chat_template`, a string or the
@@ -132,6 +134,19 @@ impl ChatTemplate {
     /// Render `messages` with `tools`, ending with the assistant's generation prompt.
     pub fn render(&self, messages: &[Message], tools: &[Value]) -> Result<String, TemplateError> {
         let template = self.env.get_template("chat").map_err(|e| TemplateError(e.to_string()))?;
+        let mut owned;
+        let mut messages = messages;
+        if !self.uses_tools && !tools.is_empty() {
+            // A template without tool support (SmolLM2's): list them in the system message.
+            owned = messages.to_vec();
+            let listing: Vec<String> = tools.iter().map(|t| t.to_string()).collect();
+            let section = format!("\n\n# Tools\n\n<tools>\n{}\n</tools>", listing.join("\n"));
+            match owned.first_mut().filter(|m| m.role == "system") {
+                Some(system) => system.content.push_str(&section),
+                None => owned.insert(0, Message::new("system", section.trim_start())),
+            }
+            messages = &owned;
+        }
         template
             .render(context! {
                 messages => messages,

@@ -78,6 +78,9 @@ pub enum Event {
         sha256: String,
         /// Length of the rendered prompt in characters.
         chars: usize,
+        /// The rendered prompt itself (with `--trace-prompts`).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        text: Option<String>,
         /// The memory part of the prompt (compact text, or the history turns for `full`).
         memory: String,
         /// Its length in characters.
