@@ -126,6 +126,9 @@ enum Command {
     /// Re-execute a trace's actions in a fresh simulator and report whether every outcome is
     /// the same (exit 0) or not (exit 1).
     Replay(crate::run_cmd::ReplayArgs),
+    /// Benchmarks that print figures: `bench llm` (local model speed and prefix-cache latency).
+    #[command(subcommand)]
+    Bench(crate::bench_cmd::BenchCommand),
     /// Local models: pull one into the cache, list what is registered and cached.
     #[command(subcommand)]
     Model(crate::model_cmd::ModelCommand),
@@ -173,6 +176,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Run(args) => crate::run_cmd::run(*args),
         Command::Replay(args) => crate::run_cmd::replay(args),
         Command::Model(command) => crate::model_cmd::run(command),
+        Command::Bench(command) => crate::bench_cmd::run(command),
         Command::Render { scene, task, seed, output, json } => {
             render(scene.as_deref(), task.as_deref(), seed, &output, json)
         }

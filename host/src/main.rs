@@ -1,5 +1,6 @@
 //! The `lightplanner` command line.
 
+mod bench_cmd;
 mod cli;
 mod model_cmd;
 mod run_cmd;

@@ -43,7 +43,7 @@ pub struct RunArgs {
     seed: u64,
     /// Where replies come from: a registry name (qwen2.5-coder-1.5b-instruct, pulled on first
     /// use), gguf:PATH, scripted, replay:TRACE or openai:URL[#model].
-    #[arg(long, default_value = "scripted")]
+    #[arg(long, default_value = "qwen2.5-coder-1.5b-instruct")]
     model: String,
     /// Compact bounded memory, or the whole chat history (the paper's ablation).
     #[arg(long, value_enum, default_value_t = MemoryMode::Compact)]

@@ -199,14 +199,22 @@ fn run_scripted_prints_only_json_with_json_and_the_trace_replays() {
 
 #[test]
 fn run_exits_1_when_the_goal_is_not_met_and_2_for_bad_usage() {
-    let (code, stdout, _) = run(bin().args(["run", "--task", "sort-by-size", "--max-steps", "2"]));
+    let (code, stdout, _) =
+        run(bin().args(["run", "--task", "sort-by-size", "--model", "scripted", "--max-steps", "2"]));
     assert_eq!(code, 1, "{stdout}");
     assert!(stdout.contains("FAILED"), "{stdout}");
     let (code, _, stderr) = run(bin().args(["run", "--task", "no-such-task"]));
     assert_eq!(code, 2);
     assert!(stderr.contains("no-such-task"), "{stderr}");
-    let (code, _, stderr) =
-        run(bin().args(["run", "--task", "Put the red block in the bowl.", "--scene", "blocks-basic"]));
+    let (code, _, stderr) = run(bin().args([
+        "run",
+        "--task",
+        "Put the red block in the bowl.",
+        "--scene",
+        "blocks-basic",
+        "--model",
+        "scripted",
+    ]));
     assert_eq!(code, 2, "scripted needs a plan");
     assert!(stderr.contains("reference plan"), "{stderr}");
     let (code, _, stderr) = run(bin().args(["run", "--task", "stack-red-on-blue", "--model", "gpt"]));
@@ -218,7 +226,7 @@ fn run_exits_1_when_the_goal_is_not_met_and_2_for_bad_usage() {
 fn approve_no_skips_the_action_and_stop_ends_the_run() {
     use std::io::Write as _;
     let mut child = bin()
-        .args(["run", "--task", "pick-largest-block", "--approve", "--json"])
+        .args(["run", "--task", "pick-largest-block", "--model", "scripted", "--approve", "--json"])
         .stdin(std::process::Stdio::piped())
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())

@@ -84,7 +84,7 @@ impl Memory {
         let mut out = String::new();
         let next = self.records.len() + 1;
         if self.records.is_empty() {
-            let _ = write!(out, "None yet. This is step 1 of at most {max_steps}.");
+            let _ = write!(out, "None yet: nothing has been detected. This is step 1 of at most {max_steps}.");
             return out;
         }
         let failed = self.records.iter().filter(|r| !r.outcome.is_success()).count();

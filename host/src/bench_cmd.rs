@@ -1,0 +1,189 @@
+//! `lightplanner bench llm`: the local model's prefill and decode speed (tokens/s, median of
+//! several runs), peak RSS, and the per-step planning latency over a 7-step task with and
+//! without the prefix KV cache (each step: its prompt's prefill, then a fixed 64-token decode,
+//! so steps are comparable).
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand};
+use lightplanner::llm::LocalModel;
+use lightplanner::model::scripted::ScriptedModel;
+use lightplanner::oracle::{self, SimTruth};
+use lightplanner::planner::memory::MemoryMode;
+use lightplanner::planner::prompt::ChatTemplate;
+use lightplanner::planner::trace::Event;
+use lightplanner::planner::{Observer, Planner, RunOptions};
+use lightplanner::task::Task;
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// `bench` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Local model speed: prefill/decode tokens/s, peak RSS, per-step latency with and without
+    /// the prefix cache.
+    Llm(LlmArgs),
+}
+
+/// Arguments of `bench llm`.
+#[derive(Debug, Args)]
+pub struct LlmArgs {
+    /// A registry name or gguf:PATH.
+    #[arg(long, default_value = "qwen2.5-coder-1.5b-instruct")]
+    model: String,
+    /// Threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Runs per figure (the median is reported).
+    #[arg(long, default_value_t = 3)]
+    runs: usize,
+    /// Prompt tokens for the prefill figure.
+    #[arg(long, default_value_t = 512)]
+    prefill_tokens: usize,
+    /// Tokens for the decode figure.
+    #[arg(long, default_value_t = 32)]
+    decode_tokens: usize,
+    /// The task whose prompts the per-step latency uses.
+    #[arg(long, default_value = "green-in-box-blue-on-red")]
+    task: String,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    xs[xs.len() / 2]
+}
+
+/// Peak resident set of this process in MiB (Linux `VmHWM`).
+fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+/// Collects the rendered prompt of each step.
+struct Prompts(Vec<String>);
+
+impl Observer for Prompts {
+    fn event(&mut self, event: &Event) {
+        if let Event::Prompt { text: Some(text), .. } = event {
+            self.0.push(text.clone());
+        }
+    }
+}
+
+/// Decode `n` tokens greedily after `logits`, ignoring end tokens; milliseconds.
+fn decode_fixed(model: &mut LocalModel, mut logits: candle_core::Tensor, n: usize) -> Result<f64> {
+    let started = Instant::now();
+    for _ in 0..n {
+        let token = lightplanner::llm::forward::argmax(&logits)?;
+        logits = model.step(token)?;
+    }
+    Ok(started.elapsed().as_secs_f64() * 1e3)
+}
+
+/// Run a `bench` subcommand.
+pub fn run(command: BenchCommand) -> Result<ExitCode> {
+    let BenchCommand::Llm(args) = command;
+    if args.runs == 0 {
+        bail!("--runs must be at least 1");
+    }
+    if let Some(threads) = args.threads {
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
+    }
+    let path = args.model.strip_prefix("gguf:").map(std::path::PathBuf::from);
+    let mut model = crate::model_cmd::load(&args.model, path.as_deref(), 8192)?;
+    let threads = rayon::current_num_threads();
+    let template = match &model.chat_template {
+        Some(source) => ChatTemplate::new(source, "GGUF metadata")?,
+        None => ChatTemplate::chatml(),
+    };
+
+    // The step prompts of a real task, rendered with the model's own template.
+    let task = Task::load(&args.task)?;
+    let robot = oracle::sim_robot(&task, 0, "ur3-tabletop")?;
+    let mut scripted = ScriptedModel::new(&task, Box::new(SimTruth(&robot)));
+    let options = RunOptions {
+        max_steps: task.spec.horizon,
+        max_invalid: 3,
+        memory: MemoryMode::Compact,
+        derived: true,
+        example: true,
+        template,
+        seed: 0,
+        robot: "ur3-tabletop".into(),
+        approve: false,
+        trace_prompts: true,
+    };
+    let mut prompts = Prompts(Vec::new());
+    Planner::new(&robot, &task, options, None).run(&mut scripted, &mut prompts)?;
+    let steps: Vec<Vec<u32>> = prompts.0.iter().take(7).map(|p| model.tokenizer.encode(p)).collect::<Result<_, _>>()?;
+    if steps.len() < 7 {
+        bail!("task '{}' has only {} steps; pick one of 7 or more", args.task, steps.len());
+    }
+
+    // Prefill and decode speed on a prompt of the requested length.
+    let base = steps.last().context("no prompt")?.clone();
+    let prompt: Vec<u32> = base.iter().cycle().take(args.prefill_tokens).copied().collect();
+    let (mut prefill, mut decode) = (Vec::new(), Vec::new());
+    for _ in 0..args.runs {
+        model.clear_cache();
+        let started = Instant::now();
+        let (logits, _) = model.prefill(&prompt)?;
+        prefill.push(prompt.len() as f64 / started.elapsed().as_secs_f64());
+        let ms = decode_fixed(&mut model, logits, args.decode_tokens)?;
+        decode.push(args.decode_tokens as f64 / (ms / 1e3));
+    }
+
+    // Per-step latency, with the prefix cache and without it.
+    let mut per_step = |cached: bool| -> Result<Vec<f64>> {
+        model.clear_cache();
+        let mut out = Vec::new();
+        for tokens in &steps {
+            if !cached {
+                model.clear_cache();
+            }
+            let started = Instant::now();
+            let (logits, _) = model.prefill(tokens)?;
+            decode_fixed(&mut model, logits, 64)?;
+            out.push(started.elapsed().as_secs_f64() * 1e3);
+        }
+        Ok(out)
+    };
+    let with_cache = per_step(true)?;
+    let without_cache = per_step(false)?;
+    let report = serde_json::json!({
+        "model": args.model,
+        "file": model.path().display().to_string(),
+        "threads": threads,
+        "runs": args.runs,
+        "prefill_tokens": prompt.len(),
+        "prefill_tok_s": median(prefill),
+        "decode_tokens": args.decode_tokens,
+        "decode_tok_s": median(decode),
+        "peak_rss_mib": peak_rss_mib(),
+        "task": args.task,
+        "step_prompt_tokens": steps.iter().map(Vec::len).collect::<Vec<_>>(),
+        "step_ms_with_prefix_cache": with_cache,
+        "step_ms_without_prefix_cache": without_cache,
+        "step7_over_step1_with_cache": with_cache[6] / with_cache[0].max(1e-9),
+    });
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!("model {} ({threads} threads, median of {} runs)", args.model, args.runs);
+        println!("prefill  {:8.1} tok/s  ({} tokens)", report["prefill_tok_s"].as_f64().unwrap(), prompt.len());
+        println!("decode   {:8.1} tok/s  ({} tokens)", report["decode_tok_s"].as_f64().unwrap(), args.decode_tokens);
+        if let Some(rss) = peak_rss_mib() {
+            println!("peak RSS {rss:8.0} MiB");
+        }
+        println!("per step (prefill + 64-token decode), task {}:", args.task);
+        println!("  step  prompt tok   with cache ms   without cache ms");
+        for i in 0..7 {
+            println!("  {:4}  {:10}   {:13.0}   {:16.0}", i + 1, steps[i].len(), with_cache[i], without_cache[i]);
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
