@@ -138,8 +138,17 @@ pub fn run(command: BenchCommand) -> Result<ExitCode> {
     }
 
     // Per-step latency, with the prefix cache and without it.
+    // With the cache, the fixed prefix every step shares (system prompt and tools) is computed
+    // once beforehand, as a long-lived planner does for every task with the same packs.
+    let shared = steps
+        .iter()
+        .skip(1)
+        .fold(steps[0].len(), |n, s| n.min(steps[0].iter().zip(s).take_while(|(a, b)| a == b).count()));
     let mut per_step = |cached: bool| -> Result<Vec<f64>> {
         model.clear_cache();
+        if cached {
+            model.prefill(&steps[0][..shared])?;
+        }
         let mut out = Vec::new();
         for tokens in &steps {
             if !cached {
@@ -166,6 +175,7 @@ pub fn run(command: BenchCommand) -> Result<ExitCode> {
         "peak_rss_mib": peak_rss_mib(),
         "task": args.task,
         "step_prompt_tokens": steps.iter().map(Vec::len).collect::<Vec<_>>(),
+        "shared_prefix_tokens": shared,
         "step_ms_with_prefix_cache": with_cache,
         "step_ms_without_prefix_cache": without_cache,
         "step7_over_step1_with_cache": with_cache[6] / with_cache[0].max(1e-9),
@@ -179,7 +189,7 @@ pub fn run(command: BenchCommand) -> Result<ExitCode> {
         if let Some(rss) = peak_rss_mib() {
             println!("peak RSS {rss:8.0} MiB");
         }
-        println!("per step (prefill + 64-token decode), task {}:", args.task);
+        println!("per step (prefill + 64-token decode), task {}, shared prefix {shared} tokens:", args.task);
         println!("  step  prompt tok   with cache ms   without cache ms");
         for i in 0..7 {
             println!("  {:4}  {:10}   {:13.0}   {:16.0}", i + 1, steps[i].len(), with_cache[i], without_cache[i]);
