@@ -39,18 +39,27 @@ Then write exactly one action on its own line:
 [action]{\"name\": \"<function name>\", \"arguments\": {<arguments as JSON>}}[/action]
 When the goal is reached, call taskFinish.";
 
-/// A worked example (one-shot), as the paper's GPT-4 + LightPlanner setting allows.
+/// A worked example (one-shot), as the paper's GPT-4 + LightPlanner setting allows: detect
+/// first, then compute the parameter from the detection. Its boxes are made up; a real reply
+/// copies them from the memory.
 pub const EXAMPLE: &str = "\
-Example. Task goal: Put the smaller block in the bowl.
-Memories: This is step 2 of at most 12. 1 steps taken: 1 succeeded, 0 failed.
-Latest detection (step 1, \"block\"), 2 found; copy a box from here:
-- red block: box [300, 200, 340, 240], centre (320, 220), area 1600 px2
-- blue block: box [400, 210, 460, 270], centre (430, 240), area 3600 px2
+Example. Task goal: Put the smaller cube in the basket.
+Memories: None yet: nothing has been detected. This is step 1 of at most 12.
 Reply:
-Feedback: the detection succeeded and found two blocks.
-Goal: the smaller block must go into the bowl; first pick it.
-Parameters: the red block's area 1600 is smaller than the blue block's 3600, so its box is [300, 200, 340, 240].
-[action]{\"name\": \"pick\", \"arguments\": {\"object\": \"red block\", \"box\": [300, 200, 340, 240]}}[/action]";
+Feedback: nothing has been done yet.
+Goal: I need the cubes' boxes before I can pick one.
+Parameters: the query is \"cube\".
+[action]{\"name\": \"2dDetection\", \"arguments\": {\"object\": \"cube\"}}[/action]
+Next step. Memories: This is step 2 of at most 12. 1 steps taken: 1 succeeded, 0 failed.
+Latest detection (step 1, \"cube\"), 2 found; copy a box from here:
+- white cube: box [12, 420, 52, 460], centre (32, 440), area 1600 px2
+- black cube: box [560, 402, 620, 462], centre (590, 432), area 3600 px2
+Reply:
+Feedback: the detection succeeded and found two cubes.
+Goal: the smaller cube must go into the basket; first pick it.
+Parameters: the white cube's area 1600 is smaller than the black cube's 3600, so its box is [12, 420, 52, 460].
+[action]{\"name\": \"pick\", \"arguments\": {\"object\": \"white cube\", \"box\": [12, 420, 52, 460]}}[/action]
+End of example.";
 
 /// The user turn of the reference protocol.
 pub fn user_turn(instruction: &str, memory: &str) -> String {
