@@ -166,8 +166,8 @@ pub fn pull_into(
 ) -> Result<PathBuf, PullError> {
     let fail = |tried: Vec<String>| PullError { name: name.to_string(), tried };
     let path = dir.join(&entry.file);
-    let pin_file = |_: &str| dir.join(format!("{name}.sha256"));
-    let pinned = std::fs::read_to_string(pin_file(name)).map(|s| s.trim().to_string()).unwrap_or_default();
+    let pin_path = dir.join(format!("{name}.sha256"));
+    let pinned = std::fs::read_to_string(&pin_path).map(|s| s.trim().to_string()).unwrap_or_default();
     let mut tried = Vec::new();
     match verify(&path, entry, &pinned) {
         Ok(()) => return Ok(path),
@@ -203,7 +203,7 @@ pub fn pull_into(
                     && pinned.is_empty()
                     && let Ok(hash) = file_sha256(&partial)
                 {
-                    let _ = std::fs::write(pin_file(name), &hash);
+                    let _ = std::fs::write(&pin_path, &hash);
                 }
                 let _ = std::fs::remove_file(path.with_extension("verified"));
                 return std::fs::rename(&partial, &path).map(|()| path.clone()).map_err(|e| {
