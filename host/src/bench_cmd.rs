@@ -9,7 +9,6 @@ use lightplanner::llm::LocalModel;
 use lightplanner::model::scripted::ScriptedModel;
 use lightplanner::oracle::{self, SimTruth};
 use lightplanner::planner::memory::MemoryMode;
-use lightplanner::planner::prompt::ChatTemplate;
 use lightplanner::planner::trace::Event;
 use lightplanner::planner::{Observer, Planner, RunOptions};
 use lightplanner::task::Task;
@@ -90,16 +89,9 @@ pub fn run(command: BenchCommand) -> Result<ExitCode> {
     if args.runs == 0 {
         bail!("--runs must be at least 1");
     }
-    if let Some(threads) = args.threads {
-        let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
-    }
-    let path = args.model.strip_prefix("gguf:").map(std::path::PathBuf::from);
-    let mut model = crate::model_cmd::load(&args.model, path.as_deref(), 8192)?;
+    let mut model = crate::model_cmd::load(&args.model, args.threads, 8192)?;
     let threads = rayon::current_num_threads();
-    let template = match &model.chat_template {
-        Some(source) => ChatTemplate::new(source, "GGUF metadata")?,
-        None => ChatTemplate::chatml(),
-    };
+    let template = crate::model_cmd::template(&model)?;
 
     // The step prompts of a real task, rendered with the model's own template.
     let task = Task::load(&args.task)?;

@@ -152,6 +152,11 @@ impl Robot {
         self.skills.get(skill).map(|&i| &self.packs[i])
     }
 
+    /// The schema violations of `args` for `skill`; `None` for an unknown skill.
+    pub fn validate(&self, skill: &str, args: &Value) -> Option<Vec<crate::outcome::Violation>> {
+        self.pack_of(skill).map(|p| p.schemas[skill].validate(args))
+    }
+
     /// Run something on the backend's thread (inspect the simulator's state, say).
     pub fn with_backend<R: Send + 'static>(
         &self,

@@ -6,7 +6,8 @@ use clap::Subcommand;
 use indicatif::{ProgressBar, ProgressStyle};
 use lightplanner::llm::LocalModel;
 use lightplanner::llm::registry::{self, Progress};
-use std::path::{Path, PathBuf};
+use lightplanner::planner::prompt::ChatTemplate;
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// `model` subcommands.
@@ -98,12 +99,24 @@ pub fn run(command: ModelCommand) -> Result<ExitCode> {
     }
 }
 
-/// Load a local model: a registry name (pulled when missing) or a GGUF path.
-pub fn load(spec: &str, path: Option<&Path>, context: usize) -> Result<LocalModel> {
-    let path = match path {
-        Some(p) => p.to_path_buf(),
+/// Load a local model, `spec` being a registry name (pulled when missing) or `gguf:PATH`, on
+/// `threads` threads (default: all cores; the first setting in a process wins).
+pub fn load(spec: &str, threads: Option<usize>, context: usize) -> Result<LocalModel> {
+    if let Some(threads) = threads {
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
+    }
+    let path = match spec.strip_prefix("gguf:") {
+        Some(path) => PathBuf::from(path),
         None => pull(spec)?,
     };
     eprintln!("loading {} ...", path.display());
     LocalModel::load(&path, spec, context).with_context(|| format!("cannot load model '{spec}'"))
+}
+
+/// The model's own chat template (GGUF metadata), else the built-in ChatML.
+pub fn template(model: &LocalModel) -> Result<ChatTemplate> {
+    Ok(match &model.chat_template {
+        Some(source) => ChatTemplate::new(source, "GGUF metadata")?,
+        None => ChatTemplate::chatml(),
+    })
 }

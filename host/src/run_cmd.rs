@@ -214,23 +214,13 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         }
         ModelSpec::Replay(path) => Box::new(ReplayModel::open(path)?),
         ModelSpec::Gguf(_) | ModelSpec::Registry(_) => {
-            if let Some(threads) = args.threads {
-                let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
-            }
-            let path = match &spec {
-                ModelSpec::Gguf(p) => Some(p.as_path()),
-                _ => None,
-            };
-            let mut local = crate::model_cmd::load(&args.model, path, args.context)?;
+            let mut local = crate::model_cmd::load(&args.model, args.threads, args.context)?;
             local.options.temperature = args.temperature;
             local.options.top_p = args.top_p;
             local.options.seed = args.model_seed;
             local.options.max_tokens = args.max_tokens;
             if args.chat_template.is_none() {
-                template = match &local.chat_template {
-                    Some(source) => ChatTemplate::new(source, "GGUF metadata")?,
-                    None => ChatTemplate::chatml(),
-                };
+                template = crate::model_cmd::template(&local)?;
             }
             Box::new(local)
         }

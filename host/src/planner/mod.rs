@@ -296,8 +296,7 @@ impl<'a> Planner<'a> {
                 Ok(action) => {
                     repairs += action.repairs.len();
                     let t = Instant::now();
-                    let check =
-                        self.robot.pack_of(&action.name).map(|p| p.schemas[&action.name].validate(&action.arguments));
+                    let check = self.robot.validate(&action.name, &action.arguments);
                     times.validate_ms = ms(t);
                     let violations = check.clone().unwrap_or_default();
                     let valid = check.as_ref().is_some_and(Vec::is_empty);
