@@ -117,7 +117,7 @@ impl Memory {
                 seen.len()
             );
             for s in &seen {
-                let _ = writeln!(out, "- {}", self.describe(s));
+                let _ = writeln!(out, "- {}", describe(s, self.derived));
             }
         }
         out.trim_end().to_string()
@@ -126,17 +126,6 @@ impl Memory {
     /// The reply and feedback pairs of the full history, oldest first (for `--memory full`).
     pub fn history(&self) -> Vec<(String, String)> {
         self.records.iter().map(|r| (r.reply.clone(), result_text(&r.outcome, self.derived))).collect()
-    }
-
-    fn describe(&self, s: &Seen) -> String {
-        let b = s.bbox;
-        let boxed = format!("[{}, {}, {}, {}]", num(b[0]), num(b[1]), num(b[2]), num(b[3]));
-        if !self.derived {
-            return format!("{}: box {boxed}", s.label);
-        }
-        let (cx, cy) = ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
-        let area = (b[2] - b[0]).max(0.0) * (b[3] - b[1]).max(0.0);
-        format!("{}: box {boxed}, centre ({}, {}), area {} px2", s.label, num(cx), num(cy), num(area.round()))
     }
 
     /// What the gripper holds, from the actions that succeeded: pick takes, put releases.
@@ -156,6 +145,18 @@ impl Memory {
     fn latest_detection(&self) -> Option<(&StepRecord, Vec<Seen>)> {
         self.records.iter().rev().find_map(|r| detections(&r.outcome).map(|seen| (r, seen)))
     }
+}
+
+/// One detection as memory states it: label and box, with centre and area when `derived`.
+fn describe(s: &Seen, derived: bool) -> String {
+    let b = s.bbox;
+    let boxed = format!("[{}, {}, {}, {}]", num(b[0]), num(b[1]), num(b[2]), num(b[3]));
+    if !derived {
+        return format!("{}: box {boxed}", s.label);
+    }
+    let (cx, cy) = ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
+    let area = (b[2] - b[0]).max(0.0) * (b[3] - b[1]).max(0.0);
+    format!("{}: box {boxed}, centre ({}, {}), area {} px2", s.label, num(cx), num(cy), num(area.round()))
 }
 
 /// The detections in a successful detection outcome.
@@ -210,9 +211,8 @@ pub fn result_text(outcome: &Outcome, derived: bool) -> String {
         let _ = write!(out, ": {feedback}");
     }
     if let Some(seen) = detections(outcome) {
-        let memory = Memory::new(MemoryMode::Full, derived);
         for s in &seen {
-            let _ = write!(out, "\n- {}", memory.describe(s));
+            let _ = write!(out, "\n- {}", describe(s, derived));
         }
     } else if let Some(result) = &outcome.result {
         let _ = write!(out, " {}", compact_json(result));
