@@ -27,6 +27,9 @@ fn main() {
         println!("cargo:rerun-if-changed={}", root.join(dir).display());
     }
     println!("cargo:rerun-if-env-changed=LIGHTPLANNER_GUEST_PROFILE");
+    // The generated code embeds files by absolute path; a checkout elsewhere sharing this
+    // target directory (CI's fresh clone) must rerun the script rather than embed our files.
+    println!("cargo:rerun-if-env-changed=CARGO_MANIFEST_DIR");
 
     let wasm_dir = build_guests(&root, &out_dir);
 

@@ -12,7 +12,11 @@ fn bin() -> Command {
 }
 
 fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    // At run time (cargo sets it for the test process): a binary reused from a checkout elsewhere
+    // sharing the target directory must still read this checkout.
+    let manifest =
+        std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
+    manifest.parent().unwrap().to_path_buf()
 }
 
 fn run(cmd: &mut Command) -> (i32, String, String) {

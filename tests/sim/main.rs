@@ -8,11 +8,15 @@ mod oracle;
 mod tasks;
 
 use lightplanner::task::{self, Task};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// The repository root (tests run from `host/`).
 pub fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    // At run time (cargo sets it for the test process): a binary reused from a checkout elsewhere
+    // sharing the target directory must still read this checkout.
+    let manifest =
+        std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
+    manifest.parent().unwrap().to_path_buf()
 }
 
 /// Every shipped task, loaded by name.

@@ -8,7 +8,11 @@ use lightplanner_sim::{Scene, World};
 
 /// The shipped scene folder.
 pub fn scenes_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tasks/scenes")
+    // At run time (cargo sets it for the test process): a binary reused from a checkout elsewhere
+    // sharing the target directory must still read this checkout.
+    let manifest =
+        std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
+    manifest.join("../../tasks/scenes")
 }
 
 /// Loads a shipped scene by stem.
