@@ -29,9 +29,8 @@ pub struct LlmArgs {
     /// A registry name or gguf:PATH.
     #[arg(long, default_value = "qwen2.5-coder-1.5b-instruct")]
     model: String,
-    /// Threads (default: all cores).
-    #[arg(long)]
-    threads: Option<usize>,
+    #[command(flatten)]
+    local: crate::model_cmd::LocalArgs,
     /// Runs per figure (the median is reported).
     #[arg(long, default_value_t = 3)]
     runs: usize,
@@ -44,6 +43,9 @@ pub struct LlmArgs {
     /// The task whose prompts the per-step latency uses.
     #[arg(long, default_value = "green-in-box-blue-on-red")]
     task: String,
+    /// Skip the per-step series without the prefix cache (the slow half of the benchmark).
+    #[arg(long)]
+    cached_only: bool,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -54,13 +56,7 @@ fn median(mut xs: Vec<f64>) -> f64 {
     xs[xs.len() / 2]
 }
 
-/// Peak resident set of this process in MiB (Linux `VmHWM`).
-fn peak_rss_mib() -> Option<f64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb / 1024.0)
-}
+use lightplanner::eval::peak_rss_mib;
 
 /// Collects the rendered prompt of each step.
 struct Prompts(Vec<String>);
@@ -89,8 +85,8 @@ pub fn run(command: BenchCommand) -> Result<ExitCode> {
     if args.runs == 0 {
         bail!("--runs must be at least 1");
     }
-    let mut model = crate::model_cmd::load(&args.model, args.threads, 8192)?;
-    let threads = rayon::current_num_threads();
+    let mut model = crate::model_cmd::load(&args.model, &args.local)?;
+    let threads = candle_core::utils::get_num_threads();
     let template = crate::model_cmd::template(&model)?;
 
     // The step prompts of a real task, rendered with the model's own template.
@@ -108,6 +104,8 @@ pub fn run(command: BenchCommand) -> Result<ExitCode> {
         robot: "ur3-tabletop".into(),
         approve: false,
         trace_prompts: true,
+        reasoning: true,
+        static_skills: false,
     };
     let mut prompts = Prompts(Vec::new());
     Planner::new(&robot, &task, options, None).run(&mut scripted, &mut prompts)?;
@@ -154,11 +152,18 @@ pub fn run(command: BenchCommand) -> Result<ExitCode> {
         Ok(out)
     };
     let with_cache = per_step(true)?;
-    let without_cache = per_step(false)?;
+    eprintln!(
+        "prefill {:.1} tok/s, decode {:.1} tok/s; per step with the prefix cache: {:.0?} ms",
+        median(prefill.clone()),
+        median(decode.clone()),
+        with_cache
+    );
+    let without_cache = if args.cached_only { vec![f64::NAN; with_cache.len()] } else { per_step(false)? };
     let report = serde_json::json!({
         "model": args.model,
         "file": model.path().display().to_string(),
         "threads": threads,
+        "weights": format!("{:?}", args.local.weights).to_lowercase(),
         "runs": args.runs,
         "prefill_tokens": prompt.len(),
         "prefill_tok_s": median(prefill),
@@ -175,7 +180,10 @@ pub fn run(command: BenchCommand) -> Result<ExitCode> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        println!("model {} ({threads} threads, median of {} runs)", args.model, args.runs);
+        println!(
+            "model {} ({threads} threads, {:?} weights, median of {} runs)",
+            args.model, args.local.weights, args.runs
+        );
         println!("prefill  {:8.1} tok/s  ({} tokens)", report["prefill_tok_s"].as_f64().unwrap(), prompt.len());
         println!("decode   {:8.1} tok/s  ({} tokens)", report["decode_tok_s"].as_f64().unwrap(), args.decode_tokens);
         if let Some(rss) = peak_rss_mib() {

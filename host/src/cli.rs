@@ -113,10 +113,6 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Draw the camera image of a scene: the objects, and the box and label of every
-    /// detection of every object at that seed (noisy for seeds other than 0).
-    ///
-    /// Example: lightplanner render --scene kitchen-drawer -o kitchen.png
     /// Plan and carry out a task: the LightPlanner loop. Streams the reasoning and each action
     /// with its outcome; in the simulator the goal checker decides success. Exit 0 when the
     /// goal is met, 1 when not.
@@ -132,6 +128,17 @@ enum Command {
     /// Local models: pull one into the cache, list what is registered and cached.
     #[command(subcommand)]
     Model(crate::model_cmd::ModelCommand),
+    /// Benchmark a planner: run a suite (30 tasks x 3 seeds for lightplan-sim) with one model,
+    /// judge each episode from the simulator's event log, print SR / CR by category and
+    /// horizon (the paper's Table II) and write traces, summary.json and SVG plots under
+    /// --out. Running the same command again resumes an interrupted run.
+    ///
+    /// Example: lightplanner eval --suite lightplan-sim --model scripted
+    Eval(Box<crate::eval_cmd::EvalArgs>),
+    /// Draw the camera image of a scene: the objects, and the box and label of every
+    /// detection of every object at that seed (noisy for seeds other than 0).
+    ///
+    /// Example: lightplanner render --scene kitchen-drawer -o kitchen.png
     Render {
         /// Scene: a built-in name (blocks-basic) or a path to a scene file.
         #[arg(long, conflicts_with = "task", required_unless_present = "task")]
@@ -177,6 +184,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Replay(args) => crate::run_cmd::replay(args),
         Command::Model(command) => crate::model_cmd::run(command),
         Command::Bench(command) => crate::bench_cmd::run(command),
+        Command::Eval(args) => crate::eval_cmd::run(*args),
         Command::Render { scene, task, seed, output, json } => {
             render(scene.as_deref(), task.as_deref(), seed, &output, json)
         }

@@ -8,6 +8,7 @@ pub mod capability;
 pub mod catalog;
 pub mod check;
 pub mod dispatch;
+pub mod eval;
 pub mod goal;
 pub mod llm;
 pub mod manifest;

@@ -2,6 +2,7 @@
 
 mod bench_cmd;
 mod cli;
+mod eval_cmd;
 mod model_cmd;
 mod run_cmd;
 

@@ -1,11 +1,12 @@
 //! `lightplanner model pull|list`, and loading a local model for `run` (pulling it on first
 //! use, with a progress bar).
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::Subcommand;
 use indicatif::{ProgressBar, ProgressStyle};
 use lightplanner::llm::LocalModel;
 use lightplanner::llm::registry::{self, Progress};
+use lightplanner::llm::weights::WeightLayout;
 use lightplanner::planner::prompt::ChatTemplate;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -99,10 +100,36 @@ pub fn run(command: ModelCommand) -> Result<ExitCode> {
     }
 }
 
-/// Load a local model, `spec` being a registry name (pulled when missing) or `gguf:PATH`, on
-/// `threads` threads (default: all cores; the first setting in a process wins).
-pub fn load(spec: &str, threads: Option<usize>, context: usize) -> Result<LocalModel> {
-    if let Some(threads) = threads {
+/// How a local model runs: shared by `run`, `bench llm` and `eval`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct LocalArgs {
+    /// Threads for local inference (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Context-size limit in tokens for local models.
+    #[arg(long, default_value_t = 4096)]
+    pub context: usize,
+    /// How the weights are held: `repacked` (candle's interleaved copies: its fastest kernels,
+    /// 3-4x the file's size resident) or `mapped` (the GGUF file mapped, one copy: ~1.3 GB for
+    /// the 1.5B model, slower matmuls).
+    #[arg(long, default_value = "repacked")]
+    pub weights: WeightLayout,
+}
+
+/// Load a local model, `spec` being a registry name (pulled when missing) or `gguf:PATH`.
+/// The thread count is fixed by the first load in a process.
+pub fn load(spec: &str, local: &LocalArgs) -> Result<LocalModel> {
+    if let Some(threads) = local.threads {
+        if threads == 0 {
+            bail!("--threads must be at least 1");
+        }
+        // candle's matmul pool reads these once, when first used (which is after this point).
+        // SAFETY: no other thread of this process reads or writes the environment while the
+        // model is being set up.
+        unsafe {
+            std::env::set_var("RAYON_NUM_THREADS", threads.to_string());
+            std::env::set_var("CANDLE_NUM_THREADS", threads.to_string());
+        }
         let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
     }
     let path = match spec.strip_prefix("gguf:") {
@@ -110,7 +137,7 @@ pub fn load(spec: &str, threads: Option<usize>, context: usize) -> Result<LocalM
         None => pull(spec)?,
     };
     eprintln!("loading {} ...", path.display());
-    LocalModel::load(&path, spec, context).with_context(|| format!("cannot load model '{spec}'"))
+    LocalModel::load(&path, spec, local.context, local.weights).with_context(|| format!("cannot load model '{spec}'"))
 }
 
 /// The model's own chat template (GGUF metadata), else the built-in ChatML.

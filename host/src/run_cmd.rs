@@ -70,12 +70,8 @@ pub struct RunArgs {
     /// Ask before each arm action: yes / no / stop.
     #[arg(long)]
     approve: bool,
-    /// Threads for local inference (default: all cores).
-    #[arg(long)]
-    threads: Option<usize>,
-    /// Context-size limit in tokens for local models.
-    #[arg(long, default_value_t = 4096)]
-    context: usize,
+    #[command(flatten)]
+    local: crate::model_cmd::LocalArgs,
     /// Sampling temperature (0: greedy).
     #[arg(long, default_value_t = 0.0)]
     temperature: f64,
@@ -214,7 +210,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         }
         ModelSpec::Replay(path) => Box::new(ReplayModel::open(path)?),
         ModelSpec::Gguf(_) | ModelSpec::Registry(_) => {
-            let mut local = crate::model_cmd::load(&args.model, args.threads, args.context)?;
+            let mut local = crate::model_cmd::load(&args.model, &args.local)?;
             local.options.temperature = args.temperature;
             local.options.top_p = args.top_p;
             local.options.seed = args.model_seed;
@@ -245,6 +241,8 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         robot: args.robot.clone(),
         approve: args.approve,
         trace_prompts: args.trace_prompts,
+        reasoning: true,
+        static_skills: false,
     };
     let trace = args.trace.as_deref().map(TraceWriter::create).transpose()?;
     let out: Box<dyn Write> = if args.json { Box::new(std::io::stderr()) } else { Box::new(std::io::stdout()) };

@@ -6,8 +6,9 @@
 
 use lightplanner::llm::LocalModel;
 use lightplanner::llm::registry;
+use lightplanner::llm::weights::WeightLayout;
 use serde_json::Value;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::{Mutex, OnceLock};
 
 const MODEL: &str = "smollm2-135m-instruct";
@@ -28,13 +29,21 @@ fn model_path() -> PathBuf {
 fn model() -> std::sync::MutexGuard<'static, LocalModel> {
     static MODEL_CELL: OnceLock<Mutex<LocalModel>> = OnceLock::new();
     MODEL_CELL
-        .get_or_init(|| Mutex::new(LocalModel::load(&model_path(), MODEL, 2048).expect("the test model loads")))
+        .get_or_init(|| {
+            Mutex::new(
+                LocalModel::load(&model_path(), MODEL, 2048, WeightLayout::Mapped).expect("the test model loads"),
+            )
+        })
         .lock()
         .unwrap_or_else(|e| e.into_inner())
 }
 
 fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    // At run time (cargo sets it for the test process): a binary reused from a checkout elsewhere
+    // sharing the target directory must still read this checkout.
+    let manifest =
+        std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
+    manifest.parent().unwrap().to_path_buf()
 }
 
 #[test]
@@ -127,6 +136,29 @@ fn the_prefix_cache_gives_the_logits_of_a_full_prefill() {
     assert!(diff < 1.5, "chunked, logits differ by {diff}");
 }
 
+/// The mapped weights (the GGUF blocks multiplied in place) give the logits of candle's own
+/// `QMatMul` path with its repacked copies, for a prefill and for single decode steps.
+#[test]
+fn mapped_weights_give_the_logits_of_candles_qmatmul() {
+    let mut repacked = LocalModel::load(&model_path(), MODEL, 2048, WeightLayout::Repacked).unwrap();
+    let mut mapped = model();
+    let tokens = mapped.tokenizer.encode(PROMPT).unwrap();
+    for model in [&mut *mapped, &mut repacked] {
+        model.clear_cache();
+        model.options.prefill_chunk = 256;
+    }
+    let (a, _) = mapped.prefill(&tokens).unwrap();
+    let (b, _) = repacked.prefill(&tokens).unwrap();
+    let scale = b.abs().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();
+    let diff = max_diff(&a, &b);
+    assert!(diff < 0.05 * scale, "prefill logits differ by {diff} (largest {scale})");
+    let next = lightplanner::llm::forward::argmax(&b).unwrap();
+    assert_eq!(lightplanner::llm::forward::argmax(&a).unwrap(), next, "the next token differs");
+    let (a, b) = (mapped.step(next).unwrap(), repacked.step(next).unwrap());
+    let diff = max_diff(&a, &b);
+    assert!(diff < 0.05 * scale, "decode logits differ by {diff} (largest {scale})");
+}
+
 #[test]
 fn a_short_run_ends_in_a_parsed_action_or_a_clean_failure() {
     let dir = tempfile::tempdir().unwrap();
@@ -151,21 +183,36 @@ fn a_short_run_ends_in_a_parsed_action_or_a_clean_failure() {
     }
 }
 
-/// Serve `body` for every GET on a local port, `times` times; returns the base URL.
-fn mock_hub(body: Vec<u8>, times: usize) -> String {
+/// A local stand-in for the Hugging Face hub serving `body` as every file, the way the hub's
+/// `resolve` endpoint does for hf-hub: a `Range: bytes=0-0` probe answered with the ETag, the
+/// commit and the size, then ranged GETs. Answers `connections` connections; returns its URL.
+fn mock_hub(body: Vec<u8>, connections: usize) -> String {
     use std::io::{BufRead, BufReader, Write};
     let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let url = format!("http://{}", listener.local_addr().unwrap());
     std::thread::spawn(move || {
-        for stream in listener.incoming().take(times) {
+        for stream in listener.incoming().take(connections) {
             let mut stream = stream.unwrap();
             let mut reader = BufReader::new(stream.try_clone().unwrap());
-            let mut line = String::new();
+            let (mut line, mut range) = (String::new(), None);
             while reader.read_line(&mut line).unwrap() > 2 {
+                if let Some(value) = line.to_ascii_lowercase().strip_prefix("range: bytes=") {
+                    let (from, to) = value.trim().split_once('-').unwrap();
+                    let from: usize = from.parse().unwrap();
+                    let to = to.parse::<usize>().map_or(body.len(), |to| to + 1).min(body.len());
+                    range = Some((from, to));
+                }
                 line.clear();
             }
-            let head = format!("HTTP/1.1 200 OK\r\nContent-Length: {}\r\nConnection: close\r\n\r\n", body.len());
-            let _ = stream.write_all(head.as_bytes()).and_then(|_| stream.write_all(&body));
+            let (from, to) = range.unwrap_or((0, body.len()));
+            let head = format!(
+                "HTTP/1.1 206 Partial Content\r\nContent-Length: {}\r\nContent-Range: bytes {from}-{}/{}\r\n\
+                 ETag: \"tiny-etag\"\r\nX-Repo-Commit: 0123456789abcdef\r\nConnection: close\r\n\r\n",
+                to - from,
+                to.saturating_sub(1),
+                body.len()
+            );
+            let _ = stream.write_all(head.as_bytes()).and_then(|_| stream.write_all(&body[from..to]));
         }
     });
     url
@@ -187,7 +234,7 @@ fn pull_fetches_from_the_hub_verifies_and_then_serves_the_cache() {
     let body = b"not really a model, but 40 bytes of it!!".to_vec();
     let sha = lightplanner::runtime::sha256_hex(&body);
     let dir = tempfile::tempdir().unwrap();
-    let url = mock_hub(body.clone(), 1);
+    let url = mock_hub(body.clone(), 2);
     let path = registry::pull_into(dir.path(), "tiny", &entry(&body, &sha), &url, &mut registry::Silent).unwrap();
     assert_eq!(std::fs::read(&path).unwrap(), body);
     // The second pull is the cache's: the mock has stopped serving.
@@ -199,7 +246,7 @@ fn pull_fetches_from_the_hub_verifies_and_then_serves_the_cache() {
 fn pull_refuses_a_wrong_hash_and_says_what_each_source_did() {
     let body = b"forty bytes of something else entirely..".to_vec();
     let dir = tempfile::tempdir().unwrap();
-    let url = mock_hub(body.clone(), 1);
+    let url = mock_hub(body.clone(), 2);
     let wrong = "0".repeat(64);
     let err = registry::pull_into(dir.path(), "tiny", &entry(&body, &wrong), &url, &mut registry::Silent).unwrap_err();
     let text = err.to_string();

@@ -14,7 +14,7 @@ use lightplanner::planner::prompt::ChatTemplate;
 use lightplanner::planner::trace::{Event, TraceWriter};
 use lightplanner::planner::{Observer, Planner, RunOptions, Summary};
 use lightplanner::task::Task;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Options as `lightplanner run` defaults them.
 pub fn options(task: &Task, memory: MemoryMode) -> RunOptions {
@@ -29,6 +29,8 @@ pub fn options(task: &Task, memory: MemoryMode) -> RunOptions {
         robot: "ur3-tabletop".into(),
         approve: false,
         trace_prompts: false,
+        reasoning: true,
+        static_skills: false,
     }
 }
 
@@ -107,5 +109,9 @@ pub fn action(name: &str, args: serde_json::Value) -> String {
 
 /// The repository root (tests run from `host/`).
 pub fn repo_root() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    // At run time (cargo sets it for the test process): a binary reused from a checkout elsewhere
+    // sharing the target directory must still read this checkout.
+    let manifest =
+        std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
+    manifest.parent().unwrap().to_path_buf()
 }

@@ -2,14 +2,14 @@
 //! `qwen2` (Qwen2.5, Qwen2.5-Coder, the paper's LightPlanner-1.5B), written on candle's
 //! quantized building blocks so the KV cache is ours: it can be truncated to a shared prefix and
 //! reused across planner steps. The matrix kernels are all behind [`QMatMul`] in this file, the
-//! one place a faster kernel would replace them.
+//! one place a faster kernel would replace them: [`Linear`] here, [`super::weights`] below it.
 //!
 //! Differences between the two: qwen2 has biases on q/k/v and rotates query/key halves (NeoX
 //! style); llama GGUF files store q/k permuted for interleaved rotation (`rope_i`).
 
-use candle_core::quantized::{QMatMul, QTensor, gguf_file};
+use super::weights::{Gguf, QMatrix, WeightLayout};
+use candle_core::quantized::QMatMul;
 use candle_core::{D, DType, Device, IndexOp, Module, Result, Tensor};
-use std::sync::Arc;
 
 /// Which architecture.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -43,21 +43,47 @@ pub struct Config {
     pub context: usize,
 }
 
-struct Layer {
-    attn_norm: Tensor,
-    wq: QMatMul,
-    wk: QMatMul,
-    wv: QMatMul,
-    bias: Option<(Tensor, Tensor, Tensor)>,
-    wo: QMatMul,
-    ffn_norm: Tensor,
-    gate: QMatMul,
-    up: QMatMul,
-    down: QMatMul,
+/// A matrix weight with the kernel that multiplies by it.
+enum Linear {
+    /// A view into the mapped file, multiplied by candle's block kernels.
+    Mapped(QMatrix),
+    /// candle's `QMatMul`, with its repacked copies.
+    Repacked(QMatMul),
 }
 
-/// Keys and values of every position computed so far, per layer.
-#[derive(Clone, Default)]
+impl Linear {
+    fn load(gguf: &Gguf, name: &str, layout: WeightLayout) -> Result<Self> {
+        Ok(match layout {
+            WeightLayout::Mapped => Self::Mapped(gguf.matrix(name)?),
+            WeightLayout::Repacked => Self::Repacked(QMatMul::from_qtensor(gguf.qtensor(name)?)?),
+        })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        match self {
+            Self::Mapped(m) => m.matmul(x),
+            Self::Repacked(m) => m.forward(x),
+        }
+    }
+}
+
+struct Layer {
+    attn_norm: Tensor,
+    wq: Linear,
+    wk: Linear,
+    wv: Linear,
+    bias: Option<(Tensor, Tensor, Tensor)>,
+    wo: Linear,
+    ffn_norm: Tensor,
+    gate: Linear,
+    up: Linear,
+    down: Linear,
+}
+
+/// Keys and values of every position computed so far, per layer, in buffers allocated once
+/// for the whole context (`(kv_heads, context, head_dim)`, written in place: no copy of the
+/// cache per token). The buffers are zero-initialised lazily by the OS, so only the positions
+/// actually used become resident.
 pub struct KvCache {
     layers: Vec<Option<(Tensor, Tensor)>>,
     len: usize,
@@ -74,18 +100,10 @@ impl KvCache {
         self.len == 0
     }
 
-    /// Keep only the first `len` positions (a shared prompt prefix).
-    pub fn truncate(&mut self, len: usize) -> Result<()> {
-        if len >= self.len {
-            return Ok(());
-        }
-        for slot in &mut self.layers {
-            if let Some((k, v)) = slot.take() {
-                *slot = if len == 0 { None } else { Some((k.narrow(2, 0, len)?, v.narrow(2, 0, len)?)) };
-            }
-        }
-        self.len = len;
-        Ok(())
+    /// Keep only the first `len` positions (a shared prompt prefix); later writes overwrite
+    /// the rest.
+    pub fn truncate(&mut self, len: usize) {
+        self.len = self.len.min(len);
     }
 }
 
@@ -93,33 +111,30 @@ impl KvCache {
 pub struct Transformer {
     /// Its hyper-parameters.
     pub config: Config,
-    embedding: Arc<QTensor>,
+    embedding: QMatrix,
     layers: Vec<Layer>,
     norm: Tensor,
-    output: QMatMul,
+    output: Linear,
     cos: Tensor,
     sin: Tensor,
 }
 
-fn meta_u32(content: &gguf_file::Content, key: &str) -> Result<usize> {
+fn meta_u32(content: &candle_core::quantized::gguf_file::Content, key: &str) -> Result<usize> {
     match content.metadata.get(key) {
         Some(v) => Ok(v.to_u32()? as usize),
         None => candle_core::bail!("GGUF metadata has no '{key}'"),
     }
 }
 
-fn meta_f32(content: &gguf_file::Content, key: &str) -> Option<f32> {
+fn meta_f32(content: &candle_core::quantized::gguf_file::Content, key: &str) -> Option<f32> {
     content.metadata.get(key).and_then(|v| v.to_f32().ok())
 }
 
 impl Transformer {
     /// Load the weights of a `llama` or `qwen2` GGUF.
-    pub fn load<R: std::io::Read + std::io::Seek>(
-        content: &gguf_file::Content,
-        reader: &mut R,
-        device: &Device,
-        max_context: usize,
-    ) -> Result<Self> {
+    pub fn load(gguf: &Gguf, layout: WeightLayout, max_context: usize) -> Result<Self> {
+        let content = &gguf.content;
+        let device = &Device::Cpu;
         let arch_name = content.metadata.get("general.architecture").and_then(|v| v.to_string().ok()).cloned();
         let arch = match arch_name.as_deref() {
             Some("llama") => Arch::Llama,
@@ -140,36 +155,36 @@ impl Transformer {
             eps: meta_f32(content, &format!("{p}.attention.layer_norm_rms_epsilon")).unwrap_or(1e-6) as f64,
             context: meta_u32(content, &format!("{p}.context_length"))?.min(max_context),
         };
-        let mut tensor = |name: &str| content.tensor(reader, name, device);
-        let embedding = Arc::new(tensor("token_embd.weight")?);
-        let norm = tensor("output_norm.weight")?.dequantize(device)?;
-        let output = match tensor("output.weight") {
-            Ok(t) => QMatMul::from_qtensor(t)?,
-            Err(_) => QMatMul::from_arc(embedding.clone())?,
-        };
+        let linear = |name: &str| Linear::load(gguf, name, layout);
+        let embedding = gguf.matrix("token_embd.weight")?;
+        let norm = gguf.vector("output_norm.weight")?;
+        // Models with tied embeddings (Qwen2.5 small sizes, SmolLM2) have no output matrix.
+        let output_name =
+            if content.tensor_infos.contains_key("output.weight") { "output.weight" } else { "token_embd.weight" };
+        let output = linear(output_name)?;
         let mut layers = Vec::with_capacity(config.layers);
         for i in 0..config.layers {
             let name = |n: &str| format!("blk.{i}.{n}");
             let bias = if arch == Arch::Qwen2 {
                 Some((
-                    tensor(&name("attn_q.bias"))?.dequantize(device)?,
-                    tensor(&name("attn_k.bias"))?.dequantize(device)?,
-                    tensor(&name("attn_v.bias"))?.dequantize(device)?,
+                    gguf.vector(&name("attn_q.bias"))?,
+                    gguf.vector(&name("attn_k.bias"))?,
+                    gguf.vector(&name("attn_v.bias"))?,
                 ))
             } else {
                 None
             };
             layers.push(Layer {
-                attn_norm: tensor(&name("attn_norm.weight"))?.dequantize(device)?,
-                wq: QMatMul::from_qtensor(tensor(&name("attn_q.weight"))?)?,
-                wk: QMatMul::from_qtensor(tensor(&name("attn_k.weight"))?)?,
-                wv: QMatMul::from_qtensor(tensor(&name("attn_v.weight"))?)?,
+                attn_norm: gguf.vector(&name("attn_norm.weight"))?,
+                wq: linear(&name("attn_q.weight"))?,
+                wk: linear(&name("attn_k.weight"))?,
+                wv: linear(&name("attn_v.weight"))?,
                 bias,
-                wo: QMatMul::from_qtensor(tensor(&name("attn_output.weight"))?)?,
-                ffn_norm: tensor(&name("ffn_norm.weight"))?.dequantize(device)?,
-                gate: QMatMul::from_qtensor(tensor(&name("ffn_gate.weight"))?)?,
-                up: QMatMul::from_qtensor(tensor(&name("ffn_up.weight"))?)?,
-                down: QMatMul::from_qtensor(tensor(&name("ffn_down.weight"))?)?,
+                wo: linear(&name("attn_output.weight"))?,
+                ffn_norm: gguf.vector(&name("ffn_norm.weight"))?,
+                gate: linear(&name("ffn_gate.weight"))?,
+                up: linear(&name("ffn_up.weight"))?,
+                down: linear(&name("ffn_down.weight"))?,
             });
         }
         let half = config.head_dim / 2;
@@ -195,11 +210,13 @@ impl Transformer {
             candle_core::bail!("the context is full: {} + {seq} tokens exceed {}", start, c.context);
         }
         let device = self.cos.device();
-        let ids = Tensor::new(tokens, device)?;
-        let mut x = self.embedding.embedding(&ids)?.unsqueeze(0)?;
+        let mut x = self.embedding.rows_f32(tokens)?.unsqueeze(0)?;
         let cos = self.cos.narrow(0, start, seq)?;
         let sin = self.sin.narrow(0, start, seq)?;
         let mask = (seq > 1).then(|| causal_mask(seq, start, device)).transpose()?;
+        let total = start + seq;
+        let group = c.heads / c.kv_heads;
+        let scale = 1.0 / (c.head_dim as f64).sqrt();
         for (layer, slot) in self.layers.iter().zip(cache.layers.iter_mut()) {
             let h = candle_nn::ops::rms_norm(&x, &layer.attn_norm, c.eps as f32)?;
             let (mut q, mut k, mut v) = (layer.wq.forward(&h)?, layer.wk.forward(&h)?, layer.wv.forward(&h)?);
@@ -218,21 +235,28 @@ impl Transformer {
                     (candle_nn::rotary_emb::rope_i(&q, &cos, &sin)?, candle_nn::rotary_emb::rope_i(&k, &cos, &sin)?)
                 }
             };
-            let (k, v) = match slot.take() {
-                Some((pk, pv)) => (Tensor::cat(&[&pk, &k], 2)?, Tensor::cat(&[&pv, &v], 2)?),
-                None => (k, v),
+            // Append to the preallocated cache in place, then attend over its first `total` rows.
+            let (kbuf, vbuf) = match slot {
+                Some(bufs) => bufs,
+                None => slot.insert((
+                    Tensor::zeros((c.kv_heads, c.context, c.head_dim), DType::F32, device)?,
+                    Tensor::zeros((c.kv_heads, c.context, c.head_dim), DType::F32, device)?,
+                )),
             };
-            *slot = Some((k.clone(), v.clone()));
-            let group = c.heads / c.kv_heads;
-            let k = candle_transformers::utils::repeat_kv(k, group)?.contiguous()?;
-            let v = candle_transformers::utils::repeat_kv(v, group)?.contiguous()?;
-            let scale = 1.0 / (c.head_dim as f64).sqrt();
+            kbuf.slice_set(&k.squeeze(0)?.contiguous()?, 1, start)?;
+            vbuf.slice_set(&v.squeeze(0)?.contiguous()?, 1, start)?;
+            let (k, v) = (kbuf.narrow(1, 0, total)?, vbuf.narrow(1, 0, total)?);
+            // Grouped-query attention without copying K/V per query head: the `group` query
+            // heads that share a KV head are stacked as rows of one matmul against it.
+            let q = q.reshape((c.kv_heads, group * seq, c.head_dim))?;
             let mut att = (q.matmul(&k.t()?)? * scale)?;
             if let Some(mask) = &mask {
-                att = att.broadcast_add(mask)?;
+                att = att.reshape((c.kv_heads, group, seq, total))?.broadcast_add(mask)?;
+                att = att.reshape((c.kv_heads, group * seq, total))?;
             }
             let att = candle_nn::ops::softmax_last_dim(&att)?;
-            let out = att.matmul(&v)?.transpose(1, 2)?.reshape((1, seq, c.dim))?;
+            let out =
+                att.matmul(&v)?.reshape((1, c.heads, seq, c.head_dim))?.transpose(1, 2)?.reshape((1, seq, c.dim))?;
             x = (x + layer.wo.forward(&out)?)?;
             let h = candle_nn::ops::rms_norm(&x, &layer.ffn_norm, c.eps as f32)?;
             let gated = (candle_nn::ops::silu(&layer.gate.forward(&h)?)? * layer.up.forward(&h)?)?;

@@ -9,15 +9,16 @@
 pub mod forward;
 pub mod registry;
 pub mod tokenizer;
+pub mod weights;
 
 use crate::model::{Model, ModelError, Reply, Request};
-use candle_core::quantized::gguf_file;
-use candle_core::{Device, Tensor};
+use candle_core::Tensor;
 use candle_transformers::generation::{LogitsProcessor, Sampling};
 use forward::{KvCache, Transformer};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tokenizer::Tokenizer;
+use weights::{Gguf, WeightLayout};
 
 /// How replies are generated.
 #[derive(Debug, Clone)]
@@ -81,15 +82,15 @@ pub struct LocalModel {
 }
 
 impl LocalModel {
-    /// Load `path` (a GGUF file), with a context of at most `max_context` tokens.
-    pub fn load(path: &Path, spec: &str, max_context: usize) -> Result<Self, LlmError> {
+    /// Load `path` (a GGUF file), with a context of at most `max_context` tokens and the
+    /// weights held as `layout` says.
+    pub fn load(path: &Path, spec: &str, max_context: usize, layout: WeightLayout) -> Result<Self, LlmError> {
         let err = |reason: String| LlmError::File { path: path.display().to_string(), reason };
-        let mut file = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
-        let content = gguf_file::Content::read(&mut file).map_err(|e| err(format!("not a GGUF file: {e}")))?;
-        let tokenizer = Tokenizer::from_gguf(&content).map_err(|e| err(e.to_string()))?;
+        let gguf = Gguf::open(path).map_err(|e| err(format!("not a readable GGUF file: {e}")))?;
+        let content = &gguf.content;
+        let tokenizer = Tokenizer::from_gguf(content).map_err(|e| err(e.to_string()))?;
         let chat_template = content.metadata.get("tokenizer.chat_template").and_then(|v| v.to_string().ok()).cloned();
-        let transformer =
-            Transformer::load(&content, &mut file, &Device::Cpu, max_context).map_err(|e| err(e.to_string()))?;
+        let transformer = Transformer::load(&gguf, layout, max_context).map_err(|e| err(e.to_string()))?;
         let cache = transformer.new_cache();
         Ok(Self {
             path: path.to_path_buf(),
@@ -128,7 +129,7 @@ impl LocalModel {
         let shared = self.cached.iter().zip(tokens).take_while(|(a, b)| a == b).count();
         // At least the last token is fed again, so there are logits to sample from.
         let keep = shared.min(tokens.len() - 1);
-        self.cache.truncate(keep)?;
+        self.cache.truncate(keep);
         self.cached.truncate(keep);
         let mut logits = None;
         for chunk in tokens[keep..].chunks(self.options.prefill_chunk.max(1)) {

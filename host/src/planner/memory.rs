@@ -79,33 +79,15 @@ impl Memory {
         &self.records
     }
 
-    /// The compact memory text for the user turn (`Memories: ...`).
+    /// The compact memory text for the user turn (`Memories: ...`). What changes least comes
+    /// first (the latest detection's listing, stable until the next detection) and the step
+    /// counter last, so consecutive prompts share a long token prefix and the KV cache reuses it.
     pub fn compact_text(&self, max_steps: usize) -> String {
         let mut out = String::new();
         let next = self.records.len() + 1;
         if self.records.is_empty() {
             let _ = write!(out, "None yet: nothing has been detected. This is step 1 of at most {max_steps}.");
             return out;
-        }
-        let failed = self.records.iter().filter(|r| !r.outcome.is_success()).count();
-        let _ = writeln!(
-            out,
-            "This is step {next} of at most {max_steps}. {} steps taken: {} succeeded, {failed} failed.",
-            self.records.len(),
-            self.records.len() - failed
-        );
-        let mut done: BTreeMap<&str, usize> = BTreeMap::new();
-        for r in &self.records {
-            if let Some(a) = r.action.as_ref().filter(|_| r.outcome.is_success()) {
-                *done.entry(a.name.as_str()).or_default() += 1;
-            }
-        }
-        let done: Vec<String> = done.iter().map(|(name, n)| format!("{name} x{n}")).collect();
-        let _ = writeln!(out, "Succeeded so far: {}.", done.join(", "));
-        let _ = writeln!(out, "Holding: {}.", self.holding().unwrap_or("nothing"));
-        let _ = writeln!(out, "Last step:");
-        for r in &self.records[self.records.len().saturating_sub(RECENT)..] {
-            let _ = writeln!(out, "- step {}: {}", r.step, step_line(r));
         }
         if let Some((record, seen)) = self.latest_detection() {
             let query = record.action.as_ref().and_then(|a| a.arguments.get("object")).and_then(Value::as_str);
@@ -120,7 +102,39 @@ impl Memory {
                 let _ = writeln!(out, "- {}", describe(s, self.derived));
             }
         }
-        out.trim_end().to_string()
+        let mut done: BTreeMap<&str, usize> = BTreeMap::new();
+        for r in &self.records {
+            if let Some(a) = r.action.as_ref().filter(|_| r.outcome.is_success()) {
+                *done.entry(a.name.as_str()).or_default() += 1;
+            }
+        }
+        let done: Vec<String> = done.iter().map(|(name, n)| format!("{name} x{n}")).collect();
+        let _ =
+            writeln!(out, "Succeeded so far: {}.", if done.is_empty() { "nothing".into() } else { done.join(", ") });
+        let _ = writeln!(out, "Holding: {}.", self.holding().unwrap_or("nothing"));
+        let _ = writeln!(out, "Last step:");
+        for r in &self.records[self.records.len().saturating_sub(RECENT)..] {
+            let _ = writeln!(out, "- step {}: {}", r.step, step_line(r));
+        }
+        let failed = self.records.iter().filter(|r| !r.outcome.is_success()).count();
+        let _ = write!(
+            out,
+            "This is step {next} of at most {max_steps}. {} steps taken: {} succeeded, {failed} failed.",
+            self.records.len(),
+            self.records.len() - failed
+        );
+        out
+    }
+
+    /// The box of the first object labelled `name` in the most recent detection that saw one
+    /// (how static skill templates get their parameter).
+    pub fn first_box_for(&self, name: &str) -> Option<[f64; 4]> {
+        let name = name.trim().to_ascii_lowercase();
+        self.records
+            .iter()
+            .rev()
+            .filter_map(|r| detections(&r.outcome))
+            .find_map(|seen| seen.iter().find(|s| s.label.to_ascii_lowercase() == name).map(|s| s.bbox))
     }
 
     /// The reply and feedback pairs of the full history, oldest first (for `--memory full`).
@@ -196,7 +210,7 @@ fn step_line(r: &StepRecord) -> String {
     };
     let status = if r.outcome.is_success() { "success" } else { "FAILED" };
     let note = match (detections(&r.outcome), &r.outcome.feedback) {
-        (Some(seen), _) => format!("{} found (below)", seen.len()),
+        (Some(seen), _) => format!("{} found (above)", seen.len()),
         (None, Some(text)) => shorten(text),
         (None, None) => String::new(),
     };

@@ -9,6 +9,7 @@ pub mod memory;
 pub mod parse;
 pub mod prompt;
 pub mod rerun;
+pub mod templates;
 pub mod trace;
 
 use crate::dispatch::Robot;
@@ -46,6 +47,12 @@ pub struct RunOptions {
     pub approve: bool,
     /// Record each rendered prompt in full in the trace (not only its hash).
     pub trace_prompts: bool,
+    /// Ask for the three reasoning levels before each action (off: the action only; the
+    /// `reasoning` ablation).
+    pub reasoning: bool,
+    /// Static skill templates (the `dynamic-skills` ablation): the model names the object and
+    /// the host fills its box from the first detection with that label.
+    pub static_skills: bool,
 }
 
 /// What the operator said about an arm action (`--approve`).
@@ -80,7 +87,7 @@ pub struct Quiet;
 impl Observer for Quiet {}
 
 /// Why a run ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum EndReason {
     /// `taskFinish` succeeded.
@@ -165,12 +172,9 @@ pub struct Planner<'a> {
 impl<'a> Planner<'a> {
     /// Prepare a run; `trace` receives every event.
     pub fn new(robot: &'a Robot, task: &'a Task, options: RunOptions, trace: Option<TraceWriter>) -> Self {
-        let mut system = prompt::SYSTEM.to_string();
-        if options.example {
-            system.push_str("\n\n");
-            system.push_str(prompt::EXAMPLE);
-        }
-        Self { robot, task, tools: robot.tools(), options, trace, system }
+        let system = prompt::system(options.reasoning, options.example, options.static_skills);
+        let tools = if options.static_skills { templates::static_tools(&robot.tools()) } else { robot.tools() };
+        Self { robot, task, tools, options, trace, system }
     }
 
     fn emit(&mut self, observer: &mut dyn Observer, event: Event) -> Result<(), PlanError> {
@@ -293,8 +297,11 @@ impl<'a> Planner<'a> {
                     )?;
                     (Some(Outcome::host_failure("(none)", Cause::InvalidArgs, err.to_string())), false, None)
                 }
-                Ok(action) => {
+                Ok(mut action) => {
                     repairs += action.repairs.len();
+                    if self.options.static_skills {
+                        templates::fill_box(&mut action, &self.robot.tools(), &memory);
+                    }
                     let t = Instant::now();
                     let check = self.robot.validate(&action.name, &action.arguments);
                     times.validate_ms = ms(t);

@@ -39,6 +39,54 @@ Then write exactly one action on its own line:
 [action]{\"name\": \"<function name>\", \"arguments\": {<arguments as JSON>}}[/action]
 When the goal is reached, call taskFinish.";
 
+/// The reasoning instructions inside [`SYSTEM`] (left out by the `reasoning` ablation).
+const REASONING: &str = "\
+Before each action, reason at three levels, one short line each:
+Feedback: what the last step's result says; if it failed, why, and how to fix it.
+Goal: which part of the task goal is done and what the next action must achieve.
+Parameters: check each argument; choose the box the task asks for (compare centres for \
+left/right, areas for large/small) and copy its four numbers exactly.
+Then write exactly one action on its own line:";
+
+/// What replaces [`REASONING`] when the model must act without reasoning.
+const ACTION_ONLY: &str = "Write exactly one action on its own line and nothing else:";
+
+/// How boxes are passed, and its static-template replacement (`dynamic-skills` ablation: the
+/// model names the object, the host takes the box of the first detection with that label).
+const BOX_RULE: &str = "an action needs \
+the box of the object it acts on, copied from the latest detection.";
+const NAME_RULE: &str = "an action names \
+the object it acts on by its detected label; the robot finds its box itself.";
+
+/// The system prompt for a run: with or without the reasoning levels, the worked example, and
+/// boxes passed by the model or filled by the host (static skill templates).
+pub fn system(reasoning: bool, example: bool, static_skills: bool) -> String {
+    let mut text = SYSTEM.to_string();
+    if !reasoning {
+        text = text.replace(REASONING, ACTION_ONLY);
+    }
+    if static_skills {
+        text = text.replace(BOX_RULE, NAME_RULE);
+    }
+    if example {
+        let mut shot = EXAMPLE.to_string();
+        if !reasoning {
+            shot = shot
+                .lines()
+                .filter(|l| !["Feedback:", "Goal:", "Parameters:"].iter().any(|p| l.starts_with(p)))
+                .collect::<Vec<_>>()
+                .join("\n");
+        }
+        if static_skills {
+            shot = shot.replace(", \"box\": [12, 420, 52, 460]", "");
+            shot = shot.replace("so its box is [12, 420, 52, 460].", "so I pick the white cube.");
+        }
+        text.push_str("\n\n");
+        text.push_str(&shot);
+    }
+    text
+}
+
 /// A worked example (one-shot), as the paper's GPT-4 + LightPlanner setting allows: detect
 /// first, then compute the parameter from the detection. Its boxes are made up; a real reply
 /// copies them from the memory.
@@ -50,10 +98,14 @@ Feedback: nothing has been done yet.
 Goal: I need the cubes' boxes before I can pick one.
 Parameters: the query is \"cube\".
 [action]{\"name\": \"2dDetection\", \"arguments\": {\"object\": \"cube\"}}[/action]
-Next step. Memories: This is step 2 of at most 12. 1 steps taken: 1 succeeded, 0 failed.
-Latest detection (step 1, \"cube\"), 2 found; copy a box from here:
+Next step. Memories: Latest detection (step 1, \"cube\"), 2 found; copy a box from here:
 - white cube: box [12, 420, 52, 460], centre (32, 440), area 1600 px2
 - black cube: box [560, 402, 620, 462], centre (590, 432), area 3600 px2
+Succeeded so far: 2dDetection x1.
+Holding: nothing.
+Last step:
+- step 1: 2dDetection(\"cube\") -> success: 2 found (above)
+This is step 2 of at most 12. 1 steps taken: 1 succeeded, 0 failed.
 Reply:
 Feedback: the detection succeeded and found two cubes.
 Goal: the smaller cube must go into the basket; first pick it.
@@ -92,7 +144,8 @@ You are provided with function signatures within <tools></tools> XML tags:
 #[error("chat template: {0}")]
 pub struct TemplateError(String);
 
-/// A chat template, compiled once per run.
+/// A chat template, compiled once per run (cloned per episode by `eval`).
+#[derive(Clone)]
 pub struct ChatTemplate {
     env: Environment<'static>,
     /// Whether the template places the tools itself; if not, they go into the system message.
