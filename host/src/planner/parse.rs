@@ -5,7 +5,9 @@
 //! - **native**: reasoning, then `[action]{"name": ..., "arguments": {...}}[/action]` in JSON;
 //! - **reference**: the released LightPlanner-1.5B's output — `<think>...</think>`, then the
 //!   same `[action]` block, often in python-dict quoting (`{'name': 'pick', ...}`);
-//! - **tool-call**: Qwen's `<tool_call>{"name": ..., "arguments": ...}</tool_call>`.
+//! - **tool-call**: Qwen's `<tool_call>{"name": ..., "arguments": ...}</tool_call>`;
+//! - **bare**: with no block at all, one JSON object with a `name` written plainly in the reply
+//!   (what stock Qwen2.5 models fall back to after a few steps).
 //!
 //! Exactly one action per reply: none or several is an error the planner feeds back. The only
 //! repair is the reference dialect's string box (its training schemas typed `box` as a string
@@ -25,6 +27,8 @@ pub enum Dialect {
     Reference,
     /// Qwen's `<tool_call>` block, or an OpenAI-style tool call.
     ToolCall,
+    /// A JSON object with a `name`, without any block around it.
+    Bare,
 }
 
 /// One skill call the model asked for.
@@ -88,7 +92,7 @@ pub fn parse(reply: &str) -> Result<ParsedAction, ParseError> {
         }
     }
     let (body, mut dialect) = match found.as_slice() {
-        [] => return Err(ParseError::NoAction),
+        [] => return bare_call(thought_free),
         [(body, dialect, _)] => (body.trim(), *dialect),
         many => return Err(ParseError::Several(many.len())),
     };
@@ -97,6 +101,28 @@ pub fn parse(reply: &str) -> Result<ParsedAction, ParseError> {
         dialect = Dialect::Reference;
     }
     from_value(value, dialect)
+}
+
+/// With no block: the one JSON object carrying a `"name"` in the text, if there is exactly one.
+fn bare_call(text: &str) -> Result<ParsedAction, ParseError> {
+    let mut calls = Vec::new();
+    let mut at = 0;
+    while let Some(offset) = text[at..].find('{') {
+        let start = at + offset;
+        let mut stream = serde_json::Deserializer::from_str(&text[start..]).into_iter::<Value>();
+        match stream.next() {
+            Some(Ok(value @ Value::Object(_))) if value.get("name").is_some() => {
+                calls.push(value);
+                at = start + stream.byte_offset();
+            }
+            _ => at = start + 1,
+        }
+    }
+    match calls.len() {
+        0 => Err(ParseError::NoAction),
+        1 => from_value(calls.pop().expect("one call"), Dialect::Bare),
+        n => Err(ParseError::Several(n)),
+    }
 }
 
 /// An action from an already-structured tool call (an OpenAI `tool_calls` entry).
@@ -270,6 +296,18 @@ mod tests {
         let a = parse("<tool_call>\n{\"name\": \"2dDetection\", \"arguments\": {\"object\": \"bowl\"}}\n</tool_call>")
             .unwrap();
         assert_eq!((a.name.as_str(), a.dialect), ("2dDetection", Dialect::ToolCall));
+    }
+
+    #[test]
+    fn a_bare_call_without_a_block_is_read_when_it_is_the_only_one() {
+        let a = parse("{\"name\": \"2dDetection\", \"arguments\": {\"object\": \"block\"}}[/action]\n").unwrap();
+        assert_eq!((a.name.as_str(), a.dialect), ("2dDetection", Dialect::Bare));
+        let a = parse("Goal: done.\n{\"name\": \"taskFinish\", \"arguments\": {}}").unwrap();
+        assert_eq!(a.name, "taskFinish");
+        // A whole plan written out is not one action; an object without a name is not a call.
+        let plan = "{\"name\": \"pick\", \"arguments\": {}}\n{\"name\": \"put\", \"arguments\": {}}";
+        assert_eq!(parse(plan), Err(ParseError::Several(2)));
+        assert_eq!(parse("the box is {\"x\": 1}"), Err(ParseError::NoAction));
     }
 
     #[test]

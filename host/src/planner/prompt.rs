@@ -154,6 +154,17 @@ pub struct ChatTemplate {
     pub origin: String,
 }
 
+/// Qwen2.5's official template writes its tool-call example as `{{\"name\": ...}}` inside a
+/// string literal, where Jinja does not unescape it: every Qwen2.5 prompt with tools shows the
+/// model doubled braces, and the 1.5B model imitates them (`{{"name": "pick", ...}}}}`). The
+/// example is meant with single braces; restore them.
+fn fix_doubled_braces(source: &str) -> String {
+    source.replace(
+        "{{\\\"name\\\": <function-name>, \\\"arguments\\\": <args-json-object>}}",
+        "{\\\"name\\\": <function-name>, \\\"arguments\\\": <args-json-object>}",
+    )
+}
+
 impl ChatTemplate {
     /// Compile a Jinja chat template (as found in GGUF metadata or `tokenizer_config.json`).
     pub fn new(source: &str, origin: &str) -> Result<Self, TemplateError> {
@@ -162,7 +173,8 @@ impl ChatTemplate {
         env.add_function("raise_exception", |msg: String| -> Result<String, minijinja::Error> {
             Err(minijinja::Error::new(minijinja::ErrorKind::InvalidOperation, msg))
         });
-        env.add_template_owned("chat", source.to_string()).map_err(|e| TemplateError(e.to_string()))?;
+        let source = fix_doubled_braces(source);
+        env.add_template_owned("chat", source.clone()).map_err(|e| TemplateError(e.to_string()))?;
         Ok(Self { env, uses_tools: source.contains("tools"), origin: origin.to_string() })
     }
 
@@ -247,5 +259,14 @@ mod tests {
     #[test]
     fn a_broken_template_is_an_error() {
         assert!(ChatTemplate::new("{% for %}", "test").is_err());
+    }
+
+    #[test]
+    fn qwen_templates_show_the_tool_call_example_with_single_braces() {
+        // The line as Qwen2.5's GGUF / tokenizer_config.json template has it.
+        let src = r#"{%- if tools %}{{- "<tool_call>\n{{\"name\": <function-name>, \"arguments\": <args-json-object>}}\n</tool_call>" }}{%- endif %}"#;
+        let tools = vec![json!({"type": "function", "function": {"name": "pick"}})];
+        let text = ChatTemplate::new(src, "test").unwrap().render(&[Message::new("user", "x")], &tools).unwrap();
+        assert_eq!(text, "<tool_call>\n{\"name\": <function-name>, \"arguments\": <args-json-object>}\n</tool_call>");
     }
 }

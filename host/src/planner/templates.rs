@@ -59,3 +59,45 @@ pub fn fill_box(action: &mut ParsedAction, tools: &[Value], memory: &Memory) {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::outcome::Outcome;
+    use crate::planner::memory::{MemoryMode, StepRecord};
+    use crate::planner::parse::Dialect;
+    use serde_json::json;
+
+    fn tools() -> Vec<Value> {
+        vec![json!({"type": "function", "function": {"name": "pick", "parameters": {
+            "type": "object",
+            "properties": {"object": {"type": "string"}, "box": {"type": "array"}},
+            "required": ["object", "box"]}}})]
+    }
+
+    fn call(args: Value) -> ParsedAction {
+        ParsedAction { name: "pick".into(), arguments: args, dialect: Dialect::Native, repairs: vec![] }
+    }
+
+    #[test]
+    fn the_model_sees_no_box_and_the_host_fills_the_first_matching_one() {
+        let stripped = static_tools(&tools());
+        let params = &stripped[0]["function"]["parameters"];
+        assert!(params["properties"].get("box").is_none());
+        assert_eq!(params["required"], json!(["object"]));
+
+        let mut memory = Memory::new(MemoryMode::Compact, true);
+        let detection: Outcome = serde_json::from_value(json!({
+            "skill": "2dDetection", "status": "success",
+            "result": [{"label": "red block", "box": [1, 2, 3, 4]}, {"label": "red block", "box": [5, 6, 7, 8]}]
+        }))
+        .unwrap();
+        memory.record(StepRecord { step: 1, reply: String::new(), action: None, outcome: detection });
+        let mut action = call(json!({"object": "Red block", "box": [9, 9, 9, 9]}));
+        fill_box(&mut action, &tools(), &memory);
+        assert_eq!(action.arguments["box"], json!([1, 2, 3, 4]), "the first detection of the label wins");
+        let mut unseen = call(json!({"object": "blue block"}));
+        fill_box(&mut unseen, &tools(), &memory);
+        assert!(unseen.arguments.get("box").is_none(), "no detection: validation will say the box is missing");
+    }
+}
