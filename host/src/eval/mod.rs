@@ -46,15 +46,14 @@ pub enum SuiteError {
 
 /// Names of the shipped suites: the folders of `tasks/` holding task files (not `scenes`).
 pub fn builtin_suites() -> Vec<String> {
-    let mut names: Vec<String> = catalog::builtin_files("tasks/")
+    let names: std::collections::BTreeSet<String> = catalog::builtin_files("tasks/")
         .filter_map(|p| {
             let rest = p.strip_prefix("tasks/")?;
             let (dir, file) = rest.split_once('/')?;
             (dir != "scenes" && file.ends_with(".json") && !file.contains('/')).then(|| dir.to_string())
         })
         .collect();
-    names.dedup();
-    names
+    names.into_iter().collect()
 }
 
 impl Suite {

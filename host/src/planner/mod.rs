@@ -165,7 +165,10 @@ pub struct Planner<'a> {
     task: &'a Task,
     options: RunOptions,
     trace: Option<TraceWriter>,
+    /// The tools as the model sees them.
     tools: Vec<serde_json::Value>,
+    /// Every tool with its full parameters (what static templates fill in).
+    all_tools: Vec<serde_json::Value>,
     system: String,
 }
 
@@ -173,8 +176,9 @@ impl<'a> Planner<'a> {
     /// Prepare a run; `trace` receives every event.
     pub fn new(robot: &'a Robot, task: &'a Task, options: RunOptions, trace: Option<TraceWriter>) -> Self {
         let system = prompt::system(options.reasoning, options.example, options.static_skills);
-        let tools = if options.static_skills { templates::static_tools(&robot.tools()) } else { robot.tools() };
-        Self { robot, task, tools, options, trace, system }
+        let all_tools = robot.tools();
+        let tools = if options.static_skills { templates::static_tools(&all_tools) } else { all_tools.clone() };
+        Self { robot, task, tools, all_tools, options, trace, system }
     }
 
     fn emit(&mut self, observer: &mut dyn Observer, event: Event) -> Result<(), PlanError> {
@@ -300,7 +304,7 @@ impl<'a> Planner<'a> {
                 Ok(mut action) => {
                     repairs += action.repairs.len();
                     if self.options.static_skills {
-                        templates::fill_box(&mut action, &self.robot.tools(), &memory);
+                        templates::fill_box(&mut action, &self.all_tools, &memory);
                     }
                     let t = Instant::now();
                     let check = self.robot.validate(&action.name, &action.arguments);

@@ -23,23 +23,19 @@ impl Message {
     }
 }
 
-/// The system instructions: who the model is, how to reason, how to write the action.
-pub const SYSTEM: &str = "\
+/// Who the model is and what detection gives it; [`BOX_RULE`] or [`NAME_RULE`] follows.
+const INTRO: &str = "\
 You are LightPlanner, the task planner of a robot arm with a camera. You reach the task goal by \
 calling the provided functions, one per reply. Detection returns every matching object with its \
-box [x0, y0, x1, y1] in pixels (x grows to the right of the image, y downwards); an action needs \
-the box of the object it acts on, copied from the latest detection.
+box [x0, y0, x1, y1] in pixels (x grows to the right of the image, y downwards); ";
 
-Before each action, reason at three levels, one short line each:
-Feedback: what the last step's result says; if it failed, why, and how to fix it.
-Goal: which part of the task goal is done and what the next action must achieve.
-Parameters: check each argument; choose the box the task asks for (compare centres for \
-left/right, areas for large/small) and copy its four numbers exactly.
-Then write exactly one action on its own line:
-[action]{\"name\": \"<function name>\", \"arguments\": {<arguments as JSON>}}[/action]
-When the goal is reached, call taskFinish.";
+/// How boxes are passed: copied by the model (the paper's dynamic parameterized calls)...
+const BOX_RULE: &str = "an action needs the box of the object it acts on, copied from the latest detection.";
+/// ...or, with static skill templates (`dynamic-skills` ablation), filled in by the host from the
+/// first detection with the named label.
+const NAME_RULE: &str = "an action names the object it acts on by its detected label; the robot finds its box itself.";
 
-/// The reasoning instructions inside [`SYSTEM`] (left out by the `reasoning` ablation).
+/// The paper's three reasoning levels (left out by the `reasoning` ablation).
 const REASONING: &str = "\
 Before each action, reason at three levels, one short line each:
 Feedback: what the last step's result says; if it failed, why, and how to fix it.
@@ -51,23 +47,17 @@ Then write exactly one action on its own line:";
 /// What replaces [`REASONING`] when the model must act without reasoning.
 const ACTION_ONLY: &str = "Write exactly one action on its own line and nothing else:";
 
-/// How boxes are passed, and its static-template replacement (`dynamic-skills` ablation: the
-/// model names the object, the host takes the box of the first detection with that label).
-const BOX_RULE: &str = "an action needs \
-the box of the object it acts on, copied from the latest detection.";
-const NAME_RULE: &str = "an action names \
-the object it acts on by its detected label; the robot finds its box itself.";
+/// The action format, and when to stop.
+const FORMAT: &str = "\
+[action]{\"name\": \"<function name>\", \"arguments\": {<arguments as JSON>}}[/action]
+When the goal is reached, call taskFinish.";
 
 /// The system prompt for a run: with or without the reasoning levels, the worked example, and
 /// boxes passed by the model or filled by the host (static skill templates).
 pub fn system(reasoning: bool, example: bool, static_skills: bool) -> String {
-    let mut text = SYSTEM.to_string();
-    if !reasoning {
-        text = text.replace(REASONING, ACTION_ONLY);
-    }
-    if static_skills {
-        text = text.replace(BOX_RULE, NAME_RULE);
-    }
+    let boxes = if static_skills { NAME_RULE } else { BOX_RULE };
+    let steps = if reasoning { REASONING } else { ACTION_ONLY };
+    let mut text = format!("{INTRO}{boxes}\n\n{steps}\n{FORMAT}");
     if example {
         let mut shot = EXAMPLE.to_string();
         if !reasoning {
@@ -268,5 +258,18 @@ mod tests {
         let tools = vec![json!({"type": "function", "function": {"name": "pick"}})];
         let text = ChatTemplate::new(src, "test").unwrap().render(&[Message::new("user", "x")], &tools).unwrap();
         assert_eq!(text, "<tool_call>\n{\"name\": <function-name>, \"arguments\": <args-json-object>}\n</tool_call>");
+    }
+
+    #[test]
+    fn the_ablations_change_only_their_part_of_the_system_prompt() {
+        let full = system(true, true, false);
+        assert!(full.contains(REASONING) && full.contains(BOX_RULE) && full.contains("\"box\": [12, 420"));
+        let terse = system(false, true, false);
+        assert!(!terse.contains("Feedback:") && !terse.contains("Parameters:"), "{terse}");
+        assert!(terse.contains(ACTION_ONLY) && terse.contains("[action]{\"name\": \"pick\""));
+        let named = system(true, true, true);
+        assert!(named.contains(NAME_RULE) && !named.contains(BOX_RULE));
+        assert!(!named.contains("\"box\": [12, 420"), "the example's call names the object only");
+        assert!(system(true, false, false).ends_with(FORMAT));
     }
 }
