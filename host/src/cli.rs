@@ -408,3 +408,18 @@ fn scene_detections(world: &mut lightplanner_sim::World, scene: &lightplanner_si
     }
     out
 }
+
+/// A flag the first Ctrl-C sets (after printing `message`) so a long command can stop at its
+/// next safe point; a second Ctrl-C quits at once.
+pub fn stop_on_ctrl_c(message: &'static str) -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let _ = ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!("\n{message}");
+    });
+    stop
+}

@@ -148,14 +148,7 @@ pub fn run(args: EvalArgs) -> Result<ExitCode> {
         ModelSpec::Replay(_) => bail!("eval runs every task afresh; a replay: trace holds one episode"),
     };
 
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    let _ = ctrlc::set_handler(move || {
-        if flag.swap(true, Ordering::SeqCst) {
-            std::process::exit(130);
-        }
-        eprintln!("\nstopping after this episode; run the same command again to resume");
-    });
+    let stop = crate::cli::stop_on_ctrl_c("stopping after this episode; run the same command again to resume");
 
     let total = (tasks.len() * seeds.len()) as u64;
     let bar = ProgressBar::new(total);

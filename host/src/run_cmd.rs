@@ -189,14 +189,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     let task = load_task(&args)?;
     let spec: ModelSpec = args.model.parse()?;
     let robot = oracle::sim_robot(&task, args.seed, &args.robot)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    let _ = ctrlc::set_handler(move || {
-        if flag.swap(true, Ordering::SeqCst) {
-            std::process::exit(130);
-        }
-        eprintln!("\nstopping after this step (Ctrl-C again to quit now)");
-    });
+    let stop = crate::cli::stop_on_ctrl_c("stopping after this step (Ctrl-C again to quit now)");
     let mut template = match &args.chat_template {
         Some(path) => ChatTemplate::from_file(path)?,
         None => ChatTemplate::chatml(),

@@ -53,24 +53,19 @@ pub fn sr_cr_bars(report: &Report, path: &Path) -> Result<(), String> {
             (cell.sr, cell.cr)
         })
         .collect();
-    let sr = values
-        .iter()
-        .enumerate()
-        .map(|(i, (sr, _))| Rectangle::new([(i as f64 + 0.12, 0.0), (i as f64 + 0.48, *sr)], BLUE.mix(0.75).filled()));
-    chart
-        .draw_series(sr)
-        .map_err(failed)?
-        .label("SR")
-        .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], BLUE.mix(0.75).filled()));
-    let cr = values
-        .iter()
-        .enumerate()
-        .map(|(i, (_, cr))| Rectangle::new([(i as f64 + 0.52, 0.0), (i as f64 + 0.88, *cr)], GREEN.mix(0.75).filled()));
-    chart
-        .draw_series(cr)
-        .map_err(failed)?
-        .label("CR")
-        .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], GREEN.mix(0.75).filled()));
+    // SR bars on the left half of each group, CR bars on the right half.
+    for (name, color, left, pick) in [("SR", BLUE, 0.12, 0), ("CR", GREEN, 0.52, 1)] {
+        let style = color.mix(0.75).filled();
+        let bars = values.iter().enumerate().map(|(i, (sr, cr))| {
+            let top = if pick == 0 { *sr } else { *cr };
+            Rectangle::new([(i as f64 + left, 0.0), (i as f64 + left + 0.36, top)], style)
+        });
+        chart
+            .draw_series(bars)
+            .map_err(failed)?
+            .label(name)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], style));
+    }
     chart.configure_series_labels().background_style(WHITE.mix(0.9)).border_style(BLACK).draw().map_err(failed)?;
     root.present().map_err(failed)
 }
