@@ -8,7 +8,6 @@ use clap::{Args, Subcommand};
 use lightplanner::llm::LocalModel;
 use lightplanner::model::scripted::ScriptedModel;
 use lightplanner::oracle::{self, SimTruth};
-use lightplanner::planner::memory::MemoryMode;
 use lightplanner::planner::trace::Event;
 use lightplanner::planner::{Observer, Planner, RunOptions};
 use lightplanner::task::Task;
@@ -93,20 +92,7 @@ pub fn run(command: BenchCommand) -> Result<ExitCode> {
     let task = Task::load(&args.task)?;
     let robot = oracle::sim_robot(&task, 0, "ur3-tabletop")?;
     let mut scripted = ScriptedModel::new(&task, Box::new(SimTruth(&robot)));
-    let options = RunOptions {
-        max_steps: task.spec.horizon,
-        max_invalid: 3,
-        memory: MemoryMode::Compact,
-        derived: true,
-        example: true,
-        template,
-        seed: 0,
-        robot: "ur3-tabletop".into(),
-        approve: false,
-        trace_prompts: true,
-        reasoning: true,
-        static_skills: false,
-    };
+    let options = RunOptions { trace_prompts: true, ..RunOptions::defaults(&task, template, 0, "ur3-tabletop") };
     let mut prompts = Prompts(Vec::new());
     Planner::new(&robot, &task, options, None).run(&mut scripted, &mut prompts)?;
     let steps: Vec<Vec<u32>> = prompts.0.iter().take(7).map(|p| model.tokenizer.encode(p)).collect::<Result<_, _>>()?;

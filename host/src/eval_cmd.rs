@@ -11,7 +11,6 @@ use lightplanner::eval::{Ablation, Episode, EpisodeObserver, OutDir, Suite, plot
 use lightplanner::model::scripted::ScriptedModel;
 use lightplanner::model::{Model, ModelSpec};
 use lightplanner::oracle::{self, SimTruth};
-use lightplanner::planner::memory::MemoryMode;
 use lightplanner::planner::prompt::ChatTemplate;
 use lightplanner::planner::trace::TraceWriter;
 use lightplanner::planner::{Observer, Planner, RunOptions};
@@ -223,21 +222,10 @@ fn run_episode(
         }
         Replies::Shared(model, template) => (model.as_mut(), (**template).clone()),
     };
-    let ablate = args.ablate;
-    let options = RunOptions {
-        max_steps: task.spec.horizon,
-        max_invalid: 3,
-        memory: if ablate == Some(Ablation::Memory) { MemoryMode::Full } else { MemoryMode::Compact },
-        derived: ablate != Some(Ablation::Derived),
-        example: true,
-        template,
-        seed,
-        robot: args.robot.clone(),
-        approve: false,
-        trace_prompts: false,
-        reasoning: ablate != Some(Ablation::Reasoning),
-        static_skills: ablate == Some(Ablation::DynamicSkills),
-    };
+    let mut options = RunOptions::defaults(task, template, seed, &args.robot);
+    if let Some(ablation) = args.ablate {
+        ablation.apply(&mut options);
+    }
     let trace_path = out_dir.trace(task.name(), seed);
     let trace = TraceWriter::create(&trace_path)?;
     let mut inner = Interruptible(stop.clone());

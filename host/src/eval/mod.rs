@@ -100,6 +100,18 @@ pub enum Ablation {
     Derived,
 }
 
+impl Ablation {
+    /// Turn this feature off in `options`.
+    pub fn apply(self, options: &mut crate::planner::RunOptions) {
+        match self {
+            Ablation::DynamicSkills => options.static_skills = true,
+            Ablation::Reasoning => options.reasoning = false,
+            Ablation::Memory => options.memory = crate::planner::memory::MemoryMode::Full,
+            Ablation::Derived => options.derived = false,
+        }
+    }
+}
+
 /// The time of one step, split by phase (milliseconds).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct StepCost {

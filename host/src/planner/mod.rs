@@ -55,6 +55,28 @@ pub struct RunOptions {
     pub static_skills: bool,
 }
 
+impl RunOptions {
+    /// The best planner settings for `task` (its horizon as the step limit, else 20): compact
+    /// memory with derived attributes, the one-shot example, reasoning, dynamic skill calls, no
+    /// approval, prompts hashed in the trace. Callers change what they expose.
+    pub fn defaults(task: &Task, template: ChatTemplate, seed: u64, robot: &str) -> Self {
+        Self {
+            max_steps: if task.spec.horizon > 0 { task.spec.horizon } else { 20 },
+            max_invalid: 3,
+            memory: MemoryMode::Compact,
+            derived: true,
+            example: true,
+            template,
+            seed,
+            robot: robot.to_string(),
+            approve: false,
+            trace_prompts: false,
+            reasoning: true,
+            static_skills: false,
+        }
+    }
+}
+
 /// What the operator said about an arm action (`--approve`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Approval {
