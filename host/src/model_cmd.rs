@@ -109,10 +109,10 @@ pub struct LocalArgs {
     /// Context-size limit in tokens for local models.
     #[arg(long, default_value_t = 4096)]
     pub context: usize,
-    /// How the weights are held: `repacked` (candle's interleaved copies: its fastest kernels,
-    /// 3-4x the file's size resident) or `mapped` (the GGUF file mapped, one copy: ~1.3 GB for
-    /// the 1.5B model, slower matmuls).
-    #[arg(long, default_value = "repacked")]
+    /// How the weights are held: `mapped` (the GGUF file mapped, one copy, multiplied in place
+    /// by our AVX-512 VNNI kernels: ~1.35 GB resident for the 1.5B model) or `repacked`
+    /// (candle's QMatMul with interleaved copies: faster prefill, ~2.8x the memory).
+    #[arg(long, default_value = "mapped")]
     pub weights: WeightLayout,
 }
 

@@ -1,8 +1,9 @@
 //! The transformer forward pass for the two GGUF architectures we run: `llama` (SmolLM2) and
 //! `qwen2` (Qwen2.5, Qwen2.5-Coder, the paper's LightPlanner-1.5B), written on candle's
 //! quantized building blocks so the KV cache is ours: it can be truncated to a shared prefix and
-//! reused across planner steps. The matrix kernels are all behind [`QMatMul`] in this file, the
-//! one place a faster kernel would replace them: [`Linear`] here, [`super::weights`] below it.
+//! reused across planner steps. Every matrix product goes through [`Linear`] here, which hands
+//! it to [`super::weights`] (our kernels in [`super::kernels`] on the mapped blocks) or to
+//! candle's `QMatMul` (`--weights repacked`): the one place kernels are chosen.
 //!
 //! Differences between the two: qwen2 has biases on q/k/v and rotates query/key halves (NeoX
 //! style); llama GGUF files store q/k permuted for interleaved rotation (`rope_i`).
@@ -162,6 +163,9 @@ impl Transformer {
         let output_name =
             if content.tensor_infos.contains_key("output.weight") { "output.weight" } else { "token_embd.weight" };
         let output = linear(output_name)?;
+        if output_name == "output.weight" {
+            embedding.release_pages();
+        }
         let mut layers = Vec::with_capacity(config.layers);
         for i in 0..config.layers {
             let name = |n: &str| format!("blk.{i}.{n}");
@@ -186,6 +190,9 @@ impl Transformer {
                 up: linear(&name("ffn_up.weight"))?,
                 down: linear(&name("ffn_down.weight"))?,
             });
+        }
+        if layout == WeightLayout::Repacked {
+            gguf.release_pages();
         }
         let half = config.head_dim / 2;
         let inv: Vec<f32> =

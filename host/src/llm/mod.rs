@@ -7,6 +7,7 @@
 //! Qwen2.5-1.5B fine-tune in the same GGUF format.
 
 pub mod forward;
+pub use lightplanner_kernels as kernels;
 pub mod registry;
 pub mod tokenizer;
 pub mod weights;

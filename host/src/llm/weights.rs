@@ -1,12 +1,12 @@
 //! The weights of a GGUF file, mapped rather than read: a quantized matrix is a view into the
-//! mapped file in its on-disk block layout, multiplied there by candle's block kernels
-//! (`k_quants::matmul`). One copy of the weights exists, in the page cache, shared by every
-//! process that maps the same file — which is what keeps a 1.5B model under 1.5 GB resident.
+//! mapped file in its on-disk block layout, multiplied there by our kernels
+//! ([`super::kernels`], AVX-512 VNNI) or, for types and CPUs they do not cover, candle's block
+//! kernels (`k_quants::matmul`). One copy of the weights exists, in the page cache, shared by
+//! every process that maps the same file — which keeps a 1.5B model under 1.5 GB resident.
 //!
-//! The default layout, [`WeightLayout::Repacked`], hands the blocks to candle's `QMatMul`,
-//! which keeps interleaved copies next to them (faster on AVX-512 VNNI / AMX, three to four
-//! times the memory). Until our own kernels on the plain layout match those (the speed issue),
-//! memory and speed are a choice: `--weights mapped|repacked`.
+//! The other layout, [`WeightLayout::Repacked`], hands the blocks to candle's `QMatMul`,
+//! which keeps interleaved copies (its prefill is faster, at ~2.8x the memory):
+//! `--weights mapped|repacked`.
 
 use candle_core::quantized::gguf_file::Content;
 use candle_core::quantized::k_quants::{
@@ -22,12 +22,12 @@ use std::sync::Arc;
 /// How the matrix weights are held in memory.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum WeightLayout {
-    /// Views into the mapped file, one copy: least memory (1.3 GB resident for the 1.5B
-    /// Q4_K_M), but candle's kernels on the plain block layout are slower.
-    Mapped,
-    /// candle's `QMatMul` with its repacked copies: the fastest kernels candle has (AVX-512
-    /// VNNI / AMX tiles), 3-4x the memory. The default: a planning step is mostly decoding.
+    /// Views into the mapped file, one copy, multiplied by our kernels: least memory (1.35 GB
+    /// resident for the 1.5B Q4_K_M) and the fastest decode. The default.
     #[default]
+    Mapped,
+    /// candle's `QMatMul` with its repacked copies (AVX-512 VNNI tiles): faster prefill, ~2.8x
+    /// the memory.
     Repacked,
 }
 
@@ -55,7 +55,9 @@ impl Gguf {
         let file = std::fs::File::open(path)?;
         // SAFETY: the model file is treated as read-only input; a process that truncates it
         // while we run would make reads fault, the same hazard every mmap-based loader accepts.
-        let map = unsafe { Mmap::map(&file)? };
+        // Populated up front: page faults on first touch would otherwise slow the first
+        // tokens of every run several-fold.
+        let map = unsafe { memmap2::MmapOptions::new().populate().map(&file)? };
         let content = Content::read(&mut std::io::Cursor::new(&map[..]))?;
         Ok(Self { map: Arc::new(map), content })
     }
@@ -80,6 +82,15 @@ impl Gguf {
         let matrix = QMatrix { map: self.map.clone(), offset, bytes, dtype, rows, cols };
         matrix.check_alignment(name)?;
         Ok(matrix)
+    }
+
+    /// Drop every mapped page from the resident set (see [`QMatrix::release_pages`]): after
+    /// the repacked layout has copied the matrices out, the mapping only serves embedding rows.
+    pub fn release_pages(&self) {
+        #[cfg(unix)]
+        // SAFETY: as in `QMatrix::release_pages`: a read-only file mapping reads dropped
+        // pages back from the file.
+        let _ = unsafe { self.map.unchecked_advise(memmap2::UncheckedAdvice::DontNeed) };
     }
 
     /// A tensor read into memory as candle's `QTensor` (for the repacked layout).
@@ -203,12 +214,39 @@ impl QMatrix {
         let m: usize = batch.iter().product();
         let x = x.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
         let mut out = vec![0f32; m * self.rows];
+        if super::kernels::supported(self.dtype) {
+            let bytes = &self.map[self.offset..self.offset + self.bytes];
+            super::kernels::matmul(self.dtype, bytes, self.rows, self.cols, &x, m, &mut out);
+            let mut shape = batch.to_vec();
+            shape.push(self.rows);
+            return Tensor::from_vec(out, shape, &Device::Cpu);
+        }
         with_block_type!(self.dtype, T, {
             candle_core::quantized::k_quants::matmul::<T>((m, k, self.rows), &x, self.blocks::<T>(), &mut out)?;
         });
         let mut shape = batch.to_vec();
         shape.push(self.rows);
         Tensor::from_vec(out, shape, &Device::Cpu)
+    }
+
+    /// Drop this matrix's pages from the resident set (they stay in the page cache and fault
+    /// back in when touched): for the token embedding of a model with its own output matrix,
+    /// of which a run reads only the rows of the tokens it sees.
+    pub fn release_pages(&self) {
+        #[cfg(unix)]
+        {
+            // Whole pages inside the matrix only, so no neighbouring tensor is touched.
+            let page = 4096;
+            let base = self.map.as_ptr() as usize;
+            let start = (base + self.offset).next_multiple_of(page) - base;
+            let end = (base + self.offset + self.bytes) / page * page - base;
+            if end > start {
+                // SAFETY: the mapping is a read-only file mapping: dropped pages are read back
+                // from the file on the next access, so no data is lost and no reference dangles.
+                let _ =
+                    unsafe { self.map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, start, end - start) };
+            }
+        }
     }
 
     /// Rows `ids` dequantized to f32, `(ids.len(), cols)` (the token embedding lookup).

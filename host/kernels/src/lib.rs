@@ -1,0 +1,281 @@
+//! lightplanner's quantized matrix kernels, on the GGUF block layout exactly as it lies in the mapped
+//! file: no copy of the weights is made, so the resident set is the file and the KV cache.
+//!
+//! Activations are quantized once per matmul to 8 bits (super-blocks of 256 for the k-quants,
+//! blocks of 32 for the legacy types), then each weight row is multiplied against them with
+//! integer dot products: AVX-512 VNNI (`vpdpwssd` / `vpdpbusd`) where the CPU has it, chosen at
+//! run time. Elsewhere (an AVX2-only x86, aarch64) [`supported`] says no and the caller uses
+//! candle's kernels on the same views, so the binary runs on any AVX2 machine.
+//!
+//! Work is split over candle's barrier pool (the same threads candle's own ops use), so on two
+//! cores our matmuls and candle's element-wise ops never compete for them.
+//!
+//! Block layouts (ggml's, byte for byte): `Q4_K` = d f16, dmin f16, 12 bytes of 6-bit scales
+//! and mins, 128 bytes of nibbles (144 bytes per 256 values); `Q6_K` = 128 bytes of low
+//! nibbles, 64 of high 2-bit pairs, 16 i8 scales, d f16 (210); `Q5_0` = d f16, 32 high bits,
+//! 16 bytes of nibbles (22 per 32); `Q4_1` = d f16, m f16, 16 bytes of nibbles (20); `Q8_0` =
+//! d f16, 32 i8 (34).
+
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+
+use candle_core::quantized::GgmlDType;
+use std::sync::OnceLock;
+
+/// Values per k-quant super-block.
+pub const QK_K: usize = 256;
+/// Values per legacy block.
+pub const QK32: usize = 32;
+
+/// A super-block of 256 activations quantized to i8, with the sums the k-quant kernels use to
+/// apply weight offsets (mins, the -32 of Q6_K) without touching every value again.
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+pub struct ActK {
+    /// The quantized values.
+    pub qs: [i8; QK_K],
+    /// Scale: value = d * q.
+    pub d: f32,
+    /// Sums of `qs` over each run of 16 values.
+    pub bsums16: [i16; QK_K / 16],
+    /// Sums of `qs` over each run of 32 values.
+    pub bsums32: [i16; QK_K / 32],
+    /// `d` times those sums, as f32 (the Q4_K prefill kernel's min term is one FMA with it).
+    pub dsums32: [f32; QK_K / 32],
+}
+
+/// A block of 32 activations quantized to i8, with `d * Σq` for the weight offsets of the
+/// legacy types (Q4_1's min, Q5_0's -16, Q8_0's +128 bias in the unsigned product).
+#[derive(Clone, Copy)]
+#[repr(C, align(32))]
+pub struct Act32 {
+    /// The quantized values.
+    pub qs: [i8; QK32],
+    /// Scale: value = d * q.
+    pub d: f32,
+    /// `d * Σ qs`.
+    pub dsum: f32,
+}
+
+/// Scale and inverse scale mapping the largest magnitude of `x` to 127.
+fn scale_of(x: &[f32]) -> (f32, f32) {
+    let amax = x.iter().fold(0f32, |m, v| m.max(v.abs()));
+    if amax == 0.0 { (0.0, 0.0) } else { (amax / 127.0, 127.0 / amax) }
+}
+
+fn quantize_into(x: &[f32], inv: f32, qs: &mut [i8]) {
+    for (q, v) in qs.iter_mut().zip(x) {
+        *q = (v * inv).round_ties_even().clamp(-127.0, 127.0) as i8;
+    }
+}
+
+/// Quantize one row of activations (length a multiple of 256) to super-blocks.
+pub fn quantize_k(x: &[f32], out: &mut Vec<ActK>) {
+    out.clear();
+    for chunk in x.chunks_exact(QK_K) {
+        let (d, inv) = scale_of(chunk);
+        let mut block = ActK { qs: [0; QK_K], d, bsums16: [0; 16], bsums32: [0; 8], dsums32: [0.0; 8] };
+        quantize_into(chunk, inv, &mut block.qs);
+        for (i, run) in block.qs.chunks_exact(16).enumerate() {
+            let sum: i16 = run.iter().map(|&q| q as i16).sum();
+            block.bsums16[i] = sum;
+            block.bsums32[i / 2] += sum;
+        }
+        block.dsums32 = std::array::from_fn(|j| d * block.bsums32[j] as f32);
+        out.push(block);
+    }
+}
+
+/// Quantize one row of activations (length a multiple of 32) to blocks of 32.
+pub fn quantize_32(x: &[f32], out: &mut Vec<Act32>) {
+    out.clear();
+    for chunk in x.chunks_exact(QK32) {
+        let (d, inv) = scale_of(chunk);
+        let mut block = Act32 { qs: [0; QK32], d, dsum: 0.0 };
+        quantize_into(chunk, inv, &mut block.qs);
+        block.dsum = d * block.qs.iter().map(|&q| q as i32).sum::<i32>() as f32;
+        out.push(block);
+    }
+}
+
+/// Which kernels this process uses, decided once from the CPU (and `LIGHTPLANNER_KERNELS`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Isa {
+    /// Our AVX-512 BW/VL + VNNI kernels.
+    Avx512Vnni,
+    /// candle's kernels (AVX2 on x86, NEON on aarch64): the CPU lacks AVX-512 VNNI, or
+    /// `LIGHTPLANNER_KERNELS=candle` asked for them (to compare the two).
+    Candle,
+}
+
+/// The kernel set for this CPU.
+pub fn isa() -> Isa {
+    static ISA: OnceLock<Isa> = OnceLock::new();
+    *ISA.get_or_init(|| {
+        if std::env::var("LIGHTPLANNER_KERNELS").is_ok_and(|v| v == "candle") {
+            return Isa::Candle;
+        }
+        detect()
+    })
+}
+
+#[cfg(target_arch = "x86_64")]
+fn detect() -> Isa {
+    let all = is_x86_feature_detected!("avx512f")
+        && is_x86_feature_detected!("avx512bw")
+        && is_x86_feature_detected!("avx512vl")
+        && is_x86_feature_detected!("avx512vnni");
+    if all { Isa::Avx512Vnni } else { Isa::Candle }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn detect() -> Isa {
+    Isa::Candle
+}
+
+/// Whether our kernels multiply weights of `dtype` on this CPU.
+pub fn supported(dtype: GgmlDType) -> bool {
+    isa() == Isa::Avx512Vnni
+        && matches!(dtype, GgmlDType::Q4K | GgmlDType::Q6K | GgmlDType::Q5_0 | GgmlDType::Q4_1 | GgmlDType::Q8_0)
+}
+
+/// Bytes of one block of `dtype`, and the values it holds.
+fn block_shape(dtype: GgmlDType) -> (usize, usize) {
+    (dtype.type_size(), dtype.block_size())
+}
+
+/// A raw pointer that may cross to the pool's threads: every work item writes its own
+/// disjoint elements of the output.
+#[derive(Clone, Copy)]
+struct SharedOut(*mut f32);
+// SAFETY: see the type's doc; the pool joins every worker before `matmul` returns.
+unsafe impl Send for SharedOut {}
+unsafe impl Sync for SharedOut {}
+
+impl SharedOut {
+    /// The element at `index` (a method, so closures capture the whole `Send` wrapper).
+    fn at(self, index: usize) -> *mut f32 {
+        self.0.wrapping_add(index)
+    }
+}
+
+/// Weight rows per work item: large enough to amortise the hand-off, small enough that the
+/// two threads finish together.
+const ROWS_PER_ITEM: usize = 16;
+
+/// `out = x · wᵀ` for `w` of `rows x cols` in `dtype` blocks (`weights` its bytes) and `x` of
+/// `m x cols`; `out` is `m x rows`. Callers check [`supported`] first.
+pub fn matmul(dtype: GgmlDType, weights: &[u8], rows: usize, cols: usize, x: &[f32], m: usize, out: &mut [f32]) {
+    assert!(supported(dtype), "no kernel of ours for {dtype:?} on this CPU");
+    let (block_bytes, block_values) = block_shape(dtype);
+    let row_bytes = cols / block_values * block_bytes;
+    assert_eq!(weights.len(), rows * row_bytes, "weight bytes do not match {rows}x{cols} {dtype:?}");
+    assert_eq!(x.len(), m * cols);
+    assert_eq!(out.len(), m * rows);
+    #[cfg(target_arch = "x86_64")]
+    {
+        use avx512::*;
+        match dtype {
+            GgmlDType::Q4K | GgmlDType::Q6K => {
+                let acts = quantize_rows(x, cols, quantize_k);
+                let kernels: Kernels<ActK> = match dtype {
+                    GgmlDType::Q4K => {
+                        Kernels { four: dot_q4k::<4>, one: dot_q4k::<1>, inputs: Some(dot_q4k_inputs::<INPUTS>) }
+                    }
+                    _ => Kernels { four: dot_q6k::<4>, one: dot_q6k::<1>, inputs: Some(dot_q6k_inputs::<INPUTS>) },
+                };
+                run(&acts, weights, rows, row_bytes, &kernels, out);
+            }
+            _ => {
+                let acts = quantize_rows(x, cols, quantize_32);
+                let kernels: Kernels<Act32> = match dtype {
+                    GgmlDType::Q5_0 => {
+                        Kernels { four: dot_q5_0::<4>, one: dot_q5_0::<1>, inputs: Some(dot_q5_0_inputs::<INPUTS>) }
+                    }
+                    GgmlDType::Q4_1 => Kernels { four: dot_q4_1::<4>, one: dot_q4_1::<1>, inputs: None },
+                    _ => Kernels { four: dot_q8_0::<4>, one: dot_q8_0::<1>, inputs: None },
+                };
+                run(&acts, weights, rows, row_bytes, &kernels, out);
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (weights, row_bytes, x, out);
+        unreachable!("`supported` is false off x86_64");
+    }
+}
+
+/// Each input row of `x` quantized by `quantize`.
+fn quantize_rows<A>(x: &[f32], cols: usize, quantize: fn(&[f32], &mut Vec<A>)) -> Vec<Vec<A>> {
+    x.chunks_exact(cols)
+        .map(|row| {
+            let mut q = Vec::new();
+            quantize(row, &mut q);
+            q
+        })
+        .collect()
+}
+
+/// A kernel: `R` weight rows (the first at the pointer, the next `row_bytes` on) against one
+/// quantized activation row.
+type Dot<A, const R: usize> = unsafe fn(*const u8, usize, &[A]) -> [f32; R];
+
+/// Inputs per prefill kernel call: each unpacked weight block is used this many times.
+const INPUTS: usize = 8;
+
+/// A prefill kernel: one weight row against `C` quantized activation rows.
+type DotInputs<A, const C: usize> = unsafe fn(*const u8, [&[A]; C]) -> [f32; C];
+
+/// The kernels of one weight type.
+struct Kernels<A: 'static> {
+    /// Four weight rows against one input (decode).
+    four: Dot<A, 4>,
+    /// One weight row against one input (the remainder).
+    one: Dot<A, 1>,
+    /// One weight row against [`INPUTS`] inputs (prefill), where written.
+    inputs: Option<DotInputs<A, INPUTS>>,
+}
+
+/// Every (input row, weight row) dot product, weight rows split over the pool in items of
+/// [`ROWS_PER_ITEM`]: each item keeps its weight rows hot in cache while it walks the inputs.
+fn run<A: Sync>(acts: &[Vec<A>], weights: &[u8], rows: usize, row_bytes: usize, k: &Kernels<A>, out: &mut [f32]) {
+    let dst = SharedOut(out.as_mut_ptr());
+    let items = rows.div_ceil(ROWS_PER_ITEM);
+    let row = |r: usize| weights[r * row_bytes..].as_ptr();
+    candle_core::utils::barrier_pool().execute_chunked(items, |range| {
+        for item in range {
+            let (start, end) = (item * ROWS_PER_ITEM, ((item + 1) * ROWS_PER_ITEM).min(rows));
+            let mut i = 0;
+            // SAFETY (all kernel calls and writes below): the CPU has the features
+            // (`supported`); every row r < rows holds `act.len()` blocks; the (input, row)
+            // elements written here belong to this item only.
+            if let Some(inputs) = k.inputs {
+                while i + INPUTS <= acts.len() {
+                    let group: [&[A]; INPUTS] = std::array::from_fn(|c| acts[i + c].as_slice());
+                    for r in start..end {
+                        let sums = unsafe { inputs(row(r), group) };
+                        for (c, sum) in sums.into_iter().enumerate() {
+                            unsafe { *dst.at((i + c) * rows + r) = sum };
+                        }
+                    }
+                    i += INPUTS;
+                }
+            }
+            for (i, act) in acts.iter().enumerate().skip(i) {
+                let mut r = start;
+                while r + 4 <= end {
+                    let sums = unsafe { (k.four)(row(r), row_bytes, act) };
+                    unsafe { std::ptr::copy_nonoverlapping(sums.as_ptr(), dst.at(i * rows + r), 4) };
+                    r += 4;
+                }
+                for r in r..end {
+                    unsafe { *dst.at(i * rows + r) = (k.one)(row(r), row_bytes, act)[0] };
+                }
+            }
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests;
