@@ -24,20 +24,73 @@ unsafe fn f16_at(p: *const u8) -> f32 {
     f16::from_bits(unsafe { p.cast::<u16>().read_unaligned() }).to_f32()
 }
 
+/// Q4_K's 12 bytes of 6-bit fields at `blk + 4`, unpacked: bytes 0-7 the 8 sub-block scales,
+/// bytes 8-15 the 8 mins.
+#[inline(always)]
+unsafe fn q4k_scales_mins(blk: *const u8) -> __m128i {
+    const KMASK1: u32 = 0x3f3f_3f3f;
+    const KMASK2: u32 = 0x0f0f_0f0f;
+    const KMASK3: u32 = 0x0303_0303;
+    // SAFETY: the caller's block holds the 12 bytes; callers run with SSE4.1 enabled.
+    unsafe {
+        let u0 = blk.add(4).cast::<u32>().read_unaligned();
+        let u1 = blk.add(8).cast::<u32>().read_unaligned();
+        let u2 = blk.add(12).cast::<u32>().read_unaligned();
+        _mm_set_epi32(
+            (((u2 >> 4) & KMASK2) | (((u1 >> 6) & KMASK3) << 4)) as i32,
+            (u1 & KMASK1) as i32,
+            ((u2 & KMASK2) | (((u0 >> 6) & KMASK3) << 4)) as i32,
+            (u0 & KMASK1) as i32,
+        )
+    }
+}
+
+/// Permutation indices spreading 8 (Q4_K: lanes 0-15 scale 2j, 16-31 scale 2j+1) or 16 (Q6_K:
+/// scale 4j + lane/8) i16 scales over the 32 pair lanes of the j-th 64 values.
+#[inline(always)]
+unsafe fn scale_index(per_pair_lanes: usize) -> [__m512i; 4] {
+    let per_block = 32 / per_pair_lanes;
+    std::array::from_fn(|j| {
+        let lanes: [i16; 32] = std::array::from_fn(|l| (per_block * j + l / per_pair_lanes) as i16);
+        // SAFETY: reading 64 bytes from a 64-byte array; callers run with AVX-512F enabled.
+        unsafe { _mm512_loadu_si512(lanes.as_ptr().cast()) }
+    })
+}
+
+/// The j-th 64 quants of a Q4_K block as bytes in value order: 32 bytes of nibbles broadcast
+/// to both halves, the high half shifted by 4 (`halves`), both masked to 4 bits.
+#[inline(always)]
+unsafe fn q4k_quants(blk: *const u8, j: usize, halves: __m512i) -> __m512i {
+    // SAFETY: the caller's block holds the 128 bytes of nibbles; AVX-512F enabled.
+    unsafe {
+        let q = _mm512_broadcast_i64x4(_mm256_loadu_si256(blk.add(16 + 32 * j).cast()));
+        _mm512_and_si512(_mm512_srlv_epi64(q, halves), _mm512_set1_epi8(0x0f))
+    }
+}
+
+/// The n-th 128 quants of a Q6_K block (0..63, value order) as two 64-byte vectors: low
+/// nibbles merged with their 2-bit high parts, whose shifts are (0, 2) and (4, 6) per half.
+#[inline(always)]
+unsafe fn q6k_quants(blk: *const u8, n: usize, shift_a: __m512i, shift_b: __m512i) -> (__m512i, __m512i) {
+    // SAFETY: the caller's block holds the 192 bytes of quants; AVX-512BW enabled.
+    unsafe {
+        let (nibbles, twos) = (_mm512_set1_epi8(0x0f), _mm512_set1_epi8(0x03));
+        let ql = _mm512_loadu_si512(blk.add(64 * n).cast());
+        let qh = _mm512_broadcast_i64x4(_mm256_loadu_si256(blk.add(128 + 32 * n).cast()));
+        let high_a = _mm512_slli_epi16(_mm512_and_si512(_mm512_srlv_epi64(qh, shift_a), twos), 4);
+        let high_b = _mm512_slli_epi16(_mm512_and_si512(_mm512_srlv_epi64(qh, shift_b), twos), 4);
+        let qa = _mm512_or_si512(_mm512_and_si512(ql, nibbles), high_a);
+        let qb = _mm512_or_si512(_mm512_and_si512(_mm512_srli_epi16(ql, 4), nibbles), high_b);
+        (qa, qb)
+    }
+}
+
 /// Q4_K (144-byte blocks) · Q8_K, for `R` consecutive rows `row_bytes` apart (the activation
 /// loads are shared, and `R` independent streams keep more weight reads in flight).
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
 pub unsafe fn dot_q4k<const R: usize>(w: *const u8, row_bytes: usize, acts: &[ActK]) -> [f32; R] {
-    const KMASK1: u32 = 0x3f3f_3f3f;
-    const KMASK2: u32 = 0x0f0f_0f0f;
-    const KMASK3: u32 = 0x0303_0303;
-    // For the 64 values j (32 i16 pair lanes): lanes 0-15 take sub-block scale 2j, 16-31 2j+1.
-    let idx: [__m512i; 4] = std::array::from_fn(|j| {
-        let lanes: [i16; 32] = std::array::from_fn(|l| (2 * j + l / 16) as i16);
-        // SAFETY: reading 64 bytes from a 64-byte array.
-        unsafe { _mm512_loadu_si512(lanes.as_ptr().cast()) }
-    });
-    let nibbles = _mm512_set1_epi8(0x0f);
+    // SAFETY: AVX-512 is enabled here.
+    let idx = unsafe { scale_index(16) };
     // The low 256 bits keep the low nibbles, the high 256 bits get the high nibbles.
     let halves = _mm512_set_epi64(4, 4, 4, 4, 0, 0, 0, 0);
     let mut acc = [_mm512_setzero_ps(); R];
@@ -51,25 +104,14 @@ pub unsafe fn dot_q4k<const R: usize>(w: *const u8, row_bytes: usize, acts: &[Ac
                 let blk = w.add(r * row_bytes + b * 144);
                 let d = f16_at(blk) * act.d;
                 let dmin = f16_at(blk.add(2)) * act.d;
-                let u0 = blk.add(4).cast::<u32>().read_unaligned();
-                let u1 = blk.add(8).cast::<u32>().read_unaligned();
-                let u2 = blk.add(12).cast::<u32>().read_unaligned();
-                // Unpack the 6-bit fields: bytes 0-7 become the 8 scales, 8-15 the mins.
-                let packed = _mm_set_epi32(
-                    (((u2 >> 4) & KMASK2) | (((u1 >> 6) & KMASK3) << 4)) as i32,
-                    (u1 & KMASK1) as i32,
-                    ((u2 & KMASK2) | (((u0 >> 6) & KMASK3) << 4)) as i32,
-                    (u0 & KMASK1) as i32,
-                );
+                let packed = q4k_scales_mins(blk);
                 let scales = _mm512_castsi256_si512(_mm256_cvtepu8_epi16(packed));
                 let mins = _mm_cvtepu8_epi16(_mm_srli_si128(packed, 8));
                 let min_dot = _mm_madd_epi16(mins, bsums);
                 acc_mins[r] = _mm_fmadd_ps(_mm_set1_ps(dmin), _mm_cvtepi32_ps(min_dot), acc_mins[r]);
                 let mut isum = _mm512_setzero_si512();
                 for j in 0..4 {
-                    let q = _mm512_broadcast_i64x4(_mm256_loadu_si256(blk.add(16 + 32 * j).cast()));
-                    let q = _mm512_and_si512(_mm512_srlv_epi64(q, halves), nibbles);
-                    let pairs = _mm512_maddubs_epi16(q, y[j]);
+                    let pairs = _mm512_maddubs_epi16(q4k_quants(blk, j, halves), y[j]);
                     isum = _mm512_dpwssd_epi32(isum, pairs, _mm512_permutexvar_epi16(idx[j], scales));
                 }
                 acc[r] = _mm512_fmadd_ps(_mm512_set1_ps(d), _mm512_cvtepi32_ps(isum), acc[r]);
@@ -85,14 +127,9 @@ pub unsafe fn dot_q4k<const R: usize>(w: *const u8, row_bytes: usize, acts: &[Ac
 /// Q6_K (210-byte blocks) · Q8_K, for `R` consecutive rows `row_bytes` apart.
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
 pub unsafe fn dot_q6k<const R: usize>(w: *const u8, row_bytes: usize, acts: &[ActK]) -> [f32; R] {
-    // Scales are per 16 values; pair lane k of 64 values starting at 64h covers scale 4h + k/8.
-    let idx: [__m512i; 4] = std::array::from_fn(|h| {
-        let lanes: [i16; 32] = std::array::from_fn(|k| (4 * h + k / 8) as i16);
-        // SAFETY: reading 64 bytes from a 64-byte array.
-        unsafe { _mm512_loadu_si512(lanes.as_ptr().cast()) }
-    });
-    let nibbles = _mm512_set1_epi8(0x0f);
-    let twos = _mm512_set1_epi8(0x03);
+    // Scales are per 16 values: pair lane k of the j-th 64 values takes scale 4j + k/8.
+    // SAFETY: AVX-512 is enabled here.
+    let idx = unsafe { scale_index(8) };
     // The high-bit pairs of values l and l+32 (low/high 256 bits) sit at shifts 0/2, of
     // values l+64 and l+96 at 4/6.
     let shift_a = _mm512_set_epi64(2, 2, 2, 2, 0, 0, 0, 0);
@@ -113,12 +150,7 @@ pub unsafe fn dot_q6k<const R: usize>(w: *const u8, row_bytes: usize, acts: &[Ac
                 let mut isum =
                     _mm512_sub_epi32(_mm512_setzero_si512(), _mm512_zextsi256_si512(_mm256_slli_epi32(offset, 5)));
                 for n in 0..2 {
-                    let ql = _mm512_loadu_si512(blk.add(64 * n).cast());
-                    let qh = _mm512_broadcast_i64x4(_mm256_loadu_si256(blk.add(128 + 32 * n).cast()));
-                    let high_a = _mm512_slli_epi16(_mm512_and_si512(_mm512_srlv_epi64(qh, shift_a), twos), 4);
-                    let high_b = _mm512_slli_epi16(_mm512_and_si512(_mm512_srlv_epi64(qh, shift_b), twos), 4);
-                    let qa = _mm512_or_si512(_mm512_and_si512(ql, nibbles), high_a);
-                    let qb = _mm512_or_si512(_mm512_and_si512(_mm512_srli_epi16(ql, 4), nibbles), high_b);
+                    let (qa, qb) = q6k_quants(blk, n, shift_a, shift_b);
                     let pa = _mm512_maddubs_epi16(qa, y[2 * n]);
                     let pb = _mm512_maddubs_epi16(qb, y[2 * n + 1]);
                     isum = _mm512_dpwssd_epi32(isum, pa, _mm512_permutexvar_epi16(idx[2 * n], scales));
@@ -153,91 +185,151 @@ unsafe fn nibbles32(qs: *const u8) -> __m256i {
     }
 }
 
-/// Q5_0 (22-byte blocks) · Q8 blocks of 32, `R` rows. Quants are 0..31 for values (q - 16)·d.
+/// A legacy block unpacked: its 32 quants as unsigned bytes in value order, the factor `d` of
+/// their dot product with the activations, and the factor of the activation sum `d·Σq` that
+/// takes the quants' offset back (the block's value is `d·q·x + offset·Σx`).
+type Legacy = (__m256i, f32, f32);
+
+/// A legacy block type: its size and how to unpack it (static dispatch, so the unpacking is
+/// inlined into the calling kernel and compiled with its features).
+trait LegacyBlock {
+    /// Bytes per block.
+    const BYTES: usize;
+    /// Unpack the block at `blk`.
+    unsafe fn unpack(blk: *const u8) -> Legacy;
+}
+
+/// Q5_0 (22 bytes): quants 0..31 for values (q - 16)·d.
+struct Q5_0;
+/// Q4_1 (20 bytes): values q·d + m.
+struct Q4_1;
+/// Q8_0 (34 bytes): signed quants, biased by +128 for the unsigned-by-signed product.
+struct Q8_0;
+
+impl LegacyBlock for Q5_0 {
+    const BYTES: usize = 22;
+    #[inline(always)]
+    unsafe fn unpack(blk: *const u8) -> Legacy {
+        // SAFETY: the caller's block holds 22 bytes; AVX-512BW/VL enabled.
+        unsafe {
+            let d = f16_at(blk);
+            let high = blk.add(2).cast::<u32>().read_unaligned();
+            let q = _mm256_or_si256(nibbles32(blk.add(6)), _mm256_maskz_mov_epi8(high, _mm256_set1_epi8(0x10)));
+            (q, d, -16.0 * d)
+        }
+    }
+}
+
+impl LegacyBlock for Q4_1 {
+    const BYTES: usize = 20;
+    #[inline(always)]
+    unsafe fn unpack(blk: *const u8) -> Legacy {
+        // SAFETY: the caller's block holds 20 bytes; AVX2 enabled.
+        unsafe { (nibbles32(blk.add(4)), f16_at(blk), f16_at(blk.add(2))) }
+    }
+}
+
+impl LegacyBlock for Q8_0 {
+    const BYTES: usize = 34;
+    #[inline(always)]
+    unsafe fn unpack(blk: *const u8) -> Legacy {
+        // SAFETY: the caller's block holds 34 bytes; AVX2 enabled.
+        unsafe {
+            let d = f16_at(blk);
+            (_mm256_xor_si256(_mm256_loadu_si256(blk.add(2).cast()), _mm256_set1_epi8(-128)), d, -128.0 * d)
+        }
+    }
+}
+
+/// `R` rows of a legacy type (`T`) against one input.
+#[inline(always)]
+unsafe fn dot_legacy<const R: usize, T: LegacyBlock>(w: *const u8, row_bytes: usize, acts: &[Act32]) -> [f32; R] {
+    // SAFETY: block `b` of each row is in bounds (the module's contract); features enabled by
+    // the calling kernel.
+    unsafe {
+        let mut acc = [_mm256_setzero_ps(); R];
+        let mut offset = [0f32; R];
+        for (b, act) in acts.iter().enumerate() {
+            let y = _mm256_loadu_si256(act.qs.as_ptr().cast());
+            for r in 0..R {
+                let (q, d, off) = T::unpack(w.add(r * row_bytes + b * T::BYTES));
+                let dot = _mm256_dpbusd_epi32(_mm256_setzero_si256(), q, y);
+                acc[r] = _mm256_fmadd_ps(_mm256_set1_ps(d * act.d), _mm256_cvtepi32_ps(dot), acc[r]);
+                offset[r] += off * act.dsum;
+            }
+        }
+        std::array::from_fn(|r| reduce256(acc[r]) + offset[r])
+    }
+}
+
+/// One row of a legacy type against `C` inputs (prefill): each block unpacked once.
+#[inline(always)]
+unsafe fn dot_legacy_inputs<const C: usize, T: LegacyBlock>(w: *const u8, acts: [&[Act32]; C]) -> [f32; C] {
+    // SAFETY: as in `dot_legacy`.
+    unsafe {
+        let mut acc = [_mm256_setzero_ps(); C];
+        let mut offset = [0f32; C];
+        for b in 0..acts[0].len() {
+            let (q, d, off) = T::unpack(w.add(b * T::BYTES));
+            for c in 0..C {
+                let act = &acts[c][b];
+                let dot = _mm256_dpbusd_epi32(_mm256_setzero_si256(), q, _mm256_loadu_si256(act.qs.as_ptr().cast()));
+                acc[c] = _mm256_fmadd_ps(_mm256_set1_ps(d * act.d), _mm256_cvtepi32_ps(dot), acc[c]);
+                offset[c] += off * act.dsum;
+            }
+        }
+        std::array::from_fn(|c| reduce256(acc[c]) + offset[c])
+    }
+}
+
+/// Q5_0 · Q8 blocks of 32, `R` rows.
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
 pub unsafe fn dot_q5_0<const R: usize>(w: *const u8, row_bytes: usize, acts: &[Act32]) -> [f32; R] {
-    let bit4 = _mm256_set1_epi8(0x10);
-    let mut acc = [_mm256_setzero_ps(); R];
-    let mut offset = [0f32; R];
-    for (b, act) in acts.iter().enumerate() {
-        // SAFETY: block `b` of each row is in bounds (the module's contract).
-        unsafe {
-            let y = _mm256_loadu_si256(act.qs.as_ptr().cast());
-            for r in 0..R {
-                let blk = w.add(r * row_bytes + b * 22);
-                let d = f16_at(blk);
-                let high = blk.add(2).cast::<u32>().read_unaligned();
-                let q = _mm256_or_si256(nibbles32(blk.add(6)), _mm256_maskz_mov_epi8(high, bit4));
-                let dot = _mm256_dpbusd_epi32(_mm256_setzero_si256(), q, y);
-                acc[r] = _mm256_fmadd_ps(_mm256_set1_ps(d * act.d), _mm256_cvtepi32_ps(dot), acc[r]);
-                offset[r] += d * act.dsum;
-            }
-        }
-    }
-    // SAFETY: plain register arithmetic.
-    std::array::from_fn(|r| unsafe { reduce256(acc[r]) } - 16.0 * offset[r])
+    // SAFETY: the module's contract.
+    unsafe { dot_legacy::<R, Q5_0>(w, row_bytes, acts) }
 }
 
-/// Q4_1 (20-byte blocks) · Q8 blocks of 32, `R` rows. Values are q·d + m.
+/// Q4_1 · Q8 blocks of 32, `R` rows.
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
 pub unsafe fn dot_q4_1<const R: usize>(w: *const u8, row_bytes: usize, acts: &[Act32]) -> [f32; R] {
-    let mut acc = [_mm256_setzero_ps(); R];
-    let mut offset = [0f32; R];
-    for (b, act) in acts.iter().enumerate() {
-        // SAFETY: block `b` of each row is in bounds (the module's contract).
-        unsafe {
-            let y = _mm256_loadu_si256(act.qs.as_ptr().cast());
-            for r in 0..R {
-                let blk = w.add(r * row_bytes + b * 20);
-                let (d, min) = (f16_at(blk), f16_at(blk.add(2)));
-                let dot = _mm256_dpbusd_epi32(_mm256_setzero_si256(), nibbles32(blk.add(4)), y);
-                acc[r] = _mm256_fmadd_ps(_mm256_set1_ps(d * act.d), _mm256_cvtepi32_ps(dot), acc[r]);
-                offset[r] += min * act.dsum;
-            }
-        }
-    }
-    // SAFETY: plain register arithmetic.
-    std::array::from_fn(|r| unsafe { reduce256(acc[r]) } + offset[r])
+    // SAFETY: the module's contract.
+    unsafe { dot_legacy::<R, Q4_1>(w, row_bytes, acts) }
 }
 
-/// Q8_0 (34-byte blocks) · Q8 blocks of 32, `R` rows. The signed weights are biased by +128
-/// to use the unsigned-by-signed product; the bias is taken back through the activation sum.
+/// Q8_0 · Q8 blocks of 32, `R` rows.
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
 pub unsafe fn dot_q8_0<const R: usize>(w: *const u8, row_bytes: usize, acts: &[Act32]) -> [f32; R] {
-    let bias = _mm256_set1_epi8(-128);
-    let mut acc = [_mm256_setzero_ps(); R];
-    let mut offset = [0f32; R];
-    for (b, act) in acts.iter().enumerate() {
-        // SAFETY: block `b` of each row is in bounds (the module's contract).
-        unsafe {
-            let y = _mm256_loadu_si256(act.qs.as_ptr().cast());
-            for r in 0..R {
-                let blk = w.add(r * row_bytes + b * 34);
-                let d = f16_at(blk);
-                let q = _mm256_xor_si256(_mm256_loadu_si256(blk.add(2).cast()), bias);
-                let dot = _mm256_dpbusd_epi32(_mm256_setzero_si256(), q, y);
-                acc[r] = _mm256_fmadd_ps(_mm256_set1_ps(d * act.d), _mm256_cvtepi32_ps(dot), acc[r]);
-                offset[r] += d * act.dsum;
-            }
-        }
-    }
-    // SAFETY: plain register arithmetic.
-    std::array::from_fn(|r| unsafe { reduce256(acc[r]) } - 128.0 * offset[r])
+    // SAFETY: the module's contract.
+    unsafe { dot_legacy::<R, Q8_0>(w, row_bytes, acts) }
+}
+
+/// Q5_0 for one row against `C` inputs (prefill).
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
+pub unsafe fn dot_q5_0_inputs<const C: usize>(w: *const u8, acts: [&[Act32]; C]) -> [f32; C] {
+    // SAFETY: the module's contract.
+    unsafe { dot_legacy_inputs::<C, Q5_0>(w, acts) }
+}
+
+/// Q4_1 for one row against `C` inputs (prefill).
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
+pub unsafe fn dot_q4_1_inputs<const C: usize>(w: *const u8, acts: [&[Act32]; C]) -> [f32; C] {
+    // SAFETY: the module's contract.
+    unsafe { dot_legacy_inputs::<C, Q4_1>(w, acts) }
+}
+
+/// Q8_0 for one row against `C` inputs (prefill).
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
+pub unsafe fn dot_q8_0_inputs<const C: usize>(w: *const u8, acts: [&[Act32]; C]) -> [f32; C] {
+    // SAFETY: the module's contract.
+    unsafe { dot_legacy_inputs::<C, Q8_0>(w, acts) }
 }
 
 /// Q4_K · Q8_K for one weight row against `C` activation rows (prefill): the weight quants
 /// and scales are unpacked once and multiplied against every input.
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
 pub unsafe fn dot_q4k_inputs<const C: usize>(w: *const u8, acts: [&[ActK]; C]) -> [f32; C] {
-    const KMASK1: u32 = 0x3f3f_3f3f;
-    const KMASK2: u32 = 0x0f0f_0f0f;
-    const KMASK3: u32 = 0x0303_0303;
-    let idx: [__m512i; 4] = std::array::from_fn(|j| {
-        let lanes: [i16; 32] = std::array::from_fn(|l| (2 * j + l / 16) as i16);
-        // SAFETY: reading 64 bytes from a 64-byte array.
-        unsafe { _mm512_loadu_si512(lanes.as_ptr().cast()) }
-    });
-    let nibbles = _mm512_set1_epi8(0x0f);
+    // SAFETY: AVX-512 is enabled here.
+    let idx = unsafe { scale_index(16) };
     let halves = _mm512_set_epi64(4, 4, 4, 4, 0, 0, 0, 0);
     let mut acc = [_mm512_setzero_ps(); C];
     let mut acc_mins = [_mm256_setzero_ps(); C];
@@ -246,15 +338,7 @@ pub unsafe fn dot_q4k_inputs<const C: usize>(w: *const u8, acts: [&[ActK]; C]) -
         unsafe {
             let blk = w.add(b * 144);
             let (d, dmin) = (f16_at(blk), f16_at(blk.add(2)));
-            let u0 = blk.add(4).cast::<u32>().read_unaligned();
-            let u1 = blk.add(8).cast::<u32>().read_unaligned();
-            let u2 = blk.add(12).cast::<u32>().read_unaligned();
-            let packed = _mm_set_epi32(
-                (((u2 >> 4) & KMASK2) | (((u1 >> 6) & KMASK3) << 4)) as i32,
-                (u1 & KMASK1) as i32,
-                ((u2 & KMASK2) | (((u0 >> 6) & KMASK3) << 4)) as i32,
-                (u0 & KMASK1) as i32,
-            );
+            let packed = q4k_scales_mins(blk);
             let scales = _mm512_castsi256_si512(_mm256_cvtepu8_epi16(packed));
             // dmin·min per sub-block: the min term of input c is this against its d·bsums.
             let mins = _mm256_mul_ps(
@@ -263,8 +347,7 @@ pub unsafe fn dot_q4k_inputs<const C: usize>(w: *const u8, acts: [&[ActK]; C]) -
             );
             let mut isum = [_mm512_setzero_si512(); C];
             for j in 0..4 {
-                let q = _mm512_broadcast_i64x4(_mm256_loadu_si256(blk.add(16 + 32 * j).cast()));
-                let q = _mm512_and_si512(_mm512_srlv_epi64(q, halves), nibbles);
+                let q = q4k_quants(blk, j, halves);
                 let s = _mm512_permutexvar_epi16(idx[j], scales);
                 for c in 0..C {
                     let y = _mm512_loadu_si512(acts[c][b].qs.as_ptr().add(64 * j).cast());
@@ -287,13 +370,8 @@ pub unsafe fn dot_q4k_inputs<const C: usize>(w: *const u8, acts: [&[ActK]; C]) -
 /// Q6_K · Q8_K for one weight row against `C` activation rows (prefill).
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
 pub unsafe fn dot_q6k_inputs<const C: usize>(w: *const u8, acts: [&[ActK]; C]) -> [f32; C] {
-    let idx: [__m512i; 4] = std::array::from_fn(|h| {
-        let lanes: [i16; 32] = std::array::from_fn(|k| (4 * h + k / 8) as i16);
-        // SAFETY: reading 64 bytes from a 64-byte array.
-        unsafe { _mm512_loadu_si512(lanes.as_ptr().cast()) }
-    });
-    let nibbles = _mm512_set1_epi8(0x0f);
-    let twos = _mm512_set1_epi8(0x03);
+    // SAFETY: AVX-512 is enabled here.
+    let idx = unsafe { scale_index(8) };
     let shift_a = _mm512_set_epi64(2, 2, 2, 2, 0, 0, 0, 0);
     let shift_b = _mm512_set_epi64(6, 6, 6, 6, 4, 4, 4, 4);
     let mut acc = [_mm512_setzero_ps(); C];
@@ -309,12 +387,7 @@ pub unsafe fn dot_q6k_inputs<const C: usize>(w: *const u8, acts: [&[ActK]; C]) -
                 _mm512_sub_epi32(_mm512_setzero_si512(), _mm512_zextsi256_si512(_mm256_slli_epi32(offset, 5)))
             });
             for n in 0..2 {
-                let ql = _mm512_loadu_si512(blk.add(64 * n).cast());
-                let qh = _mm512_broadcast_i64x4(_mm256_loadu_si256(blk.add(128 + 32 * n).cast()));
-                let high_a = _mm512_slli_epi16(_mm512_and_si512(_mm512_srlv_epi64(qh, shift_a), twos), 4);
-                let high_b = _mm512_slli_epi16(_mm512_and_si512(_mm512_srlv_epi64(qh, shift_b), twos), 4);
-                let qa = _mm512_or_si512(_mm512_and_si512(ql, nibbles), high_a);
-                let qb = _mm512_or_si512(_mm512_and_si512(_mm512_srli_epi16(ql, 4), nibbles), high_b);
+                let (qa, qb) = q6k_quants(blk, n, shift_a, shift_b);
                 let (sa, sb) =
                     (_mm512_permutexvar_epi16(idx[2 * n], scales), _mm512_permutexvar_epi16(idx[2 * n + 1], scales));
                 for c in 0..C {
@@ -330,30 +403,4 @@ pub unsafe fn dot_q6k_inputs<const C: usize>(w: *const u8, acts: [&[ActK]; C]) -
         }
     }
     std::array::from_fn(|c| _mm512_reduce_add_ps(acc[c]))
-}
-
-/// Q5_0 · Q8 blocks of 32 for one weight row against `C` activation rows (prefill).
-#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
-pub unsafe fn dot_q5_0_inputs<const C: usize>(w: *const u8, acts: [&[Act32]; C]) -> [f32; C] {
-    let bit4 = _mm256_set1_epi8(0x10);
-    let mut acc = [_mm256_setzero_ps(); C];
-    let mut offset = [0f32; C];
-    for b in 0..acts[0].len() {
-        // SAFETY: block `b` of the row is in bounds (the module's contract).
-        unsafe {
-            let blk = w.add(b * 22);
-            let d = f16_at(blk);
-            let high = blk.add(2).cast::<u32>().read_unaligned();
-            let q = _mm256_or_si256(nibbles32(blk.add(6)), _mm256_maskz_mov_epi8(high, bit4));
-            for c in 0..C {
-                let act = &acts[c][b];
-                let y = _mm256_loadu_si256(act.qs.as_ptr().cast());
-                let dot = _mm256_dpbusd_epi32(_mm256_setzero_si256(), q, y);
-                acc[c] = _mm256_fmadd_ps(_mm256_set1_ps(d * act.d), _mm256_cvtepi32_ps(dot), acc[c]);
-                offset[c] += d * act.dsum;
-            }
-        }
-    }
-    // SAFETY: plain register arithmetic.
-    std::array::from_fn(|c| unsafe { reduce256(acc[c]) } - 16.0 * offset[c])
 }

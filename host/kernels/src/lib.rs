@@ -192,8 +192,10 @@ pub fn matmul(dtype: GgmlDType, weights: &[u8], rows: usize, cols: usize, x: &[f
                     GgmlDType::Q5_0 => {
                         Kernels { four: dot_q5_0::<4>, one: dot_q5_0::<1>, inputs: Some(dot_q5_0_inputs::<INPUTS>) }
                     }
-                    GgmlDType::Q4_1 => Kernels { four: dot_q4_1::<4>, one: dot_q4_1::<1>, inputs: None },
-                    _ => Kernels { four: dot_q8_0::<4>, one: dot_q8_0::<1>, inputs: None },
+                    GgmlDType::Q4_1 => {
+                        Kernels { four: dot_q4_1::<4>, one: dot_q4_1::<1>, inputs: Some(dot_q4_1_inputs::<INPUTS>) }
+                    }
+                    _ => Kernels { four: dot_q8_0::<4>, one: dot_q8_0::<1>, inputs: Some(dot_q8_0_inputs::<INPUTS>) },
                 };
                 run(&acts, weights, rows, row_bytes, &kernels, out);
             }
@@ -233,7 +235,7 @@ struct Kernels<A: 'static> {
     four: Dot<A, 4>,
     /// One weight row against one input (the remainder).
     one: Dot<A, 1>,
-    /// One weight row against [`INPUTS`] inputs (prefill), where written.
+    /// One weight row against [`INPUTS`] inputs (prefill).
     inputs: Option<DotInputs<A, INPUTS>>,
 }
 
