@@ -1,5 +1,5 @@
-//! lightplanner's quantized matrix kernels, on the GGUF block layout exactly as it lies in the mapped
-//! file: no copy of the weights is made, so the resident set is the file and the KV cache.
+//! lightplanner's quantized matrix kernels, on the GGUF block layout exactly as it lies in the
+//! mapped file: no copy of the weights is made, so the resident set is the file and the KV cache.
 //!
 //! Activations are quantized once per matmul to 8 bits (super-blocks of 256 for the k-quants,
 //! blocks of 32 for the legacy types), then each weight row is multiplied against them with
