@@ -180,9 +180,9 @@ pub fn matmul(dtype: GgmlDType, weights: &[u8], rows: usize, cols: usize, x: &[f
                 let acts = quantize_rows(x, cols, quantize_k);
                 let kernels: Kernels<ActK> = match dtype {
                     GgmlDType::Q4K => {
-                        Kernels { four: dot_q4k::<4>, one: dot_q4k::<1>, inputs: Some(dot_q4k_inputs::<INPUTS>) }
+                        Kernels { four: dot_q4k::<4>, one: dot_q4k::<1>, inputs: dot_q4k_inputs::<INPUTS> }
                     }
-                    _ => Kernels { four: dot_q6k::<4>, one: dot_q6k::<1>, inputs: Some(dot_q6k_inputs::<INPUTS>) },
+                    _ => Kernels { four: dot_q6k::<4>, one: dot_q6k::<1>, inputs: dot_q6k_inputs::<INPUTS> },
                 };
                 run(&acts, weights, rows, row_bytes, &kernels, out);
             }
@@ -190,12 +190,12 @@ pub fn matmul(dtype: GgmlDType, weights: &[u8], rows: usize, cols: usize, x: &[f
                 let acts = quantize_rows(x, cols, quantize_32);
                 let kernels: Kernels<Act32> = match dtype {
                     GgmlDType::Q5_0 => {
-                        Kernels { four: dot_q5_0::<4>, one: dot_q5_0::<1>, inputs: Some(dot_q5_0_inputs::<INPUTS>) }
+                        Kernels { four: dot_q5_0::<4>, one: dot_q5_0::<1>, inputs: dot_q5_0_inputs::<INPUTS> }
                     }
                     GgmlDType::Q4_1 => {
-                        Kernels { four: dot_q4_1::<4>, one: dot_q4_1::<1>, inputs: Some(dot_q4_1_inputs::<INPUTS>) }
+                        Kernels { four: dot_q4_1::<4>, one: dot_q4_1::<1>, inputs: dot_q4_1_inputs::<INPUTS> }
                     }
-                    _ => Kernels { four: dot_q8_0::<4>, one: dot_q8_0::<1>, inputs: Some(dot_q8_0_inputs::<INPUTS>) },
+                    _ => Kernels { four: dot_q8_0::<4>, one: dot_q8_0::<1>, inputs: dot_q8_0_inputs::<INPUTS> },
                 };
                 run(&acts, weights, rows, row_bytes, &kernels, out);
             }
@@ -236,7 +236,7 @@ struct Kernels<A: 'static> {
     /// One weight row against one input (the remainder).
     one: Dot<A, 1>,
     /// One weight row against [`INPUTS`] inputs (prefill).
-    inputs: Option<DotInputs<A, INPUTS>>,
+    inputs: DotInputs<A, INPUTS>,
 }
 
 /// Every (input row, weight row) dot product, weight rows split over the pool in items of
@@ -252,17 +252,15 @@ fn run<A: Sync>(acts: &[Vec<A>], weights: &[u8], rows: usize, row_bytes: usize, 
             // SAFETY (all kernel calls and writes below): the CPU has the features
             // (`supported`); every row r < rows holds `act.len()` blocks; the (input, row)
             // elements written here belong to this item only.
-            if let Some(inputs) = k.inputs {
-                while i + INPUTS <= acts.len() {
-                    let group: [&[A]; INPUTS] = std::array::from_fn(|c| acts[i + c].as_slice());
-                    for r in start..end {
-                        let sums = unsafe { inputs(row(r), group) };
-                        for (c, sum) in sums.into_iter().enumerate() {
-                            unsafe { *dst.at((i + c) * rows + r) = sum };
-                        }
+            while i + INPUTS <= acts.len() {
+                let group: [&[A]; INPUTS] = std::array::from_fn(|c| acts[i + c].as_slice());
+                for r in start..end {
+                    let sums = unsafe { (k.inputs)(row(r), group) };
+                    for (c, sum) in sums.into_iter().enumerate() {
+                        unsafe { *dst.at((i + c) * rows + r) = sum };
                     }
-                    i += INPUTS;
                 }
+                i += INPUTS;
             }
             for (i, act) in acts.iter().enumerate().skip(i) {
                 let mut r = start;
