@@ -16,6 +16,10 @@
 //! 16 bytes of nibbles (22 per 32); `Q4_1` = d f16, m f16, 16 bytes of nibbles (20); `Q8_0` =
 //! d f16, 32 i8 (34).
 
+// Off x86-64 only `supported` (false) and the quantizers are used: the driver below still
+// compiles there, so an aarch64 build checks it, but nothing calls it.
+#![cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 
