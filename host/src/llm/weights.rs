@@ -217,13 +217,11 @@ impl QMatrix {
         if super::kernels::supported(self.dtype) {
             let bytes = &self.map[self.offset..self.offset + self.bytes];
             super::kernels::matmul(self.dtype, bytes, self.rows, self.cols, &x, m, &mut out);
-            let mut shape = batch.to_vec();
-            shape.push(self.rows);
-            return Tensor::from_vec(out, shape, &Device::Cpu);
+        } else {
+            with_block_type!(self.dtype, T, {
+                candle_core::quantized::k_quants::matmul::<T>((m, k, self.rows), &x, self.blocks::<T>(), &mut out)?;
+            });
         }
-        with_block_type!(self.dtype, T, {
-            candle_core::quantized::k_quants::matmul::<T>((m, k, self.rows), &x, self.blocks::<T>(), &mut out)?;
-        });
         let mut shape = batch.to_vec();
         shape.push(self.rows);
         Tensor::from_vec(out, shape, &Device::Cpu)
