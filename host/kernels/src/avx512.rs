@@ -94,21 +94,20 @@ pub unsafe fn dot_q4k<const R: usize>(w: *const u8, row_bytes: usize, acts: &[Ac
     // The low 256 bits keep the low nibbles, the high 256 bits get the high nibbles.
     let halves = _mm512_set_epi64(4, 4, 4, 4, 0, 0, 0, 0);
     let mut acc = [_mm512_setzero_ps(); R];
-    let mut acc_mins = [_mm_setzero_ps(); R];
+    let mut acc_mins = [_mm256_setzero_ps(); R];
     for (b, act) in acts.iter().enumerate() {
         // SAFETY: block `b` of each row is in bounds (the module's contract).
         unsafe {
             let y: [__m512i; 4] = std::array::from_fn(|j| _mm512_loadu_si512(act.qs.as_ptr().add(64 * j).cast()));
-            let bsums = _mm_loadu_si128(act.bsums32.as_ptr().cast());
+            let dsums = _mm256_loadu_ps(act.dsums32.as_ptr());
             for r in 0..R {
                 let blk = w.add(r * row_bytes + b * 144);
                 let d = f16_at(blk) * act.d;
-                let dmin = f16_at(blk.add(2)) * act.d;
+                let dmin = f16_at(blk.add(2));
                 let packed = q4k_scales_mins(blk);
                 let scales = _mm512_castsi256_si512(_mm256_cvtepu8_epi16(packed));
-                let mins = _mm_cvtepu8_epi16(_mm_srli_si128(packed, 8));
-                let min_dot = _mm_madd_epi16(mins, bsums);
-                acc_mins[r] = _mm_fmadd_ps(_mm_set1_ps(dmin), _mm_cvtepi32_ps(min_dot), acc_mins[r]);
+                let mins = _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_srli_si128(packed, 8)));
+                acc_mins[r] = _mm256_fmadd_ps(_mm256_mul_ps(_mm256_set1_ps(dmin), mins), dsums, acc_mins[r]);
                 let mut isum = _mm512_setzero_si512();
                 for j in 0..4 {
                     let pairs = _mm512_maddubs_epi16(q4k_quants(blk, j, halves), y[j]);
@@ -118,10 +117,7 @@ pub unsafe fn dot_q4k<const R: usize>(w: *const u8, row_bytes: usize, acts: &[Ac
             }
         }
     }
-    std::array::from_fn(|r| {
-        let mins = _mm_hadd_ps(acc_mins[r], acc_mins[r]);
-        _mm512_reduce_add_ps(acc[r]) - _mm_cvtss_f32(_mm_hadd_ps(mins, mins))
-    })
+    std::array::from_fn(|r| _mm512_reduce_add_ps(_mm512_sub_ps(acc[r], _mm512_zextps256_ps512(acc_mins[r]))))
 }
 
 /// Q6_K (210-byte blocks) · Q8_K, for `R` consecutive rows `row_bytes` apart.

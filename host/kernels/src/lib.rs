@@ -42,9 +42,8 @@ pub struct ActK {
     pub d: f32,
     /// Sums of `qs` over each run of 16 values.
     pub bsums16: [i16; QK_K / 16],
-    /// Sums of `qs` over each run of 32 values.
-    pub bsums32: [i16; QK_K / 32],
-    /// `d` times those sums, as f32 (the Q4_K prefill kernel's min term is one FMA with it).
+    /// `d` times the sums of `qs` over each run of 32 values, as f32: Q4_K's min term is one
+    /// FMA against them.
     pub dsums32: [f32; QK_K / 32],
 }
 
@@ -78,14 +77,13 @@ pub fn quantize_k(x: &[f32], out: &mut Vec<ActK>) {
     out.clear();
     for chunk in x.chunks_exact(QK_K) {
         let (d, inv) = scale_of(chunk);
-        let mut block = ActK { qs: [0; QK_K], d, bsums16: [0; 16], bsums32: [0; 8], dsums32: [0.0; 8] };
+        let mut block = ActK { qs: [0; QK_K], d, bsums16: [0; 16], dsums32: [0.0; 8] };
         quantize_into(chunk, inv, &mut block.qs);
         for (i, run) in block.qs.chunks_exact(16).enumerate() {
-            let sum: i16 = run.iter().map(|&q| q as i16).sum();
-            block.bsums16[i] = sum;
-            block.bsums32[i / 2] += sum;
+            block.bsums16[i] = run.iter().map(|&q| q as i16).sum();
         }
-        block.dsums32 = std::array::from_fn(|j| d * block.bsums32[j] as f32);
+        let b = &block.bsums16;
+        block.dsums32 = std::array::from_fn(|j| d * (b[2 * j] + b[2 * j + 1]) as f32);
         out.push(block);
     }
 }
