@@ -23,13 +23,13 @@ fn main() {
     let root = manifest_dir.parent().unwrap().to_path_buf();
     let out_dir = PathBuf::from(env::var("OUT_DIR").unwrap());
 
+    // Relative to the package root, so cargo checks the checkout it is building: a second
+    // checkout sharing this target directory (CI's fresh clone) has the same fingerprints, and
+    // with absolute paths it would reuse the components and catalog embedded from the first.
     for dir in ["sdk", "plugins", "wit", "tests/fixtures/packs", "robots", "schemas", "tasks"] {
-        println!("cargo:rerun-if-changed={}", root.join(dir).display());
+        println!("cargo:rerun-if-changed=../{dir}");
     }
     println!("cargo:rerun-if-env-changed=LIGHTPLANNER_GUEST_PROFILE");
-    // The generated code embeds files by absolute path; a checkout elsewhere sharing this
-    // target directory (CI's fresh clone) must rerun the script rather than embed our files.
-    println!("cargo:rerun-if-env-changed=CARGO_MANIFEST_DIR");
 
     let wasm_dir = build_guests(&root, &out_dir);
 
