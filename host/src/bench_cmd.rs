@@ -20,6 +20,9 @@ pub enum BenchCommand {
     /// Local model speed: prefill/decode tokens/s, peak RSS, per-step latency with and without
     /// the prefix cache.
     Llm(LlmArgs),
+    /// Constrained decoding on real planning steps: invalid actions per `--constrain` mode,
+    /// mask time per token (p50/p99) and its share of decode, forced vs sampled tokens.
+    Constrain(crate::bench_constrain::ConstrainArgs),
 }
 
 /// Arguments of `bench llm`.
@@ -80,7 +83,10 @@ fn decode_fixed(model: &mut LocalModel, mut logits: candle_core::Tensor, n: usiz
 
 /// Run a `bench` subcommand.
 pub fn run(command: BenchCommand) -> Result<ExitCode> {
-    let BenchCommand::Llm(args) = command;
+    let args = match command {
+        BenchCommand::Llm(args) => args,
+        BenchCommand::Constrain(args) => return crate::bench_constrain::run(args),
+    };
     if args.runs == 0 {
         bail!("--runs must be at least 1");
     }

@@ -122,7 +122,8 @@ enum Command {
     /// Re-execute a trace's actions in a fresh simulator and report whether every outcome is
     /// the same (exit 0) or not (exit 1).
     Replay(crate::run_cmd::ReplayArgs),
-    /// Benchmarks that print figures: `bench llm` (local model speed and prefix-cache latency).
+    /// Benchmarks that print figures: `bench llm` (local model speed and prefix-cache latency),
+    /// `bench constrain` (invalid actions and mask cost with and without the step grammar).
     #[command(subcommand)]
     Bench(crate::bench_cmd::BenchCommand),
     /// Local models: pull one into the cache, list what is registered and cached.

@@ -157,6 +157,12 @@ impl Robot {
         self.pack_of(skill).map(|p| p.schemas[skill].validate(args))
     }
 
+    /// The arguments of `skill` that must be copied from a detection (empty for an unknown
+    /// skill).
+    pub fn detection_sources(&self, skill: &str) -> &[crate::schema::DetectionSource] {
+        self.pack_of(skill).map(|p| p.schemas[skill].detection_sources()).unwrap_or(&[])
+    }
+
     /// Run something on the backend's thread (inspect the simulator's state, say).
     pub fn with_backend<R: Send + 'static>(
         &self,

@@ -129,6 +129,7 @@ pub fn run(args: EvalArgs) -> Result<ExitCode> {
         "robot": args.robot,
         "max_tokens": args.max_tokens,
         "weights": format!("{:?}", args.local.weights).to_lowercase(),
+        "constrain": args.local.constrain,
     });
     let out_dir = OutDir::open(&out, &config).map_err(anyhow::Error::msg)?;
 
@@ -223,6 +224,7 @@ fn run_episode(
         Replies::Shared(model, template) => (model.as_mut(), (**template).clone()),
     };
     let mut options = RunOptions::defaults(task, template, seed, &args.robot);
+    options.constrain = args.local.constrain;
     if let Some(ablation) = args.ablate {
         ablation.apply(&mut options);
     }

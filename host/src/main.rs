@@ -1,6 +1,7 @@
 //! The `lightplanner` command line.
 
 mod bench_cmd;
+mod bench_constrain;
 mod cli;
 mod eval_cmd;
 mod model_cmd;

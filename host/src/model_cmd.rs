@@ -5,8 +5,9 @@ use anyhow::{Context, Result, bail};
 use clap::Subcommand;
 use indicatif::{ProgressBar, ProgressStyle};
 use lightplanner::llm::LocalModel;
-use lightplanner::llm::registry::{self, Progress};
+use lightplanner::llm::registry::{self, Dialect, Progress};
 use lightplanner::llm::weights::WeightLayout;
+use lightplanner::planner::grammar::Constrain;
 use lightplanner::planner::prompt::ChatTemplate;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -114,6 +115,12 @@ pub struct LocalArgs {
     /// (candle's QMatMul with interleaved copies: faster prefill, ~2.8x the memory).
     #[arg(long, default_value = "mapped")]
     pub weights: WeightLayout,
+    /// Constrained decoding: `full` (the default) masks every token against the step grammar
+    /// built from the robot's skill schemas and memory — reasoning headers, one action, its
+    /// arguments valid for its skill, boxes only from detections; `action` constrains only the
+    /// action; `off` lets the model write anything (the parser and validator still check it).
+    #[arg(long, value_enum, default_value_t = Constrain::Full)]
+    pub constrain: Constrain,
 }
 
 /// Load a local model, `spec` being a registry name (pulled when missing) or `gguf:PATH`.
@@ -137,7 +144,10 @@ pub fn load(spec: &str, local: &LocalArgs) -> Result<LocalModel> {
         None => pull(spec)?,
     };
     eprintln!("loading {} ...", path.display());
-    LocalModel::load(&path, spec, local.context, local.weights).with_context(|| format!("cannot load model '{spec}'"))
+    let mut model = LocalModel::load(&path, spec, local.context, local.weights)
+        .with_context(|| format!("cannot load model '{spec}'"))?;
+    model.reference_dialect = registry::entries().get(spec).is_some_and(|e| e.dialect == Dialect::Reference);
+    Ok(model)
 }
 
 /// The model's own chat template (GGUF metadata), else the built-in ChatML.

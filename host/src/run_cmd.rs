@@ -236,6 +236,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         trace_prompts: args.trace_prompts,
         reasoning: true,
         static_skills: false,
+        constrain: args.local.constrain,
     };
     let trace = args.trace.as_deref().map(TraceWriter::create).transpose()?;
     let out: Box<dyn Write> = if args.json { Box::new(std::io::stderr()) } else { Box::new(std::io::stdout()) };

@@ -30,6 +30,24 @@ pub struct SkillSchema {
     pub function: Value,
     /// Its `parameters`, compiled.
     validator: Validator,
+    /// Its arguments that must be copied from a detection.
+    sources: Vec<DetectionSource>,
+}
+
+/// The annotation that marks an argument as copied from a detection result.
+pub const SOURCE_KEY: &str = "x-lightplanner-source";
+/// The annotation naming the argument that holds the detected object's label (default `object`).
+pub const LABEL_KEY: &str = "x-lightplanner-label";
+
+/// An argument JSON Schema cannot fully describe: its value must be a box that a detection of
+/// this run returned (`"x-lightplanner-source": "detection"`). The step grammar offers only
+/// remembered boxes there, and the planner re-checks every call (`planner::references`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DetectionSource {
+    /// The argument holding the box, e.g. `box`.
+    pub field: String,
+    /// The argument naming the detected object, e.g. `object` (`object2` for `put`).
+    pub label: Option<String>,
 }
 
 impl std::fmt::Debug for SkillSchema {
@@ -103,7 +121,8 @@ impl SkillSchema {
         let parameters = &function["parameters"];
         check_meta(location, "/parameters", parameters)?;
         let validator = compile(parameters).map_err(|e| error(location, "/parameters", e))?;
-        Ok(Self { location: location.clone(), function, validator })
+        let sources = detection_sources(location, parameters)?;
+        Ok(Self { location: location.clone(), function, validator, sources })
     }
 
     /// The skill's name.
@@ -116,13 +135,73 @@ impl SkillSchema {
         &self.function["parameters"]
     }
 
-    /// The function in the OpenAI tools format: `{"type": "function", "function": {...}}`.
+    /// The function in the OpenAI tools format: `{"type": "function", "function": {...}}`,
+    /// without the host's `x-lightplanner-*` annotations (they are for the host, not the model).
     pub fn as_tool(&self) -> Value {
-        serde_json::json!({"type": "function", "function": self.function})
+        let mut function = self.function.clone();
+        strip_annotations(&mut function);
+        serde_json::json!({"type": "function", "function": function})
+    }
+
+    /// The arguments that must be copied from a detection.
+    pub fn detection_sources(&self) -> &[DetectionSource] {
+        &self.sources
     }
 
     /// Every violation of `args` against the parameters schema.
     pub fn validate(&self, args: &Value) -> Vec<Violation> {
         violations(&self.validator, args)
+    }
+}
+
+/// The detection-sourced arguments of a `parameters` schema, checked: the source must be
+/// `detection` and the label argument a string property of the same schema.
+fn detection_sources(location: &Location, parameters: &Value) -> Result<Vec<DetectionSource>, SchemaError> {
+    let mut sources = Vec::new();
+    let Some(properties) = parameters.get("properties").and_then(Value::as_object) else { return Ok(sources) };
+    for (field, schema) in properties {
+        let pointer = format!("/parameters/properties/{field}");
+        let Some(source) = schema.get(SOURCE_KEY) else {
+            if schema.get(LABEL_KEY).is_some() {
+                return Err(error(
+                    location,
+                    &format!("{pointer}/{LABEL_KEY}"),
+                    format!("needs {SOURCE_KEY} beside it"),
+                ));
+            }
+            continue;
+        };
+        if source != "detection" {
+            return Err(error(location, &format!("{pointer}/{SOURCE_KEY}"), "the only source is \"detection\""));
+        }
+        let label = match schema.get(LABEL_KEY) {
+            Some(Value::String(name)) => Some(name.clone()),
+            Some(_) => return Err(error(location, &format!("{pointer}/{LABEL_KEY}"), "must be an argument name")),
+            None => properties.contains_key("object").then(|| "object".to_string()),
+        };
+        if let Some(name) = &label {
+            let is_string = properties.get(name).and_then(|p| p.get("type")).is_some_and(|t| t == "string");
+            if !is_string {
+                return Err(error(
+                    location,
+                    &format!("{pointer}/{LABEL_KEY}"),
+                    format!("names '{name}', which is not a string argument of this skill"),
+                ));
+            }
+        }
+        sources.push(DetectionSource { field: field.clone(), label });
+    }
+    Ok(sources)
+}
+
+/// Remove every `x-lightplanner-*` key, at any depth.
+fn strip_annotations(value: &mut Value) {
+    match value {
+        Value::Object(map) => {
+            map.retain(|key, _| !key.starts_with("x-lightplanner-"));
+            map.values_mut().for_each(strip_annotations);
+        }
+        Value::Array(items) => items.iter_mut().for_each(strip_annotations),
+        _ => {}
     }
 }

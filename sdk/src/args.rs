@@ -12,7 +12,11 @@ pub const IMAGE_HEIGHT: f64 = 480.0;
 /// A bounding box `[x0, y0, x1, y1]` in image pixels, as a detection returned it.
 ///
 /// Typed as an array of exactly four bounded numbers (the reference code's string form is a
-/// dialect the planner's parser converts before validation).
+/// dialect the planner's parser converts before validation). Its schema carries
+/// `"x-lightplanner-source": "detection"`: the host accepts only a box a detection returned
+/// for the object the call names (the string argument `object`, or the one a field's
+/// `#[schemars(extend("x-lightplanner-label" = "object2"))]` names), and the step grammar
+/// offers only those.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PixelBox(pub [f64; 4]);
 
@@ -45,6 +49,7 @@ impl JsonSchema for PixelBox {
         json_schema!({
             "type": "array",
             "description": "Bounding box [x0, y0, x1, y1] in image pixels, copied from a detection result.",
+            "x-lightplanner-source": "detection",
             "prefixItems": [x, y, x, y],
             "items": false,
             "minItems": 4,

@@ -11,6 +11,8 @@ use serde_json::Value;
 use std::path::PathBuf;
 use std::sync::{Mutex, OnceLock};
 
+mod constrained;
+
 const MODEL: &str = "smollm2-135m-instruct";
 
 fn model_path() -> PathBuf {
@@ -67,7 +69,7 @@ fn generate(model: &mut LocalModel, prompt: &str) -> String {
     model.options.max_tokens = 24;
     model.options.temperature = 0.0;
     let mut streamed = String::new();
-    let reply = model.complete(prompt, &mut |t| streamed.push_str(t)).unwrap();
+    let reply = model.complete(prompt, None, &mut |t| streamed.push_str(t)).unwrap();
     assert_eq!(reply.text, streamed, "the stream is the reply");
     reply.text
 }
@@ -92,7 +94,7 @@ fn seeded_sampling_repeats_with_the_same_seed() {
         model.clear_cache();
         model.options.seed = seed;
         model.options.max_tokens = 16;
-        model.complete(PROMPT, &mut |_| {}).unwrap().text
+        model.complete(PROMPT, None, &mut |_| {}).unwrap().text
     };
     let (a, b) = (run(7), run(7));
     assert_eq!(a, b);
@@ -160,11 +162,12 @@ fn mapped_weights_give_the_logits_of_candles_qmatmul() {
 }
 
 #[test]
-fn a_short_run_ends_in_a_parsed_action_or_a_clean_failure() {
+fn an_unconstrained_run_ends_in_a_parsed_action_or_a_clean_failure() {
     let dir = tempfile::tempdir().unwrap();
     let trace = dir.path().join("run.jsonl");
     let output = std::process::Command::new(env!("CARGO_BIN_EXE_lightplanner"))
-        .args(["run", "--task", "pick-largest-block", "--max-steps", "2", "--max-tokens", "64", "--json", "--model"])
+        .args(["run", "--task", "pick-largest-block", "--max-steps", "2", "--max-tokens", "64", "--json"])
+        .args(["--constrain", "off", "--model"])
         .arg(format!("gguf:{}", model_path().display()))
         .arg("--trace")
         .arg(&trace)
@@ -226,6 +229,7 @@ fn entry(bytes: &[u8], sha256: &str) -> registry::Entry {
         sha256: sha256.into(),
         hf: Some(registry::HubSource { repo: "test/tiny".into(), file: "tiny.gguf".into() }),
         pypi: Vec::new(),
+        dialect: registry::Dialect::Native,
     }
 }
 

@@ -99,6 +99,11 @@ fn malformed_replies_become_feedback_and_the_model_recovers() {
         ("wrong types", action("pick", json!({"object": 3, "box": [1, 2, 3, 4]})), "/object"),
         ("string box", action("pick", json!({"object": "red block", "box": "[1, 2, 3, 4]"})), "/box"),
         ("unknown field", action("2dDetection", json!({"object": "block", "colour": "red"})), "colour"),
+        (
+            "a box before any detection",
+            action("pick", json!({"object": "red block", "box": [300, 200, 340, 240]})),
+            "no detection has returned a box yet",
+        ),
     ];
     for (what, bad, expected) in cases {
         let mut model = Canned::new(&[&bad, &detect, &action("taskFinish", json!({}))]);
@@ -186,4 +191,26 @@ fn every_trace_line_matches_the_trace_schema() {
             assert!(errors.is_empty(), "{}:{}: {errors:?}\n{line}", file.display(), i + 1);
         }
     }
+}
+
+/// A box the model made up (schema-valid, but no detection returned it) is refused before
+/// anything moves, and the feedback lists the boxes it may copy.
+#[test]
+fn a_made_up_box_is_refused_with_the_detected_boxes_listed() {
+    let task = Task::load("pick-largest-block").unwrap();
+    let detect = action("2dDetection", json!({"object": "block"}));
+    let made_up = action("pick", json!({"object": "red block", "box": [1, 2, 30, 40]}));
+    let mut model = Canned::new(&[&detect, &made_up]);
+    let (summary, rec, robot) = run_with(&task, &mut model, MemoryMode::Compact, None);
+    assert_eq!(summary.actions, 1, "only the detection ran: {summary:?}");
+    assert_eq!(summary.retries, 1);
+    let memory = rec.memory_at(3);
+    assert!(memory.contains("[1, 2, 30, 40] is no detected box; for 'red block' copy ["), "{memory}");
+    let refused = rec.events.iter().find_map(|e| match e {
+        Event::Action { step: 2, valid, violations, .. } => Some((*valid, violations.len())),
+        _ => None,
+    });
+    assert_eq!(refused, Some((false, 1)));
+    let arm = robot.with_backend(|b| b.pose()).unwrap().unwrap();
+    assert_eq!((arm.x, arm.y, arm.z), (0.25, 0.0, 0.40), "the arm left home");
 }

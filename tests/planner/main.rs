@@ -2,6 +2,7 @@
 //! malformed model output ending in feedback and recovery, memory bounds, traces and their
 //! replay, and the OpenAI-compatible backend against an in-process mock server.
 
+mod grammar;
 mod loop_;
 mod memory;
 mod openai;
@@ -31,6 +32,7 @@ pub fn options(task: &Task, memory: MemoryMode) -> RunOptions {
         trace_prompts: false,
         reasoning: true,
         static_skills: false,
+        constrain: lightplanner::planner::grammar::Constrain::Full,
     }
 }
 

@@ -204,6 +204,12 @@ impl Transformer {
         Ok(Self { cos: freqs.cos()?, sin: freqs.sin()?, config, embedding, layers, norm, output })
     }
 
+    /// Width of the logits: the embedding's rows (can exceed the tokenizer's vocabulary, e.g.
+    /// Qwen2.5 pads 151,665 tokens to 151,936 rows).
+    pub fn vocab(&self) -> usize {
+        self.embedding.rows()
+    }
+
     /// A cache sized for this model.
     pub fn new_cache(&self) -> KvCache {
         KvCache { layers: vec![None; self.config.layers], len: 0 }

@@ -6,6 +6,7 @@
 //! Reference: Qwen2.5 / SmolLM2 model cards; the LightPlanner paper's released model is a
 //! Qwen2.5-1.5B fine-tune in the same GGUF format.
 
+pub mod constrain;
 pub mod forward;
 pub use lightplanner_kernels as kernels;
 pub mod registry;
@@ -13,10 +14,12 @@ pub mod tokenizer;
 pub mod weights;
 
 use crate::model::{Model, ModelError, Reply, Request};
-use candle_core::Tensor;
+use candle_core::{Device, Tensor};
 use candle_transformers::generation::{LogitsProcessor, Sampling};
+use constrain::{ConstrainError, Constrainer, StepConstraint};
 use forward::{KvCache, Transformer};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 use tokenizer::Tokenizer;
 use weights::{Gguf, WeightLayout};
@@ -65,6 +68,9 @@ pub enum LlmError {
     /// Inference failed.
     #[error("inference: {0}")]
     Candle(#[from] candle_core::Error),
+    /// The step grammar could not be applied.
+    #[error(transparent)]
+    Constrain(#[from] ConstrainError),
 }
 
 /// A GGUF model ready to generate.
@@ -73,13 +79,17 @@ pub struct LocalModel {
     spec: String,
     transformer: Transformer,
     /// Its tokenizer.
-    pub tokenizer: Tokenizer,
+    pub tokenizer: Arc<Tokenizer>,
     /// The chat template from its metadata, if it has one.
     pub chat_template: Option<String>,
     cache: KvCache,
     cached: Vec<u32>,
     /// Generation settings.
     pub options: GenerateOptions,
+    /// Trained on the reference prompt dialect (`<think>` + `[action]`), as the registry says.
+    pub reference_dialect: bool,
+    /// Built on the first constrained reply.
+    constrainer: Option<Constrainer>,
 }
 
 impl LocalModel {
@@ -97,11 +107,13 @@ impl LocalModel {
             path: path.to_path_buf(),
             spec: spec.to_string(),
             transformer,
-            tokenizer,
+            tokenizer: Arc::new(tokenizer),
             chat_template,
             cache,
             cached: Vec::new(),
             options: GenerateOptions::default(),
+            reference_dialect: false,
+            constrainer: None,
         })
     }
 
@@ -132,12 +144,38 @@ impl LocalModel {
         let keep = shared.min(tokens.len() - 1);
         self.cache.truncate(keep);
         self.cached.truncate(keep);
+        Ok((self.feed(&tokens[keep..])?, tokens.len() - keep))
+    }
+
+    /// Feed `tokens` (at least one) after the cache, in chunks; the logits of the last.
+    fn feed(&mut self, tokens: &[u32]) -> Result<Tensor, LlmError> {
         let mut logits = None;
-        for chunk in tokens[keep..].chunks(self.options.prefill_chunk.max(1)) {
+        for chunk in tokens.chunks(self.options.prefill_chunk.max(1)) {
             logits = Some(self.transformer.forward(chunk, &mut self.cache)?);
             self.cached.extend_from_slice(chunk);
         }
-        Ok((logits.expect("at least one chunk"), tokens.len() - keep))
+        Ok(logits.expect("at least one token"))
+    }
+
+    /// The tokens that end a reply.
+    fn end_ids(&self) -> Vec<u32> {
+        let mut ids: Vec<u32> =
+            [self.tokenizer.eos, self.tokenizer.token_id("<|im_end|>"), self.tokenizer.token_id("<|endoftext|>")]
+                .into_iter()
+                .flatten()
+                .collect();
+        ids.dedup();
+        ids
+    }
+
+    /// A matcher for one reply under the Lark grammar `lark` (the token environment is built
+    /// on first use).
+    pub fn constraint(&mut self, lark: &str) -> Result<StepConstraint, LlmError> {
+        if self.constrainer.is_none() {
+            let ends = self.end_ids();
+            self.constrainer = Some(Constrainer::new(self.tokenizer.clone(), self.transformer.vocab(), &ends)?);
+        }
+        Ok(self.constrainer.as_ref().expect("just built").start(lark)?)
     }
 
     /// Feed one generated token; its logits.
@@ -147,11 +185,18 @@ impl LocalModel {
         Ok(logits)
     }
 
-    /// Generate a reply to the rendered prompt `text`, streaming it through `on_token`.
-    pub fn complete(&mut self, text: &str, on_token: &mut dyn FnMut(&str)) -> Result<Reply, LlmError> {
+    /// Generate a reply to the rendered prompt `text`, streaming it through `on_token`; with
+    /// `grammar` (a Lark grammar, see `planner::grammar`) every token is masked by it and the
+    /// tokens it forces are fed in one batch without sampling.
+    pub fn complete(
+        &mut self,
+        text: &str,
+        grammar: Option<&str>,
+        on_token: &mut dyn FnMut(&str),
+    ) -> Result<Reply, LlmError> {
         let started = Instant::now();
-        let tokens =
-            self.tokenizer.encode(text).map_err(|e| LlmError::Candle(candle_core::Error::Msg(e.to_string())))?;
+        let tokens = self.tokenizer.encode(text).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+        let mut constraint = grammar.map(|g| self.constraint(g)).transpose()?;
         let (mut logits, _prefilled) = self.prefill(&tokens)?;
         let prefill_ms = started.elapsed().as_secs_f64() * 1e3;
         let decode_start = Instant::now();
@@ -161,39 +206,82 @@ impl LocalModel {
             (temperature, None) => Sampling::All { temperature },
         };
         let mut sampler = LogitsProcessor::from_sampling(self.options.seed, sampling);
-        let end_ids: Vec<u32> =
-            [self.tokenizer.eos, self.tokenizer.token_id("<|im_end|>"), self.tokenizer.token_id("<|endoftext|>")]
-                .into_iter()
-                .flatten()
-                .collect();
-        let mut ids: Vec<u32> = Vec::new();
-        let mut text_out = String::new();
-        while ids.len() < self.options.max_tokens {
-            let token = sampler.sample(&logits)?;
+        let end_ids = self.end_ids();
+        let mut reply = ReplyText::default();
+        while reply.ids.len() < self.options.max_tokens {
+            if let Some(c) = constraint.as_mut() {
+                let mut forced = c.forced()?;
+                if !forced.is_empty() {
+                    forced.truncate(self.options.max_tokens - reply.ids.len());
+                    reply.extend(&forced, &self.tokenizer, on_token)?;
+                    if c.finished() || reply.stopped(&self.options.stop) {
+                        break;
+                    }
+                    logits = self.feed(&forced)?;
+                    continue;
+                }
+                if c.finished() {
+                    break;
+                }
+            }
+            let token = match constraint.as_mut() {
+                None => sampler.sample(&logits)?,
+                Some(c) => {
+                    let mut values = logits.flatten_all()?.to_vec1::<f32>()?;
+                    c.mask(&mut values)?;
+                    let width = values.len();
+                    let token = sampler.sample(&Tensor::from_vec(values, width, &Device::Cpu)?)?;
+                    c.consume(token)?;
+                    token
+                }
+            };
             if end_ids.contains(&token) {
                 break;
             }
-            ids.push(token);
-            // Decode the whole reply and stream what is new, holding back a character that a
-            // later token completes (shown as U+FFFD until then).
-            let text =
-                self.tokenizer.decode(&ids).map_err(|e| LlmError::Candle(candle_core::Error::Msg(e.to_string())))?;
-            if !text.ends_with('\u{FFFD}') && text.len() > text_out.len() && text.starts_with(&text_out) {
-                on_token(&text[text_out.len()..]);
-                text_out = text;
-            }
-            if self.options.stop.iter().any(|s| text_out.contains(s.as_str())) {
+            reply.extend(&[token], &self.tokenizer, on_token)?;
+            if constraint.as_ref().is_some_and(StepConstraint::finished) || reply.stopped(&self.options.stop) {
                 break;
             }
             logits = self.step(token)?;
         }
-        let generated = ids.len();
         Ok(Reply {
-            text: text_out,
-            tokens: Some(generated),
+            text: reply.text,
+            tokens: Some(reply.ids.len()),
             prefill_ms,
             decode_ms: decode_start.elapsed().as_secs_f64() * 1e3,
+            constraint: constraint.map(|c| c.stats),
         })
+    }
+}
+
+/// A reply being generated: its tokens and the text streamed so far.
+#[derive(Default)]
+struct ReplyText {
+    ids: Vec<u32>,
+    text: String,
+}
+
+impl ReplyText {
+    /// Append tokens and stream the text that is new, holding back a character that a later
+    /// token completes (decoded as U+FFFD until then).
+    fn extend(
+        &mut self,
+        tokens: &[u32],
+        tokenizer: &Tokenizer,
+        on_token: &mut dyn FnMut(&str),
+    ) -> Result<(), LlmError> {
+        self.ids.extend_from_slice(tokens);
+        let text = tokenizer.decode(&self.ids).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+        if !text.ends_with('\u{FFFD}') && text.len() > self.text.len() && text.starts_with(&self.text) {
+            on_token(&text[self.text.len()..]);
+            self.text = text;
+        }
+        Ok(())
+    }
+
+    /// Whether a stop text has appeared.
+    fn stopped(&self, stop: &[String]) -> bool {
+        stop.iter().any(|s| self.text.contains(s.as_str()))
     }
 }
 
@@ -203,6 +291,14 @@ impl Model for LocalModel {
     }
 
     fn generate(&mut self, request: &Request<'_>, on_token: &mut dyn FnMut(&str)) -> Result<Reply, ModelError> {
-        self.complete(request.rendered, on_token).map_err(|e| ModelError::Failed(e.to_string()))
+        self.complete(request.rendered, request.grammar, on_token).map_err(|e| ModelError::Failed(e.to_string()))
+    }
+
+    fn constrains(&self) -> bool {
+        true
+    }
+
+    fn reference_dialect(&self) -> bool {
+        self.reference_dialect
     }
 }

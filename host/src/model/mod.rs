@@ -22,6 +22,9 @@ pub struct Request<'a> {
     pub rendered: &'a str,
     /// Every step so far, for models that read structure rather than text (`scripted`).
     pub history: &'a [crate::oracle::Turn],
+    /// The step grammar (Lark, `planner::grammar`) the reply must follow, for models that
+    /// [`Model::constrains`]; `None`: unconstrained.
+    pub grammar: Option<&'a str>,
 }
 
 /// A model's reply.
@@ -35,6 +38,8 @@ pub struct Reply {
     pub prefill_ms: f64,
     /// Milliseconds spent generating.
     pub decode_ms: f64,
+    /// How constrained decoding went (local models given a grammar).
+    pub constraint: Option<crate::llm::constrain::ConstraintStats>,
 }
 
 /// Why a model gave no reply.
@@ -62,6 +67,16 @@ pub trait Model {
     fn spec(&self) -> String;
     /// The next reply.
     fn generate(&mut self, request: &Request<'_>, on_token: &mut dyn FnMut(&str)) -> Result<Reply, ModelError>;
+    /// Whether it decodes under [`Request::grammar`] (local models); the planner builds a
+    /// grammar only for those.
+    fn constrains(&self) -> bool {
+        false
+    }
+    /// Whether it was trained on the reference dialect (`<think>` then `[action]`), so its
+    /// grammar follows that instead of our reasoning headers.
+    fn reference_dialect(&self) -> bool {
+        false
+    }
 }
 
 /// The parsed form of a `--model` spec.

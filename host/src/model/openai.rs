@@ -114,7 +114,7 @@ impl OpenAiModel {
             answer.tokens = value["usage"]["completion_tokens"].as_u64().map(|n| n as usize);
         }
         let text = answer.into_text(on_token);
-        Ok(Reply { text, tokens: None, prefill_ms: 0.0, decode_ms: started.elapsed().as_secs_f64() * 1e3 })
+        Ok(Reply { text, decode_ms: started.elapsed().as_secs_f64() * 1e3, ..Default::default() })
     }
 }
 

@@ -19,8 +19,8 @@ impl ReplayModel {
         let replies = events
             .into_iter()
             .filter_map(|e| match e {
-                Event::ModelOutput { step, text, tokens, prefill_ms, decode_ms } => {
-                    Some((step, Reply { text, tokens, prefill_ms, decode_ms }))
+                Event::ModelOutput { step, text, tokens, prefill_ms, decode_ms, .. } => {
+                    Some((step, Reply { text, tokens, prefill_ms, decode_ms, constraint: None }))
                 }
                 _ => None,
             })

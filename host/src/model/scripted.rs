@@ -1,5 +1,6 @@
 //! `scripted`: the simulator's oracle as a model. It writes the same reply format a real model
-//! must (three reasoning lines, one `[action]`), so the whole planner path — parse, validate,
+//! must (three reasoning lines, one `[action]`, laid out as the step grammar spells it), so the
+//! whole planner path — parse, validate,
 //! dispatch, memory, trace — is exercised without any weights.
 
 use super::{Model, ModelError, Reply, Request};
@@ -46,9 +47,15 @@ impl Model for ScriptedModel<'_> {
             Some(b) => format!("the box {b} is the target's box in the latest detection."),
             None => "no box needed.".to_string(),
         };
-        let call = serde_json::json!({"name": action.skill, "arguments": action.args});
+        let schema = request
+            .tools
+            .iter()
+            .filter_map(|t| t.get("function"))
+            .find(|f| f.get("name").and_then(|n| n.as_str()) == Some(action.skill.as_str()))
+            .and_then(|f| f.get("parameters"));
+        let call = crate::planner::grammar::write_call(&action.skill, &action.args, schema);
         let text = format!("Feedback: {feedback}\nGoal: {goal}\nParameters: {parameters}\n[action]{call}[/action]");
         on_token(&text);
-        Ok(Reply { text, tokens: None, prefill_ms: 0.0, decode_ms: started.elapsed().as_secs_f64() * 1e3 })
+        Ok(Reply { text, decode_ms: started.elapsed().as_secs_f64() * 1e3, ..Default::default() })
     }
 }

@@ -137,6 +137,42 @@ impl Memory {
             .find_map(|seen| seen.iter().find(|s| s.label.to_ascii_lowercase() == name).map(|s| s.bbox))
     }
 
+    /// Every box this run's detections returned that an action may still use: for each label,
+    /// the boxes of the most recent detection that saw it. The latest detection's come first,
+    /// in its order (what the step grammar offers and the reference check accepts).
+    pub fn candidates(&self) -> Vec<Candidate> {
+        let mut out: Vec<Candidate> = Vec::new();
+        let mut labels_done: Vec<String> = Vec::new();
+        let detections_newest_first = self.records.iter().rev().filter_map(|r| detections(&r.outcome).map(|s| (r, s)));
+        for (index, (record, seen)) in detections_newest_first.enumerate() {
+            let mut labels_here = Vec::new();
+            for s in seen {
+                let key = label_key(&s.label);
+                if labels_done.contains(&key) {
+                    continue;
+                }
+                if !labels_here.contains(&key) {
+                    labels_here.push(key);
+                }
+                let candidate = Candidate { label: s.label, bbox: s.bbox, step: record.step, latest: index == 0 };
+                if !out.contains(&candidate) {
+                    out.push(candidate);
+                }
+            }
+            labels_done.extend(labels_here);
+        }
+        out
+    }
+
+    /// The latest detection's objects as one line of facts (`candidates: red block: box [..],
+    /// centre (..), area .. px2; ...`), what `--constrain facts` writes for the model at the
+    /// start of its parameter line; `None` before any detection.
+    pub fn latest_facts(&self) -> Option<String> {
+        let (_, seen) = self.latest_detection()?;
+        let listed: Vec<String> = seen.iter().map(|s| describe(s, self.derived)).collect();
+        Some(format!("candidates: {}. Choice:", listed.join("; ")))
+    }
+
     /// The reply and feedback pairs of the full history, oldest first (for `--memory full`).
     pub fn history(&self) -> Vec<(String, String)> {
         self.records.iter().map(|r| (r.reply.clone(), result_text(&r.outcome, self.derived))).collect()
@@ -158,6 +194,72 @@ impl Memory {
 
     fn latest_detection(&self) -> Option<(&StepRecord, Vec<Seen>)> {
         self.records.iter().rev().find_map(|r| detections(&r.outcome).map(|seen| (r, seen)))
+    }
+}
+
+/// A box a detection returned, with the label it came with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    /// The detected object's label, e.g. `red block`.
+    pub label: String,
+    /// Its box `[x0, y0, x1, y1]` in pixels.
+    pub bbox: [f64; 4],
+    /// The step of the detection that returned it.
+    pub step: usize,
+    /// Whether that detection is the latest (the one compact memory lists).
+    pub latest: bool,
+}
+
+impl Candidate {
+    /// The box as JSON, written the way memory shows it (`[12, 420, 52, 460]`, integers
+    /// without a fraction), so a copied box and a forced one are the same text.
+    pub fn box_json(&self) -> Value {
+        Value::Array(self.bbox.iter().map(|&x| pixel_json(x)).collect())
+    }
+}
+
+/// How labels are compared: case and a leading article do not matter.
+pub fn label_key(label: &str) -> String {
+    let lower = label.trim().to_lowercase();
+    let stripped = ["the ", "a ", "an "].iter().find_map(|a| lower.strip_prefix(a)).unwrap_or(&lower);
+    stripped.trim().to_string()
+}
+
+/// Whether a call naming `object` may mean the detection labelled `label`: every word of the
+/// name is a word of the label ("block" and "red block" mean a "red block"; "drawer" its
+/// "drawer handle"), case and a leading article aside.
+pub fn label_matches(object: &str, label: &str) -> bool {
+    let label = label_key(label);
+    let words: Vec<&str> = label.split_whitespace().collect();
+    let object = label_key(object);
+    let mut wanted = object.split_whitespace().peekable();
+    wanted.peek().is_some() && wanted.all(|w| words.contains(&w))
+}
+
+/// The names a call may give the object labelled `label` (those [`label_matches`] accepts,
+/// without articles): the label itself first, then every shorter in-order choice of its words
+/// ("drawer handle": "drawer handle", "drawer", "handle"); a label of more than four words
+/// only as itself.
+pub fn names_for(label: &str) -> Vec<String> {
+    let words: Vec<&str> = label.split_whitespace().collect();
+    if words.len() > 4 {
+        return vec![label.to_string()];
+    }
+    let mut names: Vec<String> = (1u32..1 << words.len())
+        .map(|mask| words.iter().enumerate().filter(|(i, _)| mask & (1 << i) != 0).map(|(_, w)| *w).collect::<Vec<_>>())
+        .map(|chosen| chosen.join(" "))
+        .collect();
+    names.sort_by_key(|n| std::cmp::Reverse(n.split_whitespace().count()));
+    names.dedup();
+    names
+}
+
+/// A pixel value as a JSON number: an integer when it has no fraction.
+fn pixel_json(x: f64) -> Value {
+    if (x - x.round()).abs() < 1e-9 && x.abs() < 1e15 {
+        Value::from(x.round() as i64)
+    } else {
+        serde_json::Number::from_f64((x * 10.0).round() / 10.0).map_or(Value::Null, Value::Number)
     }
 }
 

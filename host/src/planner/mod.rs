@@ -5,9 +5,11 @@
 //! becomes the step's execution feedback so the model can correct itself (bounded by
 //! [`RunOptions::max_invalid`] in a row, counted as retries).
 
+pub mod grammar;
 pub mod memory;
 pub mod parse;
 pub mod prompt;
+pub mod references;
 pub mod rerun;
 pub mod templates;
 pub mod trace;
@@ -53,12 +55,15 @@ pub struct RunOptions {
     /// Static skill templates (the `dynamic-skills` ablation): the model names the object and
     /// the host fills its box from the first detection with that label.
     pub static_skills: bool,
+    /// How much of each reply a local model's decoder constrains to the step grammar.
+    pub constrain: grammar::Constrain,
 }
 
 impl RunOptions {
     /// The best planner settings for `task` (its horizon as the step limit, else 20): compact
     /// memory with derived attributes, the one-shot example, reasoning, dynamic skill calls, no
-    /// approval, prompts hashed in the trace. Callers change what they expose.
+    /// approval, prompts hashed in the trace, the full step grammar for local models. Callers
+    /// change what they expose.
     pub fn defaults(task: &Task, template: ChatTemplate, seed: u64, robot: &str) -> Self {
         Self {
             max_steps: if task.spec.horizon > 0 { task.spec.horizon } else { 20 },
@@ -73,6 +78,7 @@ impl RunOptions {
             trace_prompts: false,
             reasoning: true,
             static_skills: false,
+            constrain: grammar::Constrain::Full,
         }
     }
 }
@@ -283,8 +289,15 @@ impl<'a> Planner<'a> {
                     memory: memory_text,
                 },
             )?;
-            let request =
-                Request { step, messages: &messages, tools: &self.tools, rendered: &rendered, history: &history };
+            let grammar = self.grammar(&*model, &memory);
+            let request = Request {
+                step,
+                messages: &messages,
+                tools: &self.tools,
+                rendered: &rendered,
+                history: &history,
+                grammar: grammar.as_deref(),
+            };
             let reply = match model.generate(&request, &mut |t| observer.token(t)) {
                 Ok(reply) => reply,
                 Err(err) => {
@@ -302,6 +315,7 @@ impl<'a> Planner<'a> {
                     tokens: reply.tokens,
                     prefill_ms: reply.prefill_ms,
                     decode_ms: reply.decode_ms,
+                    constraint: reply.constraint.as_ref().map(trace::ConstraintRecord::from_stats),
                 },
             )?;
             let mut times =
@@ -330,9 +344,16 @@ impl<'a> Planner<'a> {
                     }
                     let t = Instant::now();
                     let check = self.robot.validate(&action.name, &action.arguments);
+                    let mut violations = check.clone().unwrap_or_default();
+                    // What the schema cannot say: boxes must come from a detection.
+                    let mut unsourced = Vec::new();
+                    if check.as_ref().is_some_and(Vec::is_empty) {
+                        let sources = self.robot.detection_sources(&action.name);
+                        unsourced = references::check(&action, sources, &memory.candidates());
+                        violations.extend(unsourced.iter().cloned());
+                    }
                     times.validate_ms = ms(t);
-                    let violations = check.clone().unwrap_or_default();
-                    let valid = check.as_ref().is_some_and(Vec::is_empty);
+                    let valid = check.is_some() && violations.is_empty();
                     self.emit(
                         observer,
                         Event::Action {
@@ -343,7 +364,11 @@ impl<'a> Planner<'a> {
                             valid,
                         },
                     )?;
-                    let (outcome, executed) = self.execute(&action, valid, observer, &mut times);
+                    let (outcome, executed) = if unsourced.is_empty() {
+                        self.execute(&action, valid, observer, &mut times)
+                    } else {
+                        (Some(refused(&action.name, unsourced)), false)
+                    };
                     (outcome, executed, Some(action))
                 }
             };
@@ -452,6 +477,38 @@ impl<'a> Planner<'a> {
     fn options_approve(&self) -> bool {
         self.options.approve
     }
+
+    /// The grammar of the next reply, for a model that decodes under one.
+    fn grammar(&self, model: &dyn Model, memory: &Memory) -> Option<String> {
+        if self.options.constrain == grammar::Constrain::Off || !model.constrains() {
+            return None;
+        }
+        let style = if model.reference_dialect() {
+            grammar::Style::Reference
+        } else {
+            grammar::Style::Native { reasoning: self.options.reasoning }
+        };
+        let sources = |skill: &str| self.robot.detection_sources(skill).to_vec();
+        let candidates = memory.candidates();
+        let inputs = grammar::StepInputs {
+            tools: &self.tools,
+            sources: &sources,
+            candidates: &candidates,
+            bounds: grammar::Bounds::default(),
+            facts: memory.latest_facts(),
+        };
+        grammar::build(self.options.constrain, style, &inputs)
+    }
+}
+
+/// The outcome of a call refused by the reference check: worded like a schema violation,
+/// nothing executed.
+fn refused(skill: &str, violations: Vec<crate::outcome::Violation>) -> Outcome {
+    let listed: Vec<String> = violations.iter().map(|v| format!("{}: {}", v.pointer, v.reason)).collect();
+    let why = format!("Invalid arguments for {skill}: {}. Nothing was executed.", listed.join("; "));
+    let mut outcome = Outcome::host_failure(skill, Cause::InvalidArgs, why);
+    outcome.violations = violations;
+    outcome
 }
 
 /// Whether a skill counts toward the chain length (the paper's count: `taskFinish` does not).

@@ -99,6 +99,9 @@ pub enum Event {
         prefill_ms: f64,
         /// Decode milliseconds.
         decode_ms: f64,
+        /// How the step grammar shaped the reply (constrained local models).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        constraint: Option<ConstraintRecord>,
     },
     /// The parsed action and its validation.
     Action {
@@ -192,4 +195,22 @@ pub fn read(path: &Path) -> Result<Vec<Event>, TraceError> {
         return Err(TraceError { path: name, line: Some(1), reason: "a trace starts with a `start` event".into() });
     }
     Ok(events)
+}
+
+/// What constrained decoding did in one reply, as a trace keeps it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConstraintRecord {
+    /// Tokens the grammar forced (fed without sampling).
+    pub forced: usize,
+    /// Tokens sampled under a mask.
+    pub sampled: usize,
+    /// Milliseconds spent computing masks.
+    pub mask_ms: f64,
+}
+
+impl ConstraintRecord {
+    /// The record of a reply's statistics.
+    pub fn from_stats(stats: &crate::llm::constrain::ConstraintStats) -> Self {
+        Self { forced: stats.forced, sampled: stats.sampled, mask_ms: stats.mask_us.iter().sum::<f64>() / 1e3 }
+    }
 }

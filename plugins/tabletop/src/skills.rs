@@ -132,6 +132,7 @@ lightplanner_sdk::skill_args! {
         object2: ObjectName,
         /// The bounding box of object2, from the latest detection.
         #[serde(rename = "box")]
+        #[schemars(extend("x-lightplanner-label" = "object2"))]
                 bbox: PixelBox,
     }
 }

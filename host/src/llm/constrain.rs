@@ -1,0 +1,171 @@
+//! Constrained decoding with llguidance: a token environment built from the model's own
+//! tokenizer (one trie per model, as wide as its logits), and per reply a matcher for the step
+//! grammar (`planner::grammar`) that masks the logits before every sampled token and names the
+//! tokens the grammar forces, which the decoder then feeds in one batch without sampling.
+
+use super::tokenizer::Tokenizer;
+use llguidance::api::TopLevelGrammar;
+use llguidance::toktrie::{
+    ApproximateTokEnv, InferenceCapabilities, TokEnv, TokRxInfo, TokTrie, TokenId, TokenizerEnv,
+};
+use llguidance::{Matcher, ParserFactory};
+use serde::Serialize;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Why a grammar could not be used.
+#[derive(Debug, thiserror::Error)]
+#[error("constrained decoding: {0}")]
+pub struct ConstrainError(pub String);
+
+/// The model's tokens as llguidance sees them.
+struct TokenEnv {
+    trie: TokTrie,
+    tokenizer: Arc<Tokenizer>,
+}
+
+impl TokenizerEnv for TokenEnv {
+    fn tok_trie(&self) -> &TokTrie {
+        &self.trie
+    }
+
+    fn tokenize_bytes(&self, bytes: &[u8]) -> Vec<TokenId> {
+        self.trie.tokenize_with_greedy_fallback(bytes, |text| self.tokenizer.encode_plain(text).unwrap_or_default())
+    }
+}
+
+/// What builds a matcher for each reply: built once per model (the token trie and its slices
+/// take a moment for a 150k vocabulary).
+pub struct Constrainer {
+    factory: ParserFactory,
+}
+
+impl Constrainer {
+    /// Build the token environment of `tokenizer` for logits `vocab` wide; `ends` are the
+    /// tokens that end a reply (the grammar allows them only once it is complete).
+    pub fn new(tokenizer: Arc<Tokenizer>, vocab: usize, ends: &[u32]) -> Result<Self, ConstrainError> {
+        let mut words = tokenizer.token_bytes();
+        if words.len() > vocab {
+            return Err(ConstrainError(format!(
+                "the tokenizer has {} tokens but the logits are only {vocab} wide",
+                words.len()
+            )));
+        }
+        // Rows of the logits no token owns (padding): unreachable special names.
+        while words.len() < vocab {
+            let mut name = format!(".<[{}]>", words.len()).into_bytes();
+            name[0] = TokTrie::SPECIAL_TOKEN_MARKER;
+            words.push(name);
+        }
+        let eos = *ends.first().ok_or_else(|| ConstrainError("the model has no end-of-reply token".into()))?;
+        let info = TokRxInfo::new(vocab as u32, eos);
+        let mut trie = TokTrie::from(&info, &words);
+        if ends.len() > 1 {
+            trie = trie.with_eos_tokens(ends);
+        }
+        let env: TokEnv = Arc::new(TokenEnv { trie, tokenizer });
+        let caps = InferenceCapabilities { ff_tokens: true, ..Default::default() };
+        let mut factory = ParserFactory::new(&env, caps, &llguidance::earley::SlicedBiasComputer::general_slices())
+            .map_err(|e| ConstrainError(e.to_string()))?;
+        factory.quiet();
+        Ok(Self { factory })
+    }
+
+    /// A matcher for one reply under `lark`; a grammar that does not compile is an error
+    /// naming llguidance's reason.
+    pub fn start(&self, lark: &str) -> Result<StepConstraint, ConstrainError> {
+        let parser = self
+            .factory
+            .create_parser(TopLevelGrammar::from_lark(lark.to_string()))
+            .map_err(|e| ConstrainError(format!("the step grammar does not compile: {e}")))?;
+        let matcher = Matcher::new(Ok(parser));
+        if let Some(err) = matcher.get_error() {
+            return Err(ConstrainError(err));
+        }
+        Ok(StepConstraint { matcher, stats: ConstraintStats::default() })
+    }
+}
+
+/// How constrained decoding went for one reply.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct ConstraintStats {
+    /// Tokens the grammar forced (fed without sampling).
+    pub forced: usize,
+    /// Tokens sampled under a mask.
+    pub sampled: usize,
+    /// Microseconds each mask took, in order.
+    pub mask_us: Vec<f64>,
+}
+
+/// The grammar state of one reply.
+pub struct StepConstraint {
+    matcher: Matcher,
+    /// What happened so far.
+    pub stats: ConstraintStats,
+}
+
+impl StepConstraint {
+    /// The tokens the grammar forces from here, already consumed by the matcher (empty when
+    /// the model has a choice).
+    pub fn forced(&mut self) -> Result<Vec<u32>, ConstrainError> {
+        let tokens = self.matcher.consume_ff_tokens();
+        self.check()?;
+        self.stats.forced += tokens.len();
+        Ok(tokens)
+    }
+
+    /// Set every logit the grammar forbids to minus infinity.
+    pub fn mask(&mut self, logits: &mut [f32]) -> Result<(), ConstrainError> {
+        let started = Instant::now();
+        let allowed = self.matcher.compute_mask_or_eos().map_err(|e| ConstrainError(e.to_string()))?;
+        for (id, logit) in logits.iter_mut().enumerate() {
+            if !allowed.is_allowed(id as TokenId) {
+                *logit = f32::NEG_INFINITY;
+            }
+        }
+        if allowed.is_zero() {
+            return Err(ConstrainError("the grammar allows no token here".into()));
+        }
+        self.stats.mask_us.push(started.elapsed().as_secs_f64() * 1e6);
+        Ok(())
+    }
+
+    /// Advance past a sampled token.
+    pub fn consume(&mut self, token: u32) -> Result<(), ConstrainError> {
+        self.matcher.consume_token(token).map_err(|e| ConstrainError(e.to_string()))?;
+        self.stats.sampled += 1;
+        Ok(())
+    }
+
+    /// The reply is complete: the grammar accepts nothing more.
+    pub fn finished(&self) -> bool {
+        self.matcher.is_stopped()
+    }
+
+    fn check(&self) -> Result<(), ConstrainError> {
+        match self.matcher.get_error() {
+            Some(err) => Err(ConstrainError(err)),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Whether `text` is a complete reply under `lark`, checked byte by byte with no model (one
+/// token per byte): how `check` and the tests prove a pack's grammar compiles and means what
+/// it should.
+pub fn grammar_accepts(lark: &str, text: &str) -> Result<bool, ConstrainError> {
+    static FACTORY: std::sync::OnceLock<ParserFactory> = std::sync::OnceLock::new();
+    let factory = FACTORY.get_or_init(|| {
+        let env: TokEnv = Arc::new(ApproximateTokEnv::single_byte());
+        let mut factory = ParserFactory::new_simple(&env).expect("the byte environment builds");
+        factory.quiet();
+        factory
+    });
+    let parser = factory
+        .create_parser(TopLevelGrammar::from_lark(lark.to_string()))
+        .map_err(|e| ConstrainError(format!("the step grammar does not compile: {e}")))?;
+    let mut matcher = Matcher::new(Ok(parser));
+    let tokens: Vec<TokenId> = text.bytes().map(TokenId::from).collect();
+    let consumed = matcher.try_consume_tokens(&tokens).map_err(|e| ConstrainError(e.to_string()))?;
+    Ok(consumed == tokens.len() && (matcher.is_stopped() || matcher.is_accepting().unwrap_or(false)))
+}

@@ -1,0 +1,199 @@
+//! The grammar of one planning step, generated from the tools the model sees and what memory
+//! holds, as an llguidance Lark grammar with embedded JSON Schemas. The local decoder masks
+//! every token against it (`llm::constrain`), so a reply cannot be malformed, name an unknown
+//! skill, break its skill's schema or use a box no detection returned:
+//!
+//! ```text
+//! Feedback: <one line>          (full: the paper's three levels, each bounded in tokens)
+//! Goal: <one line>
+//! Parameters: <one line>
+//! [action]{"name": "pick", "arguments": {"object": "red block", "box": [10, 20, 30, 40]}}[/action]
+//! ```
+//!
+//! A skill with a detection-sourced argument (`"x-lightplanner-source": "detection"`) is offered
+//! as one alternative per remembered box, its label argument one of the names that box's label
+//! allows (`drawer handle`, `drawer`, `handle`: what the reference check accepts); with no
+//! box remembered it is not offered at all (the model must detect first). `action` leaves the
+//! text before `[action]` free; the reference dialect (`lightplanner-1.5b`) reasons inside
+//! `<think>...</think>` instead of our headers.
+
+use super::memory::{Candidate, names_for};
+use crate::schema::DetectionSource;
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+
+/// How much of each reply the decoder constrains (`--constrain`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Constrain {
+    /// Nothing: the model writes what it likes; the parser and validator catch mistakes.
+    Off,
+    /// Only the action: free text up to `[action]`, then a call valid for its skill.
+    Action,
+    /// The reasoning headers too, each level one bounded line.
+    #[default]
+    Full,
+    /// As `full`, and the parameter line starts with the latest detection's boxes (with centre
+    /// and area) written by the host as forced text: the model only compares and chooses.
+    Facts,
+}
+
+/// How the model was taught to write a step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Style {
+    /// Our prompt: the three labelled levels (or none: the `reasoning` ablation), then the action.
+    Native {
+        /// Whether the reasoning levels come first.
+        reasoning: bool,
+    },
+    /// The released LightPlanner-1.5B's: `<think>...</think>` then the action.
+    Reference,
+}
+
+/// How long each free part of a reply may be, in tokens: bounded, so a reply always reaches
+/// its action within the reply budget (384 tokens by default).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Bounds {
+    /// The feedback and goal lines (each is one short sentence in the example).
+    pub line: usize,
+    /// The parameter line (it may compare several boxes).
+    pub parameters: usize,
+    /// Free reasoning (`action`, the reference dialect's `<think>`).
+    pub free: usize,
+}
+
+impl Default for Bounds {
+    fn default() -> Self {
+        Self { line: 48, parameters: 96, free: 320 }
+    }
+}
+
+/// The JSON layout the model sees in the example: `{"a": 1, "b": [1, 2]}`.
+fn json_layout() -> Value {
+    json!({"whitespace_flexible": false, "item_separator": ", ", "key_separator": ": "})
+}
+
+/// Everything a step's grammar depends on.
+pub struct StepInputs<'a> {
+    /// The tools the model sees (OpenAI tools format).
+    pub tools: &'a [Value],
+    /// The detection-sourced arguments of each skill.
+    pub sources: &'a dyn Fn(&str) -> Vec<DetectionSource>,
+    /// The boxes memory holds.
+    pub candidates: &'a [Candidate],
+    /// Token bounds of the free parts.
+    pub bounds: Bounds,
+    /// The host's statement of the candidates, forced at the start of the parameter line
+    /// ([`Constrain::Facts`]); `None` or empty: nothing forced there.
+    pub facts: Option<String>,
+}
+
+/// The Lark grammar of the next reply; `None` with [`Constrain::Off`].
+pub fn build(constrain: Constrain, style: Style, inputs: &StepInputs<'_>) -> Option<String> {
+    let call = format!("call: %json {}", calls_schema(inputs));
+    let Bounds { line, parameters, free } = inputs.bounds;
+    let facts = match (&inputs.facts, constrain) {
+        (Some(text), Constrain::Facts) if !text.is_empty() => format!("{} ", Value::from(text.as_str())),
+        _ => String::new(),
+    };
+    let start = match (constrain, style) {
+        (Constrain::Off, _) => return None,
+        (Constrain::Full | Constrain::Facts, Style::Native { reasoning: false }) => {
+            "start: \"[action]\" call \"[/action]\"".to_string()
+        }
+        (Constrain::Full | Constrain::Facts, Style::Native { reasoning: true }) => format!(
+            "start: \"Feedback: \" feedback \"\\nGoal: \" goal \"\\nParameters: \" {facts}parameters \"\\n[action]\" call \"[/action]\"\n\
+             feedback[max_tokens={line}]: /[^\\n]+/\n\
+             goal[max_tokens={line}]: /[^\\n]+/\n\
+             parameters[max_tokens={parameters}]: /[^\\n]+/"
+        ),
+        (Constrain::Full | Constrain::Facts, Style::Reference) => format!(
+            "start: \"<think>\" think call \"[/action]\"\n\
+             think[lazy, max_tokens={free}]: /(.|\\n)*<\\/think>[ \\n]*\\[action\\]/"
+        ),
+        (Constrain::Action, _) => format!(
+            "start: before call \"[/action]\"\n\
+             before[lazy, max_tokens={free}]: /(.|\\n)*\\[action\\]/"
+        ),
+    };
+    Some(format!("{start}\n{call}\n"))
+}
+
+/// One JSON Schema for the call object: a branch per skill (per remembered box for the skills
+/// that take one), each fixing `name` and holding that skill's own `parameters`.
+pub fn calls_schema(inputs: &StepInputs<'_>) -> Value {
+    let mut branches = Vec::new();
+    for tool in inputs.tools {
+        let function = tool.get("function").unwrap_or(tool);
+        let Some(name) = function.get("name").and_then(Value::as_str) else { continue };
+        let parameters = function.get("parameters").cloned().unwrap_or_else(|| json!({"type": "object"}));
+        let present = |field: &str| parameters.pointer(&format!("/properties/{field}")).is_some();
+        let sources: Vec<DetectionSource> = (inputs.sources)(name).into_iter().filter(|s| present(&s.field)).collect();
+        for arguments in argument_branches(&parameters, &sources, inputs.candidates) {
+            branches.push(json!({
+                "type": "object",
+                "properties": {"name": {"const": name}, "arguments": arguments},
+                "required": ["name", "arguments"],
+                "additionalProperties": false,
+            }));
+        }
+    }
+    json!({"x-guidance": json_layout(), "anyOf": branches})
+}
+
+/// The argument schemas a skill may be called with: its own, or one per remembered box with
+/// the box (and its label) fixed; none when it needs a box and memory has none.
+fn argument_branches(parameters: &Value, sources: &[DetectionSource], candidates: &[Candidate]) -> Vec<Value> {
+    let Some(source) = sources.first() else { return vec![parameters.clone()] };
+    let mut branches: Vec<Value> = Vec::new();
+    for candidate in candidates {
+        let mut fixed = parameters.clone();
+        let properties = fixed.get_mut("properties").and_then(Value::as_object_mut).expect("checked present");
+        properties.insert(source.field.clone(), json!({"const": candidate.box_json()}));
+        if let Some(label) = &source.label {
+            properties.insert(label.clone(), json!({"enum": names_for(&candidate.label)}));
+        }
+        // Further detection-sourced fields (none in the shipped packs) take any remembered box.
+        for other in &sources[1..] {
+            let boxes: Vec<Value> = candidates.iter().map(Candidate::box_json).collect();
+            properties.insert(other.field.clone(), json!({"enum": boxes}));
+        }
+        if !branches.contains(&fixed) {
+            branches.push(fixed);
+        }
+    }
+    branches
+}
+
+/// A call written the way the grammar spells it: `{"name": N, "arguments": {...}}` with `": "`
+/// and `", "` between items, the arguments in their schema's property order, whole numbers
+/// without a fraction. What the scripted oracle writes, so its replies are grammatical too.
+pub fn write_call(name: &str, arguments: &Value, parameters: Option<&Value>) -> String {
+    let order: Vec<&str> = parameters
+        .and_then(|p| p.get("properties"))
+        .and_then(Value::as_object)
+        .map(|props| props.keys().map(String::as_str).collect())
+        .unwrap_or_default();
+    let mut keys: Vec<&String> = arguments.as_object().map(|o| o.keys().collect()).unwrap_or_default();
+    keys.sort_by_key(|k| order.iter().position(|o| o == k).unwrap_or(usize::MAX));
+    let items: Vec<String> =
+        keys.iter().map(|k| format!("{}: {}", Value::from(k.as_str()), write_value(&arguments[k.as_str()]))).collect();
+    format!("{{\"name\": {}, \"arguments\": {{{}}}}}", Value::from(name), items.join(", "))
+}
+
+fn write_value(value: &Value) -> String {
+    match value {
+        Value::Array(items) => format!("[{}]", items.iter().map(write_value).collect::<Vec<_>>().join(", ")),
+        Value::Object(map) => {
+            let items: Vec<String> =
+                map.iter().map(|(k, v)| format!("{}: {}", Value::from(k.as_str()), write_value(v))).collect();
+            format!("{{{}}}", items.join(", "))
+        }
+        Value::Number(n) => match n.as_f64() {
+            Some(x) if n.is_f64() && x.fract() == 0.0 && x.abs() < 1e15 => format!("{}", x as i64),
+            _ => n.to_string(),
+        },
+        other => other.to_string(),
+    }
+}
