@@ -23,6 +23,9 @@ pub enum BenchCommand {
     /// Constrained decoding on real planning steps: invalid actions per `--constrain` mode,
     /// mask time per token (p50/p99) and its share of decode, forced vs sampled tokens.
     Constrain(crate::bench_constrain::ConstrainArgs),
+    /// Speculative decoding on real planning steps: plain and drafted decode speed, the
+    /// acceptance rate, and whether every reply is token for token the same.
+    Speculative(crate::bench_speculative::SpeculativeArgs),
 }
 
 /// Arguments of `bench llm`.
@@ -86,6 +89,7 @@ pub fn run(command: BenchCommand) -> Result<ExitCode> {
     let args = match command {
         BenchCommand::Llm(args) => args,
         BenchCommand::Constrain(args) => return crate::bench_constrain::run(args),
+        BenchCommand::Speculative(args) => return crate::bench_speculative::run(args),
     };
     if args.runs == 0 {
         bail!("--runs must be at least 1");

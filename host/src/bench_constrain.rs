@@ -166,7 +166,7 @@ pub fn run(args: ConstrainArgs) -> Result<ExitCode> {
         report.sampled_tokens = recording.stats.iter().map(|s| s.sampled).sum();
         report.mask_us_p50 = percentile(&mask_us, 0.5);
         report.mask_us_p99 = percentile(&mask_us, 0.99);
-        report.mask_ms = mask_us.iter().sum::<f64>() / 1e3;
+        report.mask_ms = mask_us.iter().fold(0.0, |a, b| a + b) / 1e3;
         report.decode_ms = recording.decode_ms;
         report.mask_share = report.mask_ms / recording.decode_ms.max(1e-9);
         reports.push(report);

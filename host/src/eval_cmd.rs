@@ -130,6 +130,7 @@ pub fn run(args: EvalArgs) -> Result<ExitCode> {
         "max_tokens": args.max_tokens,
         "weights": format!("{:?}", args.local.weights).to_lowercase(),
         "constrain": args.local.constrain,
+        "draft": args.local.draft,
     });
     let out_dir = OutDir::open(&out, &config).map_err(anyhow::Error::msg)?;
 
@@ -139,7 +140,7 @@ pub fn run(args: EvalArgs) -> Result<ExitCode> {
             let mut local = crate::model_cmd::load(&args.model, &args.local)?;
             local.options.max_tokens = args.max_tokens;
             let template = crate::model_cmd::template(&local)?;
-            Replies::Shared(Box::new(local), Box::new(template))
+            Replies::Shared(crate::model_cmd::planner_model(local, &args.local)?, Box::new(template))
         }
         ModelSpec::OpenAi { url, model } => Replies::Shared(
             Box::new(lightplanner::model::openai::OpenAiModel::new(url, model.clone(), Default::default())),

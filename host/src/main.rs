@@ -2,6 +2,7 @@
 
 mod bench_cmd;
 mod bench_constrain;
+mod bench_speculative;
 mod cli;
 mod eval_cmd;
 mod model_cmd;

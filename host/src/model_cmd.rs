@@ -6,6 +6,7 @@ use clap::Subcommand;
 use indicatif::{ProgressBar, ProgressStyle};
 use lightplanner::llm::LocalModel;
 use lightplanner::llm::registry::{self, Dialect, Progress};
+use lightplanner::llm::speculative::Speculative;
 use lightplanner::llm::weights::WeightLayout;
 use lightplanner::planner::grammar::Constrain;
 use lightplanner::planner::prompt::ChatTemplate;
@@ -121,6 +122,14 @@ pub struct LocalArgs {
     /// action; `off` lets the model write anything (the parser and validator still check it).
     #[arg(long, value_enum, default_value_t = Constrain::Full)]
     pub constrain: Constrain,
+    /// Speculative decoding: this smaller model (same tokenizer, e.g.
+    /// qwen2.5-coder-0.5b-instruct for the 1.5B) drafts tokens the model checks in one pass;
+    /// greedy replies stay token for token the model's own.
+    #[arg(long)]
+    pub draft: Option<String>,
+    /// Tokens the draft proposes per round.
+    #[arg(long, default_value_t = 4)]
+    pub lookahead: usize,
 }
 
 /// Load a local model, `spec` being a registry name (pulled when missing) or `gguf:PATH`.
@@ -148,6 +157,13 @@ pub fn load(spec: &str, local: &LocalArgs) -> Result<LocalModel> {
         .with_context(|| format!("cannot load model '{spec}'"))?;
     model.reference_dialect = registry::entries().get(spec).is_some_and(|e| e.dialect == Dialect::Reference);
     Ok(model)
+}
+
+/// The local model as the planner uses it: alone, or checking a draft's tokens (`--draft`).
+pub fn planner_model(model: LocalModel, local: &LocalArgs) -> Result<Box<dyn lightplanner::model::Model>> {
+    let Some(draft) = &local.draft else { return Ok(Box::new(model)) };
+    let draft = load(draft, local)?;
+    Ok(Box::new(Speculative::new(model, draft, local.lookahead).context("--draft")?))
 }
 
 /// The model's own chat template (GGUF metadata), else the built-in ChatML.

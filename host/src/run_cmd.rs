@@ -211,7 +211,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
             if args.chat_template.is_none() {
                 template = crate::model_cmd::template(&local)?;
             }
-            Box::new(local)
+            crate::model_cmd::planner_model(local, &args.local)?
         }
         ModelSpec::OpenAi { url, model } => {
             let options = OpenAiOptions {

@@ -12,6 +12,7 @@ use std::path::PathBuf;
 use std::sync::{Mutex, OnceLock};
 
 mod constrained;
+mod speculative;
 
 const MODEL: &str = "smollm2-135m-instruct";
 

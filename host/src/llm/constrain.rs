@@ -118,9 +118,15 @@ impl StepConstraint {
     pub fn mask(&mut self, logits: &mut [f32]) -> Result<(), ConstrainError> {
         let started = Instant::now();
         let allowed = self.matcher.compute_mask_or_eos().map_err(|e| ConstrainError(e.to_string()))?;
-        for (id, logit) in logits.iter_mut().enumerate() {
-            if !allowed.is_allowed(id as TokenId) {
-                *logit = f32::NEG_INFINITY;
+        // One bit per token, 32 to a word: skip the words that allow all of theirs.
+        for (word, chunk) in allowed.as_slice().iter().zip(logits.chunks_mut(32)) {
+            if *word == u32::MAX {
+                continue;
+            }
+            for (bit, logit) in chunk.iter_mut().enumerate() {
+                if word & (1 << bit) == 0 {
+                    *logit = f32::NEG_INFINITY;
+                }
             }
         }
         if allowed.is_zero() {
@@ -134,6 +140,21 @@ impl StepConstraint {
     pub fn consume(&mut self, token: u32) -> Result<(), ConstrainError> {
         self.matcher.consume_token(token).map_err(|e| ConstrainError(e.to_string()))?;
         self.stats.sampled += 1;
+        Ok(())
+    }
+
+    /// Whether the grammar forces tokens from here (without consuming them).
+    pub fn forced_ahead(&mut self) -> bool {
+        !self.matcher.compute_ff_tokens().is_empty()
+    }
+
+    /// Undo the last `tokens` consumed tokens (drafted ones the target has yet to check).
+    pub fn rollback(&mut self, tokens: usize) -> Result<(), ConstrainError> {
+        if tokens == 0 {
+            return Ok(());
+        }
+        self.matcher.rollback(tokens).map_err(|e| ConstrainError(e.to_string()))?;
+        self.stats.sampled -= tokens.min(self.stats.sampled);
         Ok(())
     }
 

@@ -217,6 +217,30 @@ impl Transformer {
 
     /// Feed `tokens` after what `cache` holds; returns the logits of the last position.
     pub fn forward(&self, tokens: &[u32], cache: &mut KvCache) -> Result<Tensor> {
+        let x = self.hidden(tokens, cache, false)?;
+        let last = x.i((.., tokens.len() - 1..tokens.len(), ..))?;
+        self.logits(&last)?.squeeze(0)?.squeeze(0)
+    }
+
+    /// As [`Transformer::forward`], with the logits of every fed position, one row each
+    /// (`tokens.len()` x vocab): what verifying drafted tokens needs. Attention is computed
+    /// one position at a time, with the shapes a single-token step uses, so each row equals
+    /// the logits that feeding the tokens one by one would give (the matrix kernels already
+    /// compute each row alike whatever the batch).
+    pub fn forward_all(&self, tokens: &[u32], cache: &mut KvCache) -> Result<Tensor> {
+        let x = self.hidden(tokens, cache, true)?;
+        self.logits(&x)?.squeeze(0)
+    }
+
+    /// The final norm and the output projection.
+    fn logits(&self, x: &Tensor) -> Result<Tensor> {
+        let x = candle_nn::ops::rms_norm(x, &self.norm, self.config.eps as f32)?;
+        self.output.forward(&x)?.to_dtype(DType::F32)
+    }
+
+    /// The hidden states of `tokens` after every layer (1 x seq x dim), appending their keys
+    /// and values to `cache`; with `per_position`, attention runs position by position.
+    fn hidden(&self, tokens: &[u32], cache: &mut KvCache, per_position: bool) -> Result<Tensor> {
         let c = &self.config;
         let (seq, start) = (tokens.len(), cache.len);
         if start + seq > c.context {
@@ -258,27 +282,34 @@ impl Transformer {
             };
             kbuf.slice_set(&k.squeeze(0)?.contiguous()?, 1, start)?;
             vbuf.slice_set(&v.squeeze(0)?.contiguous()?, 1, start)?;
-            let (k, v) = (kbuf.narrow(1, 0, total)?, vbuf.narrow(1, 0, total)?);
             // Grouped-query attention without copying K/V per query head: the `group` query
             // heads that share a KV head are stacked as rows of one matmul against it.
-            let q = q.reshape((c.kv_heads, group * seq, c.head_dim))?;
-            let mut att = (q.matmul(&k.t()?)? * scale)?;
-            if let Some(mask) = &mask {
-                att = att.reshape((c.kv_heads, group, seq, total))?.broadcast_add(mask)?;
-                att = att.reshape((c.kv_heads, group * seq, total))?;
-            }
-            let att = candle_nn::ops::softmax_last_dim(&att)?;
-            let out =
-                att.matmul(&v)?.reshape((1, c.heads, seq, c.head_dim))?.transpose(1, 2)?.reshape((1, seq, c.dim))?;
+            let attend = |q: &Tensor, rows: usize, seen: usize, mask: Option<&Tensor>| -> Result<Tensor> {
+                let (k, v) = (kbuf.narrow(1, 0, seen)?, vbuf.narrow(1, 0, seen)?);
+                let q = q.reshape((c.kv_heads, group * rows, c.head_dim))?;
+                let mut att = (q.matmul(&k.t()?)? * scale)?;
+                if let Some(mask) = mask {
+                    att = att.reshape((c.kv_heads, group, rows, seen))?.broadcast_add(mask)?;
+                    att = att.reshape((c.kv_heads, group * rows, seen))?;
+                }
+                candle_nn::ops::softmax_last_dim(&att)?.matmul(&v)?.reshape((1, c.heads, rows, c.head_dim))
+            };
+            let heads_out = if per_position && seq > 1 {
+                let per: Vec<Tensor> = (0..seq)
+                    .map(|i| attend(&q.narrow(2, i, 1)?.contiguous()?, 1, start + i + 1, None))
+                    .collect::<Result<_>>()?;
+                Tensor::cat(&per, 2)?
+            } else {
+                attend(&q, seq, total, mask.as_ref())?
+            };
+            let out = heads_out.transpose(1, 2)?.reshape((1, seq, c.dim))?;
             x = (x + layer.wo.forward(&out)?)?;
             let h = candle_nn::ops::rms_norm(&x, &layer.ffn_norm, c.eps as f32)?;
             let gated = (candle_nn::ops::silu(&layer.gate.forward(&h)?)? * layer.up.forward(&h)?)?;
             x = (x + layer.down.forward(&gated)?)?;
         }
         cache.len = start + seq;
-        let last = x.i((.., seq - 1..seq, ..))?;
-        let last = candle_nn::ops::rms_norm(&last, &self.norm, c.eps as f32)?;
-        self.output.forward(&last)?.squeeze(0)?.squeeze(0)?.to_dtype(DType::F32)
+        Ok(x)
     }
 }
 

@@ -10,6 +10,7 @@ pub mod constrain;
 pub mod forward;
 pub use lightplanner_kernels as kernels;
 pub mod registry;
+pub mod speculative;
 pub mod tokenizer;
 pub mod weights;
 
@@ -155,6 +156,19 @@ impl LocalModel {
             self.cached.extend_from_slice(chunk);
         }
         Ok(logits.expect("at least one token"))
+    }
+
+    /// Feed `tokens` after the cache in one pass; the logits of every one (rows).
+    fn extend_all(&mut self, tokens: &[u32]) -> Result<Tensor, LlmError> {
+        let rows = self.transformer.forward_all(tokens, &mut self.cache)?;
+        self.cached.extend_from_slice(tokens);
+        Ok(rows)
+    }
+
+    /// Keep only the first `len` tokens of the cache.
+    fn truncate_cache(&mut self, len: usize) {
+        self.cache.truncate(len);
+        self.cached.truncate(len);
     }
 
     /// The tokens that end a reply.
