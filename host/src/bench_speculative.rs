@@ -118,6 +118,9 @@ pub fn run(mut args: SpeculativeArgs) -> Result<ExitCode> {
         "plain_decode_tok_s": plain_tokens as f64 / (plain_ms / 1e3),
         "speculative_decode_tok_s": spec_tokens as f64 / (spec_ms / 1e3),
         "acceptance": model.stats.acceptance(),
+        "draft_ms": model.stats.draft_ms,
+        "verify_ms": model.stats.verify_ms,
+        "rounds": model.stats.rounds,
         "same_replies": same,
         "replies": steps.len(),
     });
@@ -142,6 +145,13 @@ pub fn run(mut args: SpeculativeArgs) -> Result<ExitCode> {
             model.stats.acceptance() * 100.0,
             same,
             steps.len()
+        );
+        let rounds = model.stats.rounds.max(1) as f64;
+        println!(
+            "per round ({} rounds): drafting {:.0} ms, verifying {:.0} ms",
+            model.stats.rounds,
+            model.stats.draft_ms / rounds,
+            model.stats.verify_ms / rounds
         );
     }
     Ok(if same == steps.len() { ExitCode::SUCCESS } else { ExitCode::from(1) })

@@ -148,14 +148,15 @@ impl StepConstraint {
         !self.matcher.compute_ff_tokens().is_empty()
     }
 
-    /// Undo the last `tokens` consumed tokens (drafted ones the target has yet to check).
-    pub fn rollback(&mut self, tokens: usize) -> Result<(), ConstrainError> {
-        if tokens == 0 {
-            return Ok(());
-        }
-        self.matcher.rollback(tokens).map_err(|e| ConstrainError(e.to_string()))?;
-        self.stats.sampled -= tokens.min(self.stats.sampled);
-        Ok(())
+    /// An independent copy of the grammar state (to draft ahead and throw away: llguidance
+    /// cannot roll back past token-bounded lexemes), with no statistics of its own yet.
+    pub fn fork(&self) -> StepConstraint {
+        StepConstraint { matcher: self.matcher.deep_clone(), stats: ConstraintStats::default() }
+    }
+
+    /// Count a discarded fork's mask time as this reply's.
+    pub fn absorb(&mut self, fork: StepConstraint) {
+        self.stats.mask_us.extend(fork.stats.mask_us);
     }
 
     /// The reply is complete: the grammar accepts nothing more.

@@ -2,8 +2,9 @@
 //! target (the 1.5B) checks them all in one batched forward pass and keeps the longest prefix
 //! it agrees with, plus its own next token. Greedy only, so the reply is the target's own
 //! greedy reply token for token; under a step grammar every drafted and verified token is
-//! masked by it, the grammar state is rolled back after drafting, and positions where the
-//! grammar forces tokens are left to the plain forced-token path. With a temperature the
+//! masked by it (the draft runs ahead on a copy of the grammar state, thrown away after the
+//! round), and positions where the grammar forces tokens are left to the plain forced-token
+//! path. With a temperature the
 //! target decodes alone.
 
 use super::constrain::StepConstraint;
@@ -23,6 +24,10 @@ pub struct DraftStats {
     pub drafted: usize,
     /// Drafted tokens the target kept.
     pub accepted: usize,
+    /// Milliseconds the draft spent proposing (its prompt prefill excluded).
+    pub draft_ms: f64,
+    /// Milliseconds the target spent verifying.
+    pub verify_ms: f64,
 }
 
 impl DraftStats {
@@ -81,6 +86,8 @@ impl Speculative {
         let prompt = target.tokenizer.encode(text).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
         let mut constraint = grammar.map(|g| target.constraint(g)).transpose()?;
         let (mut logits, _) = target.prefill(&prompt)?;
+        // The draft reads the prompt too (its own prefix cache makes later steps cheap).
+        self.draft.prefill(&prompt)?;
         let prefill_ms = started.elapsed().as_secs_f64() * 1e3;
         let decode_start = Instant::now();
         let (max, stop, ends) = (target.options.max_tokens, target.options.stop.clone(), target.end_ids());
@@ -119,31 +126,36 @@ impl Speculative {
             {
                 break;
             }
+            let drafting = Instant::now();
             let room = (max - reply.ids.len()).min(self.lookahead);
             let mut proposal = sequence.clone();
             proposal.push(next);
             let (mut draft_logits, _) = self.draft.prefill(&proposal)?;
             let mut drafted = Vec::new();
+            // The draft runs ahead on its own copy of the grammar state.
+            let mut ahead = constraint.as_ref().map(StepConstraint::fork);
             while drafted.len() < room {
-                if constraint.as_mut().is_some_and(|c| c.forced_ahead()) {
+                if ahead.as_mut().is_some_and(|c| c.forced_ahead()) {
                     break;
                 }
-                let guess = choose(constraint.as_mut(), &draft_logits)?;
+                let guess = choose(ahead.as_mut(), &draft_logits)?;
                 if ends.contains(&guess) {
                     break;
                 }
-                if let Some(c) = constraint.as_mut() {
+                if let Some(c) = ahead.as_mut() {
                     c.consume(guess)?;
                 }
                 drafted.push(guess);
-                if constraint.as_ref().is_some_and(StepConstraint::finished) || drafted.len() == room {
+                if ahead.as_ref().is_some_and(StepConstraint::finished) || drafted.len() == room {
                     break;
                 }
                 draft_logits = self.draft.step(guess)?;
             }
-            if let Some(c) = constraint.as_mut() {
-                c.rollback(drafted.len())?;
+            if let (Some(c), Some(fork)) = (constraint.as_mut(), ahead) {
+                c.absorb(fork);
             }
+            self.stats.draft_ms += drafting.elapsed().as_secs_f64() * 1e3;
+            let verifying = Instant::now();
             // One pass of the target over its token and the guesses: row i predicts guess i.
             let mut fed = vec![next];
             fed.extend_from_slice(&drafted);
@@ -175,6 +187,7 @@ impl Speculative {
                 }
             }
             self.stats.accepted += kept;
+            self.stats.verify_ms += verifying.elapsed().as_secs_f64() * 1e3;
             target.truncate_cache(sequence.len());
             logits = rows.i(kept)?;
         }
