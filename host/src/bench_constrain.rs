@@ -38,6 +38,9 @@ pub struct ConstrainArgs {
     /// Most tokens per reply.
     #[arg(long, default_value_t = 384)]
     max_tokens: usize,
+    /// Most steps per episode (default: each task's horizon).
+    #[arg(long)]
+    max_steps: Option<usize>,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -145,6 +148,9 @@ pub fn run(args: ConstrainArgs) -> Result<ExitCode> {
             let robot = oracle::sim_robot(task, args.seed, "ur3-tabletop")?;
             let mut options = RunOptions::defaults(task, template.clone(), args.seed, "ur3-tabletop");
             options.constrain = mode;
+            if let Some(steps) = args.max_steps {
+                options.max_steps = steps;
+            }
             let summary = Planner::new(&robot, task, options, None).run(&mut recording, &mut mistakes)?;
             eprintln!(
                 "{:>6} {:28} {} in {} steps",
