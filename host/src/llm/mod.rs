@@ -171,6 +171,26 @@ impl LocalModel {
         self.cached.truncate(len);
     }
 
+    /// Append and feed what the grammar forces at this point of `reply` (the same way for
+    /// plain and speculative decoding, so both give the same tokens).
+    fn take_forced(
+        &mut self,
+        constraint: &mut StepConstraint,
+        reply: &mut ReplyText,
+        on_token: &mut dyn FnMut(&str),
+    ) -> Result<Forced, LlmError> {
+        let mut forced = constraint.forced()?;
+        if forced.is_empty() {
+            return Ok(if constraint.finished() { Forced::Finished } else { Forced::Nothing });
+        }
+        forced.truncate(self.options.max_tokens.saturating_sub(reply.ids.len()));
+        reply.extend(&forced, &self.tokenizer, on_token)?;
+        if constraint.finished() || reply.stopped(&self.options.stop) || forced.is_empty() {
+            return Ok(Forced::Finished);
+        }
+        Ok(Forced::Fed(self.feed(&forced)?, forced))
+    }
+
     /// The tokens that end a reply.
     fn end_ids(&self) -> Vec<u32> {
         let mut ids: Vec<u32> =
@@ -224,18 +244,13 @@ impl LocalModel {
         let mut reply = ReplyText::default();
         while reply.ids.len() < self.options.max_tokens {
             if let Some(c) = constraint.as_mut() {
-                let mut forced = c.forced()?;
-                if !forced.is_empty() {
-                    forced.truncate(self.options.max_tokens - reply.ids.len());
-                    reply.extend(&forced, &self.tokenizer, on_token)?;
-                    if c.finished() || reply.stopped(&self.options.stop) {
-                        break;
+                match self.take_forced(c, &mut reply, on_token)? {
+                    Forced::Nothing => {}
+                    Forced::Fed(next, _) => {
+                        logits = next;
+                        continue;
                     }
-                    logits = self.feed(&forced)?;
-                    continue;
-                }
-                if c.finished() {
-                    break;
+                    Forced::Finished => break,
                 }
             }
             let token = match constraint.as_mut() {
@@ -266,6 +281,16 @@ impl LocalModel {
             constraint: constraint.map(|c| c.stats),
         })
     }
+}
+
+/// What the grammar forced at one point of a reply.
+enum Forced {
+    /// Nothing: the model chooses the next token.
+    Nothing,
+    /// These tokens, already fed: the logits after them.
+    Fed(Tensor, Vec<u32>),
+    /// The reply is complete (or out of room).
+    Finished,
 }
 
 /// A reply being generated: its tokens and the text streamed so far.

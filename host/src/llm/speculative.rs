@@ -9,7 +9,7 @@
 
 use super::constrain::StepConstraint;
 use super::forward::argmax;
-use super::{LlmError, LocalModel, ReplyText};
+use super::{Forced, LlmError, LocalModel, ReplyText};
 use crate::model::{Model, ModelError, Reply, Request};
 use candle_core::{Device, IndexOp, Tensor};
 use serde::Serialize;
@@ -96,19 +96,14 @@ impl Speculative {
         let mut sequence = prompt;
         'reply: while reply.ids.len() < max {
             if let Some(c) = constraint.as_mut() {
-                let mut forced = c.forced()?;
-                if !forced.is_empty() {
-                    forced.truncate(max - reply.ids.len());
-                    reply.extend(&forced, &target.tokenizer, on_token)?;
-                    if c.finished() || reply.stopped(&stop) {
-                        break;
+                match target.take_forced(c, &mut reply, on_token)? {
+                    Forced::Nothing => {}
+                    Forced::Fed(next, tokens) => {
+                        logits = next;
+                        sequence.extend_from_slice(&tokens);
+                        continue;
                     }
-                    logits = target.feed(&forced)?;
-                    sequence.extend_from_slice(&forced);
-                    continue;
-                }
-                if c.finished() {
-                    break;
+                    Forced::Finished => break,
                 }
             }
             // The target's next token, then the draft's guesses after it.
