@@ -173,7 +173,7 @@ impl StepConstraint {
 }
 
 /// Whether `text` is a complete reply under `lark`, checked byte by byte with no model (one
-/// token per byte): how `check` and the tests prove a pack's grammar compiles and means what
+/// token per byte): how the tests prove a pack's grammar compiles and means what
 /// it should.
 pub fn grammar_accepts(lark: &str, text: &str) -> Result<bool, ConstrainError> {
     static FACTORY: std::sync::OnceLock<ParserFactory> = std::sync::OnceLock::new();
