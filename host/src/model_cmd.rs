@@ -119,7 +119,9 @@ pub struct LocalArgs {
     /// Constrained decoding: `full` (the default) masks every token against the step grammar
     /// built from the robot's skill schemas and memory — reasoning headers, one action, its
     /// arguments valid for its skill, boxes only from detections; `action` constrains only the
-    /// action; `off` lets the model write anything (the parser and validator still check it).
+    /// action; `facts` is `full` with the latest detection's boxes written by the host at the
+    /// start of the parameter line; `off` lets the model write anything (the parser and
+    /// validator still check it).
     #[arg(long, value_enum, default_value_t = Constrain::Full)]
     pub constrain: Constrain,
     /// Speculative decoding: this smaller model (same tokenizer, e.g.
