@@ -182,17 +182,7 @@ impl Robot {
         let _span = tracing::info_span!("skill_call", skill, pack = %pack.manifest.name).entered();
         let violations = pack.schemas[skill].validate(args);
         if !violations.is_empty() {
-            let listed: Vec<String> = violations
-                .iter()
-                .map(|v| format!("{}: {}", if v.pointer.is_empty() { "(arguments)" } else { &v.pointer }, v.reason))
-                .collect();
-            let mut outcome = Outcome::host_failure(
-                skill,
-                Cause::InvalidArgs,
-                format!("Invalid arguments for {skill}: {}. Nothing was executed.", listed.join("; ")),
-            );
-            outcome.violations = violations;
-            return Ok(outcome);
+            return Ok(Outcome::invalid_args(skill, violations));
         }
         let outcome = self.run_sandboxed(pack, skill, &args.to_string());
         if outcome.cause.is_some_and(Cause::halts_arm) {

@@ -106,6 +106,19 @@ impl Outcome {
         }
     }
 
+    /// A call refused for its arguments before anything ran, worded the same wherever the
+    /// refusal comes from (the schema in `Robot::call`, the planner's box check).
+    pub fn invalid_args(skill: &str, violations: Vec<Violation>) -> Self {
+        let listed: Vec<String> = violations
+            .iter()
+            .map(|v| format!("{}: {}", if v.pointer.is_empty() { "(arguments)" } else { &v.pointer }, v.reason))
+            .collect();
+        let why = format!("Invalid arguments for {skill}: {}. Nothing was executed.", listed.join("; "));
+        let mut outcome = Self::host_failure(skill, Cause::InvalidArgs, why);
+        outcome.violations = violations;
+        outcome
+    }
+
     /// Whether the call succeeded.
     pub fn is_success(&self) -> bool {
         self.status == Status::Success

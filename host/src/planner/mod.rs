@@ -367,7 +367,7 @@ impl<'a> Planner<'a> {
                     let (outcome, executed) = if unsourced.is_empty() {
                         self.execute(&action, valid, observer, &mut times)
                     } else {
-                        (Some(refused(&action.name, unsourced)), false)
+                        (Some(Outcome::invalid_args(&action.name, unsourced)), false)
                     };
                     (outcome, executed, Some(action))
                 }
@@ -499,16 +499,6 @@ impl<'a> Planner<'a> {
         };
         grammar::build(self.options.constrain, style, &inputs)
     }
-}
-
-/// The outcome of a call refused by the reference check: worded like a schema violation,
-/// nothing executed.
-fn refused(skill: &str, violations: Vec<crate::outcome::Violation>) -> Outcome {
-    let listed: Vec<String> = violations.iter().map(|v| format!("{}: {}", v.pointer, v.reason)).collect();
-    let why = format!("Invalid arguments for {skill}: {}. Nothing was executed.", listed.join("; "));
-    let mut outcome = Outcome::host_failure(skill, Cause::InvalidArgs, why);
-    outcome.violations = violations;
-    outcome
 }
 
 /// Whether a skill counts toward the chain length (the paper's count: `taskFinish` does not).
