@@ -266,7 +266,7 @@ fn pixel_json(x: f64) -> Value {
 /// One detection as memory states it: label and box, with centre and area when `derived`.
 fn describe(s: &Seen, derived: bool) -> String {
     let b = s.bbox;
-    let boxed = format!("[{}, {}, {}, {}]", num(b[0]), num(b[1]), num(b[2]), num(b[3]));
+    let boxed = box_text(&b);
     if !derived {
         return format!("{}: box {boxed}", s.label);
     }
@@ -356,6 +356,11 @@ fn shorten(text: &str) -> String {
     }
     let cut: String = text.chars().take(FEEDBACK_CHARS).collect();
     format!("{cut}...")
+}
+
+/// A box as memory writes it: `[12, 420, 52, 460]` (what feedback quotes, too).
+pub fn box_text(b: &[f64; 4]) -> String {
+    format!("[{}, {}, {}, {}]", num(b[0]), num(b[1]), num(b[2]), num(b[3]))
 }
 
 /// A pixel number without a useless fraction.

@@ -5,7 +5,7 @@
 //! model is told which boxes it may copy. The step grammar (`planner::grammar`) makes the same
 //! rule impossible to break; this check holds for every model, constrained or not.
 
-use super::memory::{Candidate, label_matches};
+use super::memory::{Candidate, box_text, label_matches};
 use super::parse::ParsedAction;
 use crate::outcome::Violation;
 use crate::schema::DetectionSource;
@@ -35,18 +35,18 @@ pub fn check(action: &ParsedAction, sources: &[DetectionSource], candidates: &[C
             continue;
         }
         let pointer = format!("/{}", source.field);
-        let given = compact(&Value::Array(bbox.iter().map(|&x| pixel(x)).collect()));
+        let given = box_text(&bbox);
         let reason = if candidates.is_empty() {
             format!("{given} {NOT_DETECTED}: no detection has returned a box yet; detect the object first")
         } else {
             match label {
                 Some(l) if allowed.iter().any(|c| label_matches(l, &c.label)) => {
-                    let boxes: Vec<String> = allowed.iter().map(|c| compact(&c.box_json())).collect();
+                    let boxes: Vec<String> = allowed.iter().map(|c| box_text(&c.bbox)).collect();
                     format!("{given} {NOT_DETECTED}; for '{l}' copy {}", boxes.join(" or "))
                 }
                 _ => {
                     let listed: Vec<String> =
-                        allowed.iter().map(|c| format!("{} {}", c.label, compact(&c.box_json()))).collect();
+                        allowed.iter().map(|c| format!("{} {}", c.label, box_text(&c.bbox))).collect();
                     format!("{given} {NOT_DETECTED}; the latest detection returned {}", listed.join(", "))
                 }
             }
@@ -80,19 +80,6 @@ fn as_box(value: &Value) -> Option<[f64; 4]> {
 
 fn same_box(a: &[f64; 4], b: &[f64; 4]) -> bool {
     a.iter().zip(b).all(|(x, y)| (x - y).abs() <= TOLERANCE_PX)
-}
-
-fn pixel(x: f64) -> Value {
-    if x.fract() == 0.0 && x.abs() < 1e15 { Value::from(x as i64) } else { Value::from(x) }
-}
-
-fn compact(value: &Value) -> String {
-    match value {
-        Value::Array(items) => {
-            format!("[{}]", items.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(", "))
-        }
-        other => other.to_string(),
-    }
 }
 
 #[cfg(test)]
