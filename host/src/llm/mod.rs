@@ -256,10 +256,7 @@ impl LocalModel {
             let token = match constraint.as_mut() {
                 None => sampler.sample(&logits)?,
                 Some(c) => {
-                    let mut values = logits.flatten_all()?.to_vec1::<f32>()?;
-                    c.mask(&mut values)?;
-                    let width = values.len();
-                    let token = sampler.sample(&Tensor::from_vec(values, width, &Device::Cpu)?)?;
+                    let token = sampler.sample(&masked(c, &logits)?)?;
                     c.consume(token)?;
                     token
                 }
@@ -273,14 +270,16 @@ impl LocalModel {
             }
             logits = self.step(token)?;
         }
-        Ok(Reply {
-            text: reply.text,
-            tokens: Some(reply.ids.len()),
-            prefill_ms,
-            decode_ms: decode_start.elapsed().as_secs_f64() * 1e3,
-            constraint: constraint.map(|c| c.stats),
-        })
+        Ok(reply.finish(prefill_ms, decode_start, constraint))
     }
+}
+
+/// `logits` with every token the grammar forbids at this point set to minus infinity.
+fn masked(constraint: &mut StepConstraint, logits: &Tensor) -> Result<Tensor, LlmError> {
+    let mut values = logits.flatten_all()?.to_vec1::<f32>()?;
+    constraint.mask(&mut values)?;
+    let width = values.len();
+    Ok(Tensor::from_vec(values, width, &Device::Cpu)?)
 }
 
 /// What the grammar forced at one point of a reply.
@@ -316,6 +315,17 @@ impl ReplyText {
             self.text = text;
         }
         Ok(())
+    }
+
+    /// The finished reply, with its timings and grammar statistics.
+    fn finish(self, prefill_ms: f64, decode_start: Instant, constraint: Option<StepConstraint>) -> Reply {
+        Reply {
+            text: self.text,
+            tokens: Some(self.ids.len()),
+            prefill_ms,
+            decode_ms: decode_start.elapsed().as_secs_f64() * 1e3,
+            constraint: constraint.map(|c| c.stats),
+        }
     }
 
     /// Whether a stop text has appeared.

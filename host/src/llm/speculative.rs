@@ -9,9 +9,9 @@
 
 use super::constrain::StepConstraint;
 use super::forward::argmax;
-use super::{Forced, LlmError, LocalModel, ReplyText};
+use super::{Forced, LlmError, LocalModel, ReplyText, masked};
 use crate::model::{Model, ModelError, Reply, Request};
-use candle_core::{Device, IndexOp, Tensor};
+use candle_core::{IndexOp, Tensor};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -51,11 +51,10 @@ pub struct Speculative {
 
 /// The target's token for `logits` under `constraint` (masked), not yet consumed.
 fn choose(constraint: Option<&mut StepConstraint>, logits: &Tensor) -> Result<u32, LlmError> {
-    let Some(c) = constraint else { return Ok(argmax(logits)?) };
-    let mut values = logits.flatten_all()?.to_vec1::<f32>()?;
-    c.mask(&mut values)?;
-    let width = values.len();
-    Ok(argmax(&Tensor::from_vec(values, width, &Device::Cpu)?)?)
+    match constraint {
+        None => Ok(argmax(logits)?),
+        Some(c) => Ok(argmax(&masked(c, logits)?)?),
+    }
 }
 
 impl Speculative {
@@ -186,13 +185,7 @@ impl Speculative {
             target.truncate_cache(sequence.len());
             logits = rows.i(kept)?;
         }
-        Ok(Reply {
-            text: reply.text,
-            tokens: Some(reply.ids.len()),
-            prefill_ms,
-            decode_ms: decode_start.elapsed().as_secs_f64() * 1e3,
-            constraint: constraint.map(|c| c.stats),
-        })
+        Ok(reply.finish(prefill_ms, decode_start, constraint))
     }
 }
 
