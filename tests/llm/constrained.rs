@@ -2,7 +2,7 @@
 //! malformed calls (see `docs/constrained-decoding.md`) yields, under the step grammar, a
 //! parseable, schema-valid action whose box came from a detection, at every step of a run.
 
-use super::{model, model_path};
+use super::{model, run_traced};
 use lightplanner::planner::grammar::{self, Bounds, Constrain, StepInputs, Style};
 use lightplanner::planner::memory::{Candidate, label_matches};
 use lightplanner::planner::parse;
@@ -72,20 +72,7 @@ fn a_grammar_that_allows_everything_changes_nothing() {
 
 #[test]
 fn a_full_run_under_the_grammar_has_no_invalid_action() {
-    let dir = tempfile::tempdir().unwrap();
-    let trace = dir.path().join("run.jsonl");
-    let output = std::process::Command::new(env!("CARGO_BIN_EXE_lightplanner"))
-        .args(["run", "--task", "pick-largest-block", "--max-steps", "3", "--json", "--constrain", "full"])
-        .arg("--model")
-        .arg(format!("gguf:{}", model_path().display()))
-        .arg("--trace")
-        .arg(&trace)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    assert!(matches!(output.status.code(), Some(0 | 1)), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
-    let events: Vec<Value> =
-        std::fs::read_to_string(&trace).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let (stdout, events) = run_traced(&["--max-steps", "3", "--constrain", "full"]);
     let actions: Vec<&Value> = events.iter().filter(|e| e["event"] == "action").collect();
     assert!(!actions.is_empty(), "no step was taken: {stdout}");
     for a in &actions {

@@ -162,24 +162,31 @@ fn mapped_weights_give_the_logits_of_candles_qmatmul() {
     assert!(diff < 0.05 * scale, "decode logits differ by {diff} (largest {scale})");
 }
 
-#[test]
-fn an_unconstrained_run_ends_in_a_parsed_action_or_a_clean_failure() {
+/// `lightplanner run --task pick-largest-block --json --model <the test model> ARGS` with a
+/// trace; its stdout (the summary) and the trace's events. The run must end cleanly (0 or 1).
+fn run_traced(args: &[&str]) -> (String, Vec<Value>) {
     let dir = tempfile::tempdir().unwrap();
     let trace = dir.path().join("run.jsonl");
     let output = std::process::Command::new(env!("CARGO_BIN_EXE_lightplanner"))
-        .args(["run", "--task", "pick-largest-block", "--max-steps", "2", "--max-tokens", "64", "--json"])
-        .args(["--constrain", "off", "--model"])
+        .args(["run", "--task", "pick-largest-block", "--json"])
+        .args(args)
+        .arg("--model")
         .arg(format!("gguf:{}", model_path().display()))
         .arg("--trace")
         .arg(&trace)
         .output()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&output.stdout);
+    let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
     assert!(matches!(output.status.code(), Some(0 | 1)), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    let events = std::fs::read_to_string(&trace).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    (stdout, events)
+}
+
+#[test]
+fn an_unconstrained_run_ends_in_a_parsed_action_or_a_clean_failure() {
+    let (stdout, events) = run_traced(&["--max-steps", "2", "--max-tokens", "64", "--constrain", "off"]);
     let summary: Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"));
     assert!(summary["steps"].as_u64().unwrap() >= 1, "{summary}");
-    let events: Vec<Value> =
-        std::fs::read_to_string(&trace).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     let actions: Vec<&Value> = events.iter().filter(|e| e["event"] == "action").collect();
     assert!(!actions.is_empty(), "no step was parsed");
     for a in actions {
