@@ -8,7 +8,8 @@
 //! cx = 320, cy = 240) sits 5 cm behind the tool, looking straight down; perception always
 //! uses the home-pose camera. See the modules for the physical rules:
 //! [`grasp`] (grasp, release, stacking, containment, toppling), [`motion`] (contact, drawers,
-//! buttons, wiping), [`perception`] (query matching, visibility, drawer detections, noise),
+//! buttons, wiping), [`push`] (sliding a block), [`perception`] (query matching, visibility,
+//! drawer detections, noise),
 //! [`scene`] (file format), [`evaluate`] (feedback), [`protocols`] (the skills' motions).
 
 #![warn(missing_docs)]
@@ -23,6 +24,7 @@ pub mod grasp;
 pub mod motion;
 pub mod perception;
 pub mod protocols;
+pub mod push;
 pub mod render;
 pub mod scene;
 pub mod state;

@@ -9,12 +9,14 @@
 //!
 //! What the tool tip passes through: open containers' insides, stains (flat), a button cap's
 //! first 8 mm, the held object, and — while the fingers are open — graspable objects and
-//! drawer handles (open fingers straddle them).
+//! drawer handles (open fingers straddle them). A sideways move of the closed, empty gripper
+//! into a block standing on the table pushes it ([`crate::push`]).
 
 use crate::arm::{HOME, MAX_SPEED, Pose, validate_move};
 use crate::body::{BUTTON_TRAVEL, PartKind};
 use crate::error::SimError;
 use crate::geometry::{Footprint, rot};
+use crate::push::Contact;
 use crate::scene::Category;
 use crate::state::EventKind;
 use crate::world::{Held, World};
@@ -72,6 +74,17 @@ impl World {
                 }
                 let contact = lerp(&prev, &p, lo);
                 self.wipe_segment(&prev, &contact);
+                match self.try_push(&start, contact, &target, &with) {
+                    Contact::Pushed => {
+                        self.time_s += total / speed;
+                        return Ok(());
+                    }
+                    Contact::Refused(reason) => {
+                        self.time_s += dist(&start, &contact) / speed;
+                        return Err(self.refuse_push(contact, with, reason));
+                    }
+                    Contact::NotAPush => {}
+                }
                 self.set_tool(contact);
                 self.time_s += dist(&start, &contact) / speed;
                 if guarded {

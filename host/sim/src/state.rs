@@ -87,6 +87,15 @@ pub enum EventKind {
         /// Stain id.
         stain: String,
     },
+    /// The closed gripper slid a block across the table.
+    Pushed {
+        /// The block.
+        object: String,
+        /// Its centre before, (x, y) metres.
+        from: [f64; 2],
+        /// Its centre after.
+        to: [f64; 2],
+    },
     /// A move stopped on contact with an obstacle (the move returned an error).
     Collision {
         /// What was hit (object id, or "table").
@@ -286,6 +295,7 @@ pub fn event_name(kind: &EventKind) -> &'static str {
         EventKind::DrawerClosed { .. } => "drawer_closed",
         EventKind::ButtonToggled { .. } => "button_toggled",
         EventKind::StainCleaned { .. } => "stain_cleaned",
+        EventKind::Pushed { .. } => "pushed",
         EventKind::Collision { .. } => "collision",
     }
 }

@@ -286,16 +286,18 @@ fn wiping_the_stain_cleans_it_and_half_a_wipe_does_not() {
 }
 
 #[test]
-fn a_sideways_move_through_a_block_collides() {
+fn a_sideways_move_into_a_bowl_collides() {
+    // (A free-standing block would be pushed instead: tests/push.rs.)
     let mut w = world("blocks-basic", 0);
     w.gripper_close().unwrap();
-    w.move_linear(Pose::down(0.30, 0.06, 0.02), 0.2).unwrap();
-    let e = w.move_linear(Pose::down(0.30, -0.06, 0.02), 0.2).unwrap_err();
+    w.move_linear(Pose::down(0.28, -0.04, 0.02), 0.2).unwrap();
+    let e = w.move_linear(Pose::down(0.28, -0.20, 0.02), 0.2).unwrap_err();
     assert!(matches!(e, SimError::Collision(_)), "{e}");
-    assert!(e.to_string().contains("blue_block"), "{e}");
+    assert!(e.to_string().contains("bowl"), "{e}");
     let p = w.pose();
-    assert!(p.y > 0.015 && p.y < 0.03, "stopped at the blue block's side: {p:?}");
+    assert!(p.y < -0.06 && p.y > -0.08, "stopped at the bowl's wall: {p:?}");
     assert_eq!(w.state().count_events("collision"), 1);
+    assert_eq!(w.state().count_events("pushed"), 0);
 }
 
 #[test]

@@ -153,6 +153,9 @@ fn assess(task: &Task, s: &ExecutedStep) -> (Vec<Achievement>, Option<(String, S
             EventKind::Dropped { object, height } => fail("drop", format!("{object} fell {height:.2} m")),
             EventKind::HandleSlipped { drawer } => fail("handle-slipped", format!("{drawer}'s handle slipped")),
             EventKind::Collision { with, .. } => fail("collision", format!("the arm hit {with}")),
+            EventKind::Pushed { object, .. } if !plan.iter().any(|p| p.skill == "push") => {
+                fail("unplanned-push", format!("slid {object} across the table, which the task never asks"))
+            }
             EventKind::DrawerOpened { drawer } => out.push(Achievement::Opened(drawer.clone())),
             EventKind::DrawerClosed { drawer } => out.push(Achievement::Closed(drawer.clone())),
             EventKind::ButtonToggled { button, .. } => out.push(Achievement::Toggled(button.clone())),
