@@ -16,7 +16,7 @@ const BUILTIN_GUESTS: &[(&str, &str)] = &[("lightplanner-pack-tabletop", "lightp
 const FIXTURE_GUESTS: &[(&str, &str, &str)] =
     &[("lightplanner-pack-misbehave", "lightplanner_pack_misbehave", "LIGHTPLANNER_FIXTURE_MISBEHAVE_WASM")];
 /// Top-level folders whose files are embedded as the built-in catalog.
-const EMBEDDED_DIRS: &[&str] = &["robots", "schemas", "plugins", "tasks"];
+const EMBEDDED_DIRS: &[&str] = &["robots", "schemas", "plugins", "tasks", "wit"];
 
 fn main() {
     let manifest_dir = PathBuf::from(env::var("CARGO_MANIFEST_DIR").unwrap());
@@ -26,8 +26,18 @@ fn main() {
     // Relative to the package root, so cargo checks the checkout it is building: a second
     // checkout sharing this target directory (CI's fresh clone) has the same fingerprints, and
     // with absolute paths it would reuse the components and catalog embedded from the first.
-    for dir in ["sdk", "plugins", "wit", "tests/fixtures/packs", "robots", "schemas", "tasks"] {
+    for dir in ["sdk", "wit", "tests/fixtures/packs", "robots", "schemas", "tasks"] {
         println!("cargo:rerun-if-changed=../{dir}");
+    }
+    // Under plugins/, only what is embedded or compiled here: a pack's `build/` folder (what
+    // `lightplanner build` writes) changing must not rebuild the host.
+    for pack in fs::read_dir(root.join("plugins")).into_iter().flatten().flatten() {
+        let name = pack.file_name().to_string_lossy().into_owned();
+        for entry in ["pack.toml", "Cargo.toml", "src"] {
+            if pack.path().join(entry).exists() {
+                println!("cargo:rerun-if-changed=../plugins/{name}/{entry}");
+            }
+        }
     }
     println!("cargo:rerun-if-env-changed=LIGHTPLANNER_GUEST_PROFILE");
 
@@ -62,12 +72,13 @@ fn main() {
     }
 }
 
-/// Only catalog files belong in the binary: manifests, profiles, schemas, scenes and tasks.
+/// Only catalog files belong in the binary: manifests, profiles, schemas, scenes, tasks and
+/// the WIT contract (which `lightplanner build` and `new skill` write out for guests).
 fn embeddable(rel: &str) -> bool {
     if rel.starts_with("plugins/") {
         return rel.ends_with("/pack.toml");
     }
-    rel.ends_with(".toml") || rel.ends_with(".json")
+    rel.ends_with(".toml") || rel.ends_with(".json") || rel.ends_with(".wit")
 }
 
 fn collect(dir: &Path, out: &mut Vec<PathBuf>) {

@@ -127,6 +127,18 @@ pub fn builtin_component(name: &str) -> Option<&'static [u8]> {
     embedded::COMPONENTS.iter().find(|(n, _)| *n == name).map(|(_, bytes)| *bytes)
 }
 
+/// A component file a built-in pack names (`plugins/push/build/push.wasm`): components built
+/// by `lightplanner build` are not embedded, so it is read from the checkout — the current
+/// folder when it is one, else the checkout this binary was built from.
+pub fn built_component_file(rel: &str) -> Location {
+    let here = PathBuf::from(rel);
+    if here.is_file() {
+        return Location::Disk(here);
+    }
+    let source = Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(|root| root.join(rel));
+    Location::Disk(source.filter(|p| p.is_file()).unwrap_or(here))
+}
+
 /// Whether `reference` names a file rather than a built-in entry: it has a folder separator
 /// or a file extension, or exists on disk.
 pub fn is_path(reference: &str) -> bool {

@@ -42,6 +42,55 @@ pub struct PackManifest {
     /// Host interfaces the component may import; the robot profile must grant each.
     #[serde(default)]
     pub capabilities: Vec<Capability>,
+    /// How `lightplanner build` makes the component from sources (packs not built into the
+    /// binary: other languages, or Rust outside this workspace).
+    #[serde(default)]
+    pub build: Option<BuildSpec>,
+}
+
+/// The language a pack is written in, which picks its toolchain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Lang {
+    /// Rust with wit-bindgen and the SDK (cargo, wasm32-wasip2).
+    Rust,
+    /// C with wit-bindgen's C generator, clang and wasi-libc, adapted from WASI preview 1.
+    C,
+    /// Python with componentize-py.
+    Python,
+    /// JavaScript with jco / componentize-js.
+    Js,
+}
+
+impl std::fmt::Display for Lang {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Lang::Rust => "rust",
+            Lang::C => "c",
+            Lang::Python => "python",
+            Lang::Js => "js",
+        })
+    }
+}
+
+/// `[build]` of `pack.toml`: what `lightplanner build` compiles into `component.path`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BuildSpec {
+    /// The pack's language.
+    pub lang: Lang,
+    /// The world of `wit/skill.wit` the component targets: `skill-pack` (every interface),
+    /// `motion-pack` (perception, arm, log) or `perception-pack` (perception, log).
+    #[serde(default = "default_world")]
+    pub world: String,
+    /// Source files, relative to the manifest: the `.c` files, the Python module's file, the
+    /// JavaScript entry file. Rust packs build their folder's `Cargo.toml` and list none.
+    #[serde(default)]
+    pub sources: Vec<String>,
+}
+
+fn default_world() -> String {
+    "skill-pack".into()
 }
 
 /// Where a pack's component comes from.
@@ -150,6 +199,17 @@ impl PackManifest {
         match (&manifest.component.path, &manifest.component.crate_name) {
             (Some(_), None) | (None, Some(_)) => {}
             _ => return Err(ManifestError::new(location, "component: give exactly one of `path` or `crate`")),
+        }
+        if let Some(build) = &manifest.build {
+            if manifest.component.path.is_none() {
+                return Err(ManifestError::new(location, "build: a built pack names its output in `component.path`"));
+            }
+            if build.lang != Lang::Rust && build.sources.is_empty() {
+                return Err(ManifestError::new(
+                    location,
+                    format!("build.sources: a {} pack lists its source files", build.lang),
+                ));
+            }
         }
         if manifest.skills.is_empty() {
             return Err(ManifestError::new(location, "skills: a pack needs at least one skill"));

@@ -78,3 +78,49 @@ fn a_malformed_manifest_names_the_file_and_field() {
     assert!(message.contains("pack.toml"), "{message}");
     assert!(message.contains("version") || message.contains("colour"), "{message}");
 }
+
+/// A component whose world imports `import` (an interface of package `package`, defined here
+/// with one function) and exports the skill interface: a dummy body, enough to load-check.
+fn component_importing(package: &str, interface: &str) -> Vec<u8> {
+    use wit_bindgen_core::wit_parser::{LiftLowerAbi, ManglingAndAbi, Resolve};
+    use wit_component::{ComponentEncoder, StringEncoding, dummy_module, embed_component_metadata};
+    let mut resolve = Resolve::default();
+    let wit = concat!(env!("CARGO_MANIFEST_DIR"), "/../wit/skill.wit");
+    resolve.push_file(wit).unwrap();
+    resolve
+        .push_str("dep.wit", &format!("package {package};\ninterface {interface} {{\n  call: func();\n}}\n"))
+        .unwrap();
+    let (name, version) = package.split_once('@').unwrap();
+    let world = resolve
+        .push_str(
+            "world.wit",
+            &format!(
+                "package test:importer;\nworld w {{\n  import {name}/{interface}@{version};\n  export lightplanner:skill/skill@0.1.0;\n}}\n"
+            ),
+        )
+        .unwrap();
+    let world = resolve.select_world(&[world], Some("w")).unwrap();
+    let mut module = dummy_module(&resolve, world, ManglingAndAbi::Legacy(LiftLowerAbi::Sync));
+    embed_component_metadata(&mut module, &resolve, world, StringEncoding::UTF8).unwrap();
+    ComponentEncoder::default().module(&module).unwrap().validate(true).encode().unwrap()
+}
+
+#[test]
+fn a_wasi_interface_the_host_does_not_link_is_refused_by_name() {
+    let repo = FixtureRepo::new(MISBEHAVE_SKILLS, &["perception", "arm", "log"], quick_limits());
+    set_component(&repo, &component_importing("wasi:http@0.2.0", "outgoing-handler"));
+    let err = load(&repo).err().expect("an unlinked WASI import must not load");
+    let message = err.to_string();
+    assert!(
+        message.contains("imports 'wasi:http/outgoing-handler@0.2.0', which this host does not provide"),
+        "{message}"
+    );
+}
+
+#[test]
+fn an_interface_of_another_package_is_refused_by_name() {
+    let repo = FixtureRepo::new(MISBEHAVE_SKILLS, &["perception", "arm", "log"], quick_limits());
+    set_component(&repo, &component_importing("acme:robot@1.0.0", "laser"));
+    let err = load(&repo).err().expect("an unknown import must not load");
+    assert!(err.to_string().contains("imports 'acme:robot/laser@1.0.0', which this host does not provide"), "{err}");
+}

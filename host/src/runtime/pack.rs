@@ -23,6 +23,12 @@ pub const WIT_PACKAGE: &str = "lightplanner:skill";
 /// The WIT version this host implements; components built against any 0.1.x load.
 pub const WIT_VERSION: semver::Version = semver::Version::new(0, 1, 0);
 
+/// The WASI 0.2 packages the linker serves (`wasmtime_wasi::p2::add_to_linker_sync`): what
+/// guest runtimes such as wasi-libc's adapter import. Anything else under `wasi:` is refused
+/// at load, naming the import.
+const WASI_PROVIDED: &[&str] =
+    &["wasi:cli/", "wasi:clocks/", "wasi:filesystem/", "wasi:io/", "wasi:random/", "wasi:sockets/"];
+
 /// One thing wrong with a pack, a profile or a schema: `file: field: reason`.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct Problem {
@@ -209,18 +215,39 @@ pub fn root_message(err: &wasmtime::Error) -> String {
     format!("{err:#}")
 }
 
-fn component_bytes(location: &Location, manifest: &PackManifest) -> Result<(Vec<u8>, String), Problem> {
+/// The bytes of the pack's component (a file, or a component built into the binary) and how
+/// to name it in messages.
+pub fn component_bytes(location: &Location, manifest: &PackManifest) -> Result<(Vec<u8>, String), Problem> {
     if let Some(path) = &manifest.component.path {
-        let file = location.sibling(path);
-        return file
-            .read()
-            .map(|b| (b, file.to_string()))
-            .map_err(|e| Problem::new(location, "component.path", format!("cannot read {file}: {e}")));
+        let file = match location.sibling(path) {
+            Location::Builtin(rel) => catalog::built_component_file(&rel),
+            disk => disk,
+        };
+        return file.read().map(|b| (b, file.to_string())).map_err(|e| {
+            let hint = match &manifest.build {
+                Some(build) => format!(
+                    "; build it with `lightplanner build {}` (toolchain: `bash sdk/toolchains.sh {}`)",
+                    location_dir(&file, path),
+                    build.lang
+                ),
+                None => String::new(),
+            };
+            Problem::new(location, "component.path", format!("cannot read {file}: {e}{hint}"))
+        });
     }
     let name = manifest.component.crate_name.as_deref().unwrap_or_default();
     catalog::builtin_component(name).map(|b| (b.to_vec(), format!("<built-in component {name}>"))).ok_or_else(|| {
         Problem::new(location, "component.crate", format!("'{name}' is not a guest crate built into this binary"))
     })
+}
+
+/// The pack folder of component `file` whose manifest names it `rel`, for the build hint.
+fn location_dir(file: &Location, rel: &str) -> String {
+    let shown = file.to_string();
+    let depth = rel.split('/').count();
+    let mut parts: Vec<&str> = shown.split('/').collect();
+    parts.truncate(parts.len().saturating_sub(depth));
+    if parts.is_empty() { ".".into() } else { parts.join("/") }
 }
 
 /// Classify the component's imports and exports; returns the capabilities it imports.
@@ -230,6 +257,17 @@ fn check_interfaces(component: &Component, file: &str, problems: &mut Vec<Proble
     let mut imports = BTreeSet::new();
     for (name, _) in ty.imports(engine) {
         if name.starts_with("wasi:") {
+            if !WASI_PROVIDED.iter().any(|p| name.starts_with(p)) {
+                problems.push(Problem::new(
+                    file,
+                    "imports",
+                    format!(
+                        "imports '{name}', which this host does not provide (it links WASI 0.2 {}, with an empty \
+                         sandbox)",
+                        WASI_PROVIDED.iter().map(|p| p.trim_end_matches('/')).collect::<Vec<_>>().join(", ")
+                    ),
+                ));
+            }
             continue;
         }
         match split_interface(name) {
