@@ -136,6 +136,24 @@ enum Command {
     ///
     /// Example: lightplanner eval --suite lightplan-sim --model scripted
     Eval(Box<crate::eval_cmd::EvalArgs>),
+    /// Build skill packs written in C, Python or JavaScript (or Rust outside this workspace)
+    /// into the component their pack.toml names, from the `[build]` section. Needs each
+    /// language's pinned toolchain (`bash sdk/toolchains.sh`); the built-in Rust packs build
+    /// with cargo and need nothing here.
+    ///
+    /// Example: lightplanner build plugins/push
+    Build(crate::pack_cmd::BuildArgs),
+    /// Run the conformance suite on skill packs, whatever their language: consistency (the
+    /// rules of `check`), the behaviour cases of each pack's conformance.json in the
+    /// simulator, schema-breaking calls refused before entering the component, and a fuel
+    /// fault contained. Exit 1 when a check fails.
+    ///
+    /// Example: lightplanner conformance plugins/push
+    Conformance(crate::pack_cmd::ConformanceArgs),
+    /// Scaffold something new: `new skill --lang rust|c|python|js NAME` writes a pack
+    /// (manifest, schema, code, build line) that builds and passes `check` unchanged.
+    #[command(subcommand)]
+    New(crate::pack_cmd::NewCommand),
     /// Draw the camera image of a scene: the objects, and the box and label of every
     /// detection of every object at that seed (noisy for seeds other than 0).
     ///
@@ -186,6 +204,9 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Model(command) => crate::model_cmd::run(command),
         Command::Bench(command) => crate::bench_cmd::run(command),
         Command::Eval(args) => crate::eval_cmd::run(*args),
+        Command::Build(args) => crate::pack_cmd::build(args),
+        Command::New(command) => crate::pack_cmd::new(command),
+        Command::Conformance(args) => crate::pack_cmd::conformance(args),
         Command::Render { scene, task, seed, output, json } => {
             render(scene.as_deref(), task.as_deref(), seed, &output, json)
         }

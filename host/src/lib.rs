@@ -7,6 +7,7 @@
 pub mod capability;
 pub mod catalog;
 pub mod check;
+pub mod conformance;
 pub mod dispatch;
 pub mod eval;
 pub mod goal;
@@ -15,8 +16,10 @@ pub mod manifest;
 pub mod model;
 pub mod oracle;
 pub mod outcome;
+pub mod pack_build;
 pub mod planner;
 pub mod runtime;
+pub mod scaffold;
 pub mod schema;
 pub mod task;
 

@@ -2,10 +2,12 @@
 
 mod bench_cmd;
 mod bench_constrain;
+mod bench_packs;
 mod bench_speculative;
 mod cli;
 mod eval_cmd;
 mod model_cmd;
+mod pack_cmd;
 mod run_cmd;
 
 use clap::Parser;

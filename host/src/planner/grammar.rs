@@ -131,15 +131,31 @@ pub fn calls_schema(inputs: &StepInputs<'_>) -> Value {
         let present = |field: &str| parameters.pointer(&format!("/properties/{field}")).is_some();
         let sources: Vec<DetectionSource> = (inputs.sources)(name).into_iter().filter(|s| present(&s.field)).collect();
         for arguments in argument_branches(&parameters, &sources, inputs.candidates) {
-            branches.push(json!({
-                "type": "object",
-                "properties": {"name": {"const": name}, "arguments": arguments},
-                "required": ["name", "arguments"],
-                "additionalProperties": false,
-            }));
+            branches.push(branch(name, arguments));
+        }
+    }
+    if branches.is_empty() {
+        // Every skill needs a detected box and none was detected (a robot without a detection
+        // skill): offer them with their own schemas rather than nothing; the box check then
+        // refuses any box no detection returned, with feedback, before anything moves.
+        for tool in inputs.tools {
+            let function = tool.get("function").unwrap_or(tool);
+            let Some(name) = function.get("name").and_then(Value::as_str) else { continue };
+            let parameters = function.get("parameters").cloned().unwrap_or_else(|| json!({"type": "object"}));
+            branches.push(branch(name, parameters));
         }
     }
     json!({"x-guidance": json_layout(), "anyOf": branches})
+}
+
+/// The call object of skill `name` with `arguments` as its arguments' schema.
+fn branch(name: &str, arguments: Value) -> Value {
+    json!({
+        "type": "object",
+        "properties": {"name": {"const": name}, "arguments": arguments},
+        "required": ["name", "arguments"],
+        "additionalProperties": false,
+    })
 }
 
 /// The argument schemas a skill may be called with: its own, or one per remembered box with
