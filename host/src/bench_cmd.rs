@@ -26,6 +26,9 @@ pub enum BenchCommand {
     /// Speculative decoding on real planning steps: plain and drafted decode speed, the
     /// acceptance rate, and whether every reply is token for token the same.
     Speculative(crate::bench_speculative::SpeculativeArgs),
+    /// Skill packs per language: component size, cold load (compile), cached load, and a warm
+    /// call (fresh instance + invoke) of each pack's first conformance case.
+    Packs(crate::bench_packs::PacksArgs),
 }
 
 /// Arguments of `bench llm`.
@@ -90,6 +93,7 @@ pub fn run(command: BenchCommand) -> Result<ExitCode> {
         BenchCommand::Llm(args) => args,
         BenchCommand::Constrain(args) => return crate::bench_constrain::run(args),
         BenchCommand::Speculative(args) => return crate::bench_speculative::run(args),
+        BenchCommand::Packs(args) => return crate::bench_packs::run(args),
     };
     if args.runs == 0 {
         bail!("--runs must be at least 1");
