@@ -108,18 +108,7 @@ pub fn run(args: PacksArgs) -> Result<ExitCode> {
     if args.compiles == 0 || args.calls == 0 {
         bail!("--compiles and --calls must be at least 1");
     }
-    let manifests: Vec<PathBuf> = if args.packs.is_empty() {
-        let mut found: Vec<PathBuf> = std::fs::read_dir("plugins")
-            .context("plugins/ (run from a checkout, or name the packs)")?
-            .flatten()
-            .map(|e| e.path().join("pack.toml"))
-            .filter(|p| p.is_file())
-            .collect();
-        found.sort();
-        found
-    } else {
-        args.packs.iter().map(|p| if p.is_dir() { p.join("pack.toml") } else { p.clone() }).collect()
-    };
+    let manifests = lightplanner::catalog::named_or_plugin_manifests(&args.packs).map_err(anyhow::Error::msg)?;
     if !args.json {
         println!(
             "{:<10} {:<7} {:>10} {:>13} {:>12} {:<12} {:>13} {:>13}",

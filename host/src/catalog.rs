@@ -139,6 +139,27 @@ pub fn built_component_file(rel: &str) -> Location {
     Location::Disk(source.filter(|p| p.is_file()).unwrap_or(here))
 }
 
+/// Every `plugins/*/pack.toml` under `root`, sorted: the packs of a checkout.
+pub fn plugin_manifests(root: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let mut found: Vec<PathBuf> = std::fs::read_dir(root.join("plugins"))?
+        .flatten()
+        .map(|e| e.path().join("pack.toml"))
+        .filter(|p| p.is_file())
+        .collect();
+    found.sort();
+    Ok(found)
+}
+
+/// The manifests the user named (a pack folder means its `pack.toml`), or, when none, every
+/// pack of the checkout in the current folder.
+pub fn named_or_plugin_manifests(named: &[PathBuf]) -> Result<Vec<PathBuf>, String> {
+    if named.is_empty() {
+        return plugin_manifests(Path::new("."))
+            .map_err(|e| format!("plugins/: {e} (run from a checkout, or name the packs)"));
+    }
+    Ok(named.iter().map(|p| if p.is_dir() { p.join("pack.toml") } else { p.clone() }).collect())
+}
+
 /// Whether `reference` names a file rather than a built-in entry: it has a folder separator
 /// or a file extension, or exists on disk.
 pub fn is_path(reference: &str) -> bool {

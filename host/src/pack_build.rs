@@ -68,15 +68,11 @@ pub fn build(manifest_path: &Path) -> Result<Built> {
 
 /// Every `plugins/*/pack.toml` under `root` that has a `[build]` section.
 pub fn buildable_packs(root: &Path) -> Vec<PathBuf> {
-    let mut found: Vec<PathBuf> = std::fs::read_dir(root.join("plugins"))
+    catalog::plugin_manifests(root)
+        .unwrap_or_default()
         .into_iter()
-        .flatten()
-        .flatten()
-        .map(|e| e.path().join("pack.toml"))
-        .filter(|p| p.is_file() && PackManifest::load(&Location::Disk(p.clone())).is_ok_and(|m| m.build.is_some()))
-        .collect();
-    found.sort();
-    found
+        .filter(|p| PackManifest::load(&Location::Disk(p.clone())).is_ok_and(|m| m.build.is_some()))
+        .collect()
 }
 
 /// The embedded WIT contract, written to `<work>/wit/skill.wit`; returns the folder.

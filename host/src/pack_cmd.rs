@@ -121,18 +121,7 @@ pub fn new(command: NewCommand) -> Result<ExitCode> {
 
 /// Run the suite on each pack; exit 1 when any check fails.
 pub fn conformance(args: ConformanceArgs) -> Result<ExitCode> {
-    let manifests: Vec<PathBuf> = if args.packs.is_empty() {
-        let mut found: Vec<PathBuf> = std::fs::read_dir("plugins")
-            .map_err(|e| anyhow::anyhow!("plugins/: {e}; name the packs"))?
-            .flatten()
-            .map(|e| e.path().join("pack.toml"))
-            .filter(|p| p.is_file())
-            .collect();
-        found.sort();
-        found
-    } else {
-        args.packs.iter().map(|p| if p.is_dir() { p.join("pack.toml") } else { p.clone() }).collect()
-    };
+    let manifests = lightplanner::catalog::named_or_plugin_manifests(&args.packs).map_err(anyhow::Error::msg)?;
     let mut failed = 0;
     for manifest in &manifests {
         let checks = match conformance::run(manifest) {

@@ -20,13 +20,7 @@ fn failures(checks: &[Check]) -> String {
 
 #[test]
 fn every_pack_in_plugins_passes_the_suite() {
-    let mut packs: Vec<PathBuf> = std::fs::read_dir(repo().join("plugins"))
-        .unwrap()
-        .flatten()
-        .map(|e| e.path().join("pack.toml"))
-        .filter(|p| p.is_file())
-        .collect();
-    packs.sort();
+    let packs = lightplanner::catalog::plugin_manifests(&repo()).unwrap();
     let names: Vec<String> =
         packs.iter().map(|p| p.parent().unwrap().file_name().unwrap().to_string_lossy().into()).collect();
     for expected in ["tabletop", "push", "measure", "point-at"] {
