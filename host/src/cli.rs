@@ -136,6 +136,12 @@ enum Command {
     ///
     /// Example: lightplanner eval --suite lightplan-sim --model scripted
     Eval(Box<crate::eval_cmd::EvalArgs>),
+    /// A long-running host for one robot with an HTTP JSON API: submit tasks, stream their
+    /// reasoning tokens, actions and outcomes as server-sent events, read status and traces,
+    /// list packs and skills, stop the running task. Loopback unless --token is given.
+    ///
+    /// Example: lightplanner serve --robot ur3-tabletop --model scripted
+    Serve(Box<crate::serve_cmd::ServeArgs>),
     /// Build skill packs written in C, Python or JavaScript (or Rust outside this workspace)
     /// into the component their pack.toml names, from the `[build]` section. Needs each
     /// language's pinned toolchain (`bash sdk/toolchains.sh`); the built-in Rust packs build
@@ -205,6 +211,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Bench(command) => crate::bench_cmd::run(command),
         Command::Eval(args) => crate::eval_cmd::run(*args),
         Command::Build(args) => crate::pack_cmd::build(args),
+        Command::Serve(args) => crate::serve_cmd::run(*args),
         Command::New(command) => crate::pack_cmd::new(command),
         Command::Conformance(args) => crate::pack_cmd::conformance(args),
         Command::Render { scene, task, seed, output, json } => {

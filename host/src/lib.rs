@@ -21,6 +21,7 @@ pub mod planner;
 pub mod runtime;
 pub mod scaffold;
 pub mod schema;
+pub mod serve;
 pub mod task;
 
 pub use dispatch::Robot;

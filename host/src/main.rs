@@ -9,6 +9,7 @@ mod eval_cmd;
 mod model_cmd;
 mod pack_cmd;
 mod run_cmd;
+mod serve_cmd;
 
 use clap::Parser;
 use std::process::ExitCode;

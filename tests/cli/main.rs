@@ -245,3 +245,122 @@ fn approve_no_skips_the_action_and_stop_ends_the_run() {
     assert_eq!(summary["end"], "stopped");
     assert_eq!(summary["actions"], 1, "only the detection ran: {summary}");
 }
+
+/// `lightplanner serve` on a free loopback port, killed when dropped.
+struct Server {
+    child: std::process::Child,
+    addr: String,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Server {
+    fn start(extra: &[&str]) -> Server {
+        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let addr = format!("127.0.0.1:{port}");
+        let child = bin()
+            .args(["serve", "--model", "scripted", "--addr", &addr])
+            .args(extra)
+            .current_dir(repo_root())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("start serve");
+        let server = Server { child, addr };
+        for _ in 0..200 {
+            if std::net::TcpStream::connect(&server.addr).is_ok() {
+                return server;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        panic!("serve did not listen on {}", server.addr);
+    }
+
+    /// One HTTP/1.1 request (connection closed after it): (status, body).
+    fn request(&self, method: &str, path: &str, body: Option<&str>, headers: &[&str]) -> (u16, String) {
+        use std::io::{Read, Write};
+        let mut stream = std::net::TcpStream::connect(&self.addr).unwrap();
+        let mut head = format!("{method} {path} HTTP/1.1\r\nHost: {}\r\nConnection: close\r\n", self.addr);
+        for h in headers {
+            head.push_str(h);
+            head.push_str("\r\n");
+        }
+        if let Some(body) = body {
+            head.push_str(&format!("Content-Type: application/json\r\nContent-Length: {}\r\n", body.len()));
+        }
+        head.push_str("\r\n");
+        head.push_str(body.unwrap_or_default());
+        stream.write_all(head.as_bytes()).unwrap();
+        let mut raw = String::new();
+        stream.read_to_string(&mut raw).unwrap();
+        let status = raw.split(' ').nth(1).and_then(|s| s.parse().ok()).unwrap_or(0);
+        let (headers, body) = raw.split_once("\r\n\r\n").unwrap_or((&raw, ""));
+        let body = if headers.to_ascii_lowercase().contains("transfer-encoding: chunked") {
+            dechunk(body)
+        } else {
+            body.into()
+        };
+        (status, body)
+    }
+}
+
+fn dechunk(mut body: &str) -> String {
+    let mut out = String::new();
+    while let Some((size, rest)) = body.split_once("\r\n") {
+        let n = usize::from_str_radix(size.trim(), 16).unwrap_or(0);
+        if n == 0 {
+            break;
+        }
+        out.push_str(&rest[..n]);
+        body = &rest[n + 2..];
+    }
+    out
+}
+
+#[test]
+fn serve_runs_a_submitted_task_and_streams_its_events_to_the_end() {
+    let server = Server::start(&[]);
+    let (status, skills) = server.request("GET", "/skills", None, &[]);
+    assert_eq!(status, 200);
+    assert!(skills.contains("\"pick\""), "{skills}");
+    let (status, packs) = server.request("GET", "/packs", None, &[]);
+    assert!(status == 200 && packs.contains("component_sha256"), "{packs}");
+    let (status, body) = server.request("POST", "/tasks", Some(r#"{"task": "stack-red-on-blue"}"#), &[]);
+    assert_eq!(status, 202, "{body}");
+    let id = serde_json::from_str::<Value>(&body).unwrap()["id"].as_u64().unwrap();
+    // The stream replays from the start and follows the run until its end.
+    let (status, stream) = server.request("GET", &format!("/tasks/{id}/events"), None, &[]);
+    assert_eq!(status, 200);
+    let items: Vec<Value> =
+        stream.lines().filter_map(|l| l.strip_prefix("data: ")).map(|d| serde_json::from_str(d).unwrap()).collect();
+    let kinds: Vec<&str> = items.iter().filter_map(|i| i["event"]["event"].as_str().or(i["type"].as_str())).collect();
+    assert_eq!(kinds.first(), Some(&"start"), "{kinds:?}");
+    assert!(kinds.contains(&"action") && kinds.contains(&"outcome"), "{kinds:?}");
+    let end = items.last().unwrap();
+    assert_eq!(end["type"], "end", "{end}");
+    assert_eq!(end["summary"]["success"], true, "{end}");
+    let (_, status_body) = server.request("GET", &format!("/tasks/{id}"), None, &[]);
+    assert_eq!(serde_json::from_str::<Value>(&status_body).unwrap()["state"], "done");
+    let (_, trace) = server.request("GET", &format!("/tasks/{id}/trace"), None, &[]);
+    assert!(json_lines(&trace).len() > 4, "{trace}");
+    let (status, body) = server.request("POST", "/tasks", Some(r#"{"task": "no-such-task"}"#), &[]);
+    assert!(status == 400 && body.contains("not a built-in task"), "{status} {body}");
+    let (status, body) = server.request("POST", "/stop", None, &[]);
+    assert!(status == 200 && body.contains("\"stopped\":0"), "{body}");
+}
+
+#[test]
+fn serve_with_a_token_refuses_requests_without_it() {
+    let server = Server::start(&["--token", "s3cret"]);
+    let (status, body) = server.request("GET", "/skills", None, &[]);
+    assert_eq!(status, 401, "{body}");
+    let (status, _) = server.request("GET", "/skills", None, &["Authorization: Bearer s3cret"]);
+    assert_eq!(status, 200);
+    let (code, _, err) = run(bin().args(["serve", "--model", "scripted", "--addr", "0.0.0.0:0"]));
+    assert_eq!(code, 2);
+    assert!(err.contains("not loopback"), "{err}");
+}

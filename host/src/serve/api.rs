@@ -1,0 +1,157 @@
+//! The HTTP JSON API of `lightplanner serve` (axum). Loopback by default; with a token set,
+//! every request must carry `Authorization: Bearer TOKEN`.
+//!
+//! | method and path | what |
+//! |---|---|
+//! | `GET /health` | `{"ok": true, "robot": ...}` |
+//! | `GET /skills` | the function list the model sees |
+//! | `GET /packs` | the robot's packs: name, version, component sha256, skills |
+//! | `POST /tasks` `{"task": NAME, "seed": N}` | queue a task; `202 {"id": N}` |
+//! | `GET /tasks` | every task's status |
+//! | `GET /tasks/{id}` | one task's status (and summary when done) |
+//! | `GET /tasks/{id}/events` | server-sent events: `token`, `event` (trace events), `end` |
+//! | `GET /tasks/{id}/trace` | the trace events so far, JSON lines |
+//! | `POST /stop` | stop the running task after its step (the arm goes home), cancel the queue |
+
+use super::{Item, Shared};
+use axum::extract::{Path, Request, State};
+use axum::http::{StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use serde_json::{Value, json};
+use std::convert::Infallible;
+use std::sync::Arc;
+
+#[derive(Clone)]
+struct AppState {
+    shared: Arc<Shared>,
+    token: Option<Arc<str>>,
+}
+
+/// The API's routes over `shared`, requiring `token` when one is given.
+pub fn router(shared: Arc<Shared>, token: Option<String>) -> Router {
+    let state = AppState { shared, token: token.map(Into::into) };
+    Router::new()
+        .route("/health", get(health))
+        .route("/skills", get(skills))
+        .route("/packs", get(packs))
+        .route("/tasks", get(tasks).post(submit))
+        .route("/tasks/{id}", get(task))
+        .route("/tasks/{id}/events", get(events))
+        .route("/tasks/{id}/trace", get(trace))
+        .route("/stop", post(stop))
+        .layer(middleware::from_fn_with_state(state.clone(), authorize))
+        .with_state(state)
+}
+
+fn error(status: StatusCode, message: impl Into<String>) -> Response {
+    (status, Json(json!({"error": message.into()}))).into_response()
+}
+
+async fn authorize(State(state): State<AppState>, request: Request, next: Next) -> Response {
+    if let Some(token) = &state.token {
+        let given = request.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok());
+        if given.and_then(|v| v.strip_prefix("Bearer ")) != Some(token.as_ref()) {
+            return error(StatusCode::UNAUTHORIZED, "missing or wrong token: send Authorization: Bearer TOKEN");
+        }
+    }
+    next.run(request).await
+}
+
+async fn health(State(s): State<AppState>) -> Json<Value> {
+    Json(json!({"ok": true, "robot": s.shared.robot}))
+}
+
+async fn skills(State(s): State<AppState>) -> Json<Value> {
+    Json(Value::Array(s.shared.tools.clone()))
+}
+
+async fn packs(State(s): State<AppState>) -> Json<Value> {
+    Json(Value::Array(s.shared.packs.clone()))
+}
+
+async fn tasks(State(s): State<AppState>) -> Json<Value> {
+    Json(serde_json::to_value(s.shared.tasks()).unwrap_or_default())
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Submit {
+    task: String,
+    #[serde(default)]
+    seed: u64,
+}
+
+async fn submit(
+    State(s): State<AppState>,
+    body: Result<Json<Submit>, axum::extract::rejection::JsonRejection>,
+) -> Response {
+    let Json(body) = match body {
+        Ok(b) => b,
+        Err(e) => {
+            return error(StatusCode::BAD_REQUEST, format!("body: {e} (expected {{\"task\": NAME, \"seed\": N}})"));
+        }
+    };
+    match s.shared.submit(&body.task, body.seed) {
+        Ok(id) => (StatusCode::ACCEPTED, Json(json!({"id": id}))).into_response(),
+        Err(e) => error(StatusCode::BAD_REQUEST, e),
+    }
+}
+
+async fn task(State(s): State<AppState>, Path(id): Path<u64>) -> Response {
+    match s.shared.task(id) {
+        Some(t) => Json(t).into_response(),
+        None => error(StatusCode::NOT_FOUND, format!("no task {id}")),
+    }
+}
+
+async fn trace(State(s): State<AppState>, Path(id): Path<u64>) -> Response {
+    let Some(t) = s.shared.task(id) else { return error(StatusCode::NOT_FOUND, format!("no task {id}")) };
+    let mut body = String::new();
+    for line in &t.stream {
+        if let Ok(item) = serde_json::from_str::<Value>(line)
+            && item["type"] == "event"
+        {
+            body.push_str(&item["event"].to_string());
+            body.push('\n');
+        }
+    }
+    ([(header::CONTENT_TYPE, "application/x-ndjson")], body).into_response()
+}
+
+async fn events(State(s): State<AppState>, Path(id): Path<u64>) -> Response {
+    if s.shared.task(id).is_none() {
+        return error(StatusCode::NOT_FOUND, format!("no task {id}"));
+    }
+    let shared = s.shared.clone();
+    let changes = shared.subscribe();
+    let stream =
+        futures_util::stream::unfold((shared, changes, 0usize), move |(shared, mut changes, index)| async move {
+            loop {
+                match shared.item(id, index) {
+                    Item::Line(line) => {
+                        let kind = serde_json::from_str::<Value>(&line)
+                            .ok()
+                            .and_then(|v| v["type"].as_str().map(str::to_string))
+                            .unwrap_or_else(|| "event".into());
+                        let event = SseEvent::default().event(kind).data(&*line);
+                        return Some((Ok::<_, Infallible>(event), (shared, changes, index + 1)));
+                    }
+                    Item::Gone => return None,
+                    Item::Pending => {
+                        if changes.changed().await.is_err() {
+                            return None;
+                        }
+                    }
+                }
+            }
+        });
+    Sse::new(stream).keep_alive(KeepAlive::default()).into_response()
+}
+
+async fn stop(State(s): State<AppState>) -> Json<Value> {
+    Json(json!({"stopped": s.shared.stop()}))
+}

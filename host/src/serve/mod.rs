@@ -1,0 +1,305 @@
+//! `lightplanner serve`: a long-running host for one robot with an HTTP JSON API.
+//!
+//! One worker thread owns the model (loaded once, its prefix cache kept warm across tasks) and
+//! runs the submitted tasks one at a time — a robot does one thing at a time — each in a fresh
+//! simulator world of the robot's profile. Everything a run emits (reasoning tokens, trace
+//! events, the summary at the end) is appended to the task's record, which the API serves as a
+//! status, a trace, and a server-sent event stream that replays the record from the start and
+//! then follows it live. The HTTP side ([`api`]) never blocks on the planner.
+
+pub mod api;
+
+use crate::Robot;
+use crate::model::Model;
+use crate::model::scripted::ScriptedModel;
+use crate::oracle::{self, SimTruth};
+use crate::planner::grammar::Constrain;
+use crate::planner::prompt::ChatTemplate;
+use crate::planner::trace::Event;
+use crate::planner::{Observer, Planner, RunOptions};
+use crate::task::Task;
+use serde::Serialize;
+use serde_json::{Value, json};
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
+
+/// The model the server plans with.
+pub enum ServeModel {
+    /// The scripted oracle, built per task from its reference plan.
+    Scripted,
+    /// A model kept for the server's life (a local GGUF model, an endpoint).
+    Persistent {
+        /// The model.
+        model: Box<dyn Model>,
+        /// Its chat template.
+        template: Box<ChatTemplate>,
+        /// How much of each reply its decoder constrains.
+        constrain: Constrain,
+    },
+}
+
+/// Builds the model on the worker thread (a model need not be `Send`).
+pub type ModelFactory = Box<dyn FnOnce() -> anyhow::Result<ServeModel> + Send>;
+
+/// Where a task is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TaskState {
+    /// Waiting for the robot.
+    Queued,
+    /// Being planned and carried out.
+    Running,
+    /// Ended (its summary says how).
+    Done,
+    /// Could not run (unknown task, setup error, model failure).
+    Error,
+}
+
+/// One submitted task and everything its run emitted so far.
+#[derive(Debug, Clone, Serialize)]
+pub struct TaskRecord {
+    /// Server-assigned id.
+    pub id: u64,
+    /// The task as submitted (a built-in name or a path).
+    pub task: String,
+    /// World seed.
+    pub seed: u64,
+    /// Where it is.
+    pub state: TaskState,
+    /// The run's summary, once done.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub summary: Option<Value>,
+    /// Why it could not run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// The stream: `{"type": "token"|"event"|"end", ...}` objects in order.
+    #[serde(skip)]
+    pub stream: Vec<Arc<str>>,
+}
+
+impl TaskRecord {
+    /// Whether nothing more will be appended.
+    pub fn finished(&self) -> bool {
+        matches!(self.state, TaskState::Done | TaskState::Error)
+    }
+}
+
+/// What the API and the worker share.
+pub struct Shared {
+    /// Robot profile reference.
+    pub robot: String,
+    /// The function list the model sees.
+    pub tools: Vec<Value>,
+    /// The robot's packs: name, version, component sha256, skills.
+    pub packs: Vec<Value>,
+    tasks: Mutex<BTreeMap<u64, TaskRecord>>,
+    changed: tokio::sync::watch::Sender<u64>,
+    stop: AtomicBool,
+    next_id: AtomicU64,
+    jobs: Mutex<mpsc::Sender<u64>>,
+}
+
+impl Shared {
+    /// A snapshot of task `id`.
+    pub fn task(&self, id: u64) -> Option<TaskRecord> {
+        self.tasks.lock().unwrap().get(&id).cloned()
+    }
+
+    /// Every task, without their streams.
+    pub fn tasks(&self) -> Vec<TaskRecord> {
+        self.tasks.lock().unwrap().values().map(|t| TaskRecord { stream: Vec::new(), ..t.clone() }).collect()
+    }
+
+    /// Stream item `index` of task `id`, or whether the stream has ended.
+    pub fn item(&self, id: u64, index: usize) -> Item {
+        let tasks = self.tasks.lock().unwrap();
+        match tasks.get(&id) {
+            None => Item::Gone,
+            Some(t) if index < t.stream.len() => Item::Line(t.stream[index].clone()),
+            Some(t) if t.finished() => Item::Gone,
+            Some(_) => Item::Pending,
+        }
+    }
+
+    /// Wakes when any task changes.
+    pub fn subscribe(&self) -> tokio::sync::watch::Receiver<u64> {
+        self.changed.subscribe()
+    }
+
+    /// Queue `task` (checked to load) at `seed`; returns its id.
+    pub fn submit(&self, task: &str, seed: u64) -> Result<u64, String> {
+        Task::load(task).map_err(|e| format!("task '{task}': {e}"))?;
+        let id = self.next_id.fetch_add(1, Ordering::Relaxed);
+        let record = TaskRecord {
+            id,
+            task: task.into(),
+            seed,
+            state: TaskState::Queued,
+            summary: None,
+            error: None,
+            stream: Vec::new(),
+        };
+        self.tasks.lock().unwrap().insert(id, record);
+        self.jobs.lock().unwrap().send(id).map_err(|_| "the worker has stopped".to_string())?;
+        self.bump();
+        Ok(id)
+    }
+
+    /// Ask the running task to stop after its current step (the arm goes home); queued tasks
+    /// are cancelled. Returns how many tasks it touched.
+    pub fn stop(&self) -> usize {
+        let mut touched = 0;
+        let mut tasks = self.tasks.lock().unwrap();
+        for t in tasks.values_mut() {
+            match t.state {
+                TaskState::Running => {
+                    self.stop.store(true, Ordering::Release);
+                    touched += 1;
+                }
+                TaskState::Queued => {
+                    t.state = TaskState::Error;
+                    t.error = Some("cancelled by a stop request".into());
+                    touched += 1;
+                }
+                _ => {}
+            }
+        }
+        drop(tasks);
+        self.bump();
+        touched
+    }
+
+    fn update(&self, id: u64, f: impl FnOnce(&mut TaskRecord)) {
+        if let Some(t) = self.tasks.lock().unwrap().get_mut(&id) {
+            f(t);
+        }
+        self.bump();
+    }
+
+    fn push(&self, id: u64, item: Value) {
+        let line: Arc<str> = item.to_string().into();
+        self.update(id, |t| t.stream.push(line));
+    }
+
+    fn bump(&self) {
+        self.changed.send_modify(|n| *n += 1);
+    }
+}
+
+/// One step of a stream.
+#[derive(Debug)]
+pub enum Item {
+    /// The next line.
+    Line(Arc<str>),
+    /// Not yet there: wait for a change.
+    Pending,
+    /// The stream has ended (or there is no such task).
+    Gone,
+}
+
+/// Forwards a run's output into its task record.
+struct Recorder<'a> {
+    shared: &'a Shared,
+    id: u64,
+}
+
+impl Observer for Recorder<'_> {
+    fn token(&mut self, text: &str) {
+        self.shared.push(self.id, json!({"type": "token", "text": text}));
+    }
+
+    fn event(&mut self, event: &Event) {
+        self.shared.push(self.id, json!({"type": "event", "event": event}));
+    }
+
+    fn should_stop(&self) -> bool {
+        self.shared.stop.load(Ordering::Acquire)
+    }
+}
+
+/// Start the worker for `robot`; the model is built on its thread by `factory`.
+pub fn start(robot: &str, factory: ModelFactory) -> anyhow::Result<Arc<Shared>> {
+    let location = crate::dispatch::resolve_robot(robot)?;
+    let profile = crate::manifest::RobotProfile::load(&location)?;
+    let backend = crate::capability::create_backend(&profile, None, 0).map_err(anyhow::Error::msg)?;
+    let loaded = Robot::load(&location, backend)?;
+    let packs = loaded
+        .packs
+        .iter()
+        .map(|p| {
+            json!({
+                "name": p.manifest.name,
+                "version": p.manifest.version.to_string(),
+                "component_sha256": p.component_sha256,
+                "skills": p.schemas.keys().collect::<Vec<_>>(),
+            })
+        })
+        .collect();
+    let (jobs, queue) = mpsc::channel();
+    let shared = Arc::new(Shared {
+        robot: robot.to_string(),
+        tools: loaded.tools(),
+        packs,
+        tasks: Mutex::default(),
+        changed: tokio::sync::watch::channel(0).0,
+        stop: AtomicBool::new(false),
+        next_id: AtomicU64::new(1),
+        jobs: Mutex::new(jobs),
+    });
+    let worker = shared.clone();
+    std::thread::Builder::new().name("lightplanner-serve".into()).spawn(move || work(&worker, factory, &queue))?;
+    Ok(shared)
+}
+
+fn work(shared: &Shared, factory: ModelFactory, queue: &mpsc::Receiver<u64>) {
+    let mut model = factory();
+    for id in queue {
+        let Some(record) = shared.task(id) else { continue };
+        if record.state != TaskState::Queued {
+            continue;
+        }
+        shared.stop.store(false, Ordering::Release);
+        shared.update(id, |t| t.state = TaskState::Running);
+        let result = match &mut model {
+            Ok(model) => run_one(shared, model, &record),
+            Err(e) => Err(anyhow::anyhow!("the model did not load: {e:#}")),
+        };
+        match result {
+            Ok(summary) => {
+                shared.push(id, json!({"type": "end", "summary": summary}));
+                shared.update(id, |t| {
+                    t.summary = Some(summary);
+                    t.state = TaskState::Done;
+                });
+            }
+            Err(e) => {
+                let error = format!("{e:#}");
+                shared.push(id, json!({"type": "end", "error": error}));
+                shared.update(id, |t| {
+                    t.error = Some(error);
+                    t.state = TaskState::Error;
+                });
+            }
+        }
+    }
+}
+
+fn run_one(shared: &Shared, model: &mut ServeModel, record: &TaskRecord) -> anyhow::Result<Value> {
+    let task = Task::load(&record.task)?;
+    let robot = oracle::sim_robot(&task, record.seed, &shared.robot)?;
+    let mut recorder = Recorder { shared, id: record.id };
+    let summary = match model {
+        ServeModel::Scripted => {
+            let options = RunOptions::defaults(&task, ChatTemplate::chatml(), record.seed, &shared.robot);
+            let mut scripted = ScriptedModel::new(&task, Box::new(SimTruth(&robot)));
+            Planner::new(&robot, &task, options, None).run(&mut scripted, &mut recorder)?
+        }
+        ServeModel::Persistent { model, template, constrain } => {
+            let mut options = RunOptions::defaults(&task, (**template).clone(), record.seed, &shared.robot);
+            options.constrain = *constrain;
+            Planner::new(&robot, &task, options, None).run(model.as_mut(), &mut recorder)?
+        }
+    };
+    Ok(serde_json::to_value(summary)?)
+}
