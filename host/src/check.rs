@@ -208,6 +208,7 @@ fn bless_pack(path: &Path, report: &mut Report) {
         Ok(f) => f,
         Err(p) => return report.problems.push(p),
     };
+    let mut rewrote = false;
     for (file, function) in functions {
         let Location::Disk(file_path) = &file else { continue };
         let current = std::fs::read_to_string(file_path).ok().and_then(|t| serde_json::from_str::<Value>(&t).ok());
@@ -216,8 +217,20 @@ fn bless_pack(path: &Path, report: &mut Report) {
         }
         let text = serde_json::to_string_pretty(&function).unwrap_or_default() + "\n";
         match std::fs::write(file_path, text) {
-            Ok(()) => report.blessed.push(file.to_string()),
+            Ok(()) => {
+                rewrote = true;
+                report.blessed.push(file.to_string());
+            }
             Err(e) => report.problems.push(Problem::new(&file, "-", format!("cannot write: {e}"))),
         }
+    }
+    // Blessing is a reviewed change of the schema files: re-pin them (and the component, if
+    // it was pinned) so the check that follows sees the new files as the pinned ones.
+    if rewrote
+        && let Ok(manifest) = crate::manifest::PackManifest::load(&location)
+        && let Some(pins) = manifest.pins
+        && let Err(p) = crate::pin::pin(path, pins.component.is_some())
+    {
+        report.problems.push(p);
     }
 }

@@ -156,6 +156,12 @@ enum Command {
     ///
     /// Example: lightplanner conformance plugins/push
     Conformance(crate::pack_cmd::ConformanceArgs),
+    /// Pin a pack: write the sha256 of its component and schema files into its pack.toml
+    /// `[pins]`; from then on a changed component or tool description refuses the load until
+    /// it is reviewed and re-pinned. `check --bless` re-pins the packs it rewrites.
+    ///
+    /// Example: lightplanner pin plugins/push --no-component
+    Pin(crate::pack_cmd::PinArgs),
     /// Scaffold something new: `new skill --lang rust|c|python|js NAME` writes a pack
     /// (manifest, schema, code, build line) that builds and passes `check` unchanged.
     #[command(subcommand)]
@@ -214,6 +220,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Serve(args) => crate::serve_cmd::run(*args),
         Command::New(command) => crate::pack_cmd::new(command),
         Command::Conformance(args) => crate::pack_cmd::conformance(args),
+        Command::Pin(args) => crate::pack_cmd::pin(args),
         Command::Render { scene, task, seed, output, json } => {
             render(scene.as_deref(), task.as_deref(), seed, &output, json)
         }

@@ -17,6 +17,7 @@ pub mod model;
 pub mod oracle;
 pub mod outcome;
 pub mod pack_build;
+pub mod pin;
 pub mod planner;
 pub mod runtime;
 pub mod scaffold;

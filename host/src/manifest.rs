@@ -46,6 +46,22 @@ pub struct PackManifest {
     /// binary: other languages, or Rust outside this workspace).
     #[serde(default)]
     pub build: Option<BuildSpec>,
+    /// sha256 pins: a component or schema file that no longer matches refuses the load (a
+    /// changed tool description is a prompt-injection vector). Written by `lightplanner pin`.
+    #[serde(default)]
+    pub pins: Option<Pins>,
+}
+
+/// `[pins]` of `pack.toml`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pins {
+    /// sha256 of the component bytes.
+    #[serde(default)]
+    pub component: Option<String>,
+    /// Skill name -> sha256 of its schema file's bytes; every skill must have one.
+    #[serde(default)]
+    pub schemas: IndexMap<String, String>,
 }
 
 /// The language a pack is written in, which picks its toolchain.

@@ -30,6 +30,17 @@ pub struct ConformanceArgs {
     json: bool,
 }
 
+/// Arguments of `lightplanner pin`.
+#[derive(Debug, Args)]
+pub struct PinArgs {
+    /// Pack folders or pack.toml files (default: every plugins/*/pack.toml).
+    packs: Vec<PathBuf>,
+    /// Pin the schema files only, not the component (for a component built from source on
+    /// each machine, whose bytes vary with the toolchain).
+    #[arg(long)]
+    no_component: bool,
+}
+
 /// `lightplanner new ...`.
 #[derive(Debug, Subcommand)]
 pub enum NewCommand {
@@ -142,4 +153,14 @@ pub fn conformance(args: ConformanceArgs) -> Result<ExitCode> {
         }
     }
     Ok(if failed == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}
+
+/// Write the pins of each pack.
+pub fn pin(args: PinArgs) -> Result<ExitCode> {
+    let manifests = lightplanner::catalog::named_or_plugin_manifests(&args.packs).map_err(anyhow::Error::msg)?;
+    for manifest in &manifests {
+        lightplanner::pin::pin(manifest, !args.no_component).map_err(|p| anyhow::anyhow!("{p}"))?;
+        println!("pinned {}", manifest.display());
+    }
+    Ok(ExitCode::SUCCESS)
 }

@@ -103,6 +103,10 @@ pub struct ReplayArgs {
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
+    /// Refuse (exit 1) when a step's skill is now served by another pack version or component
+    /// than the trace recorded; without it such steps are only warned about.
+    #[arg(long)]
+    strict: bool,
 }
 
 /// The terminal: streams tokens, prints actions and outcomes, asks for approval.
@@ -268,6 +272,26 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
 /// `lightplanner replay`.
 pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
     let report = planner::rerun::rerun(&args.trace)?;
+    for change in &report.provenance {
+        let now = change.now.as_ref().map_or("no pack".to_string(), |p| {
+            format!("{} {} (component {})", p.name, p.version, &p.component_sha256[..12])
+        });
+        eprintln!(
+            "{}: step {} ({}): the trace ran {} {} (component {}), now it is {now}",
+            if args.strict { "error" } else { "warning" },
+            change.step,
+            change.skill,
+            change.recorded.name,
+            change.recorded.version,
+            &change.recorded.component_sha256[..12.min(change.recorded.component_sha256.len())]
+        );
+    }
+    if args.strict && !report.provenance.is_empty() {
+        if args.json {
+            println!("{}", serde_json::to_string(&report)?);
+        }
+        return Ok(ExitCode::from(1));
+    }
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {

@@ -67,10 +67,16 @@ fn check_fails_on_a_copy_with_one_schema_edited() {
     std::fs::write(&pick, text.replace("\"maxItems\": 4", "\"maxItems\": 5")).unwrap();
     let (code, stdout, _) = run(bin().arg("check").current_dir(copy.path()));
     assert_eq!(code, 1, "{stdout}");
-    let line = stdout.lines().find(|l| l.contains("pick.json")).unwrap_or_else(|| panic!("{stdout}"));
+    let line = stdout.lines().find(|l| l.contains("pick.json: /parameters")).unwrap_or_else(|| panic!("{stdout}"));
     assert!(
         line.contains("schemas/skills/pick.json: /parameters: differs from the schema the component derives"),
         "{line}"
+    );
+    // The pack pins its schema files: the edit is also a changed pin.
+    assert!(
+        stdout.contains("pins.schemas.pick: schemas/skills/pick.json has sha256")
+            && stdout.contains("it changed since it was pinned"),
+        "{stdout}"
     );
 
     let (code, stdout, _) = run(bin().args(["check", "--json"]).current_dir(copy.path()));
@@ -87,7 +93,8 @@ fn check_fails_on_a_skill_the_component_does_not_export() {
     let text = std::fs::read_to_string(&manifest).unwrap();
     let pick = std::fs::read_to_string(copy.path().join("schemas/skills/pick.json")).unwrap();
     std::fs::write(copy.path().join("schemas/skills/teleport.json"), pick.replace("\"pick\"", "\"teleport\"")).unwrap();
-    std::fs::write(&manifest, format!("{text}teleport = \"../../schemas/skills/teleport.json\"\n")).unwrap();
+    let text = text.replacen("[skills]\n", "[skills]\nteleport = \"../../schemas/skills/teleport.json\"\n", 1);
+    std::fs::write(&manifest, text).unwrap();
     let (code, stdout, _) = run(bin().arg("check").current_dir(copy.path()));
     assert_eq!(code, 1, "{stdout}");
     assert!(stdout.contains("skills.teleport: listed in pack.toml but the component does not export it"), "{stdout}");
@@ -199,6 +206,33 @@ fn run_scripted_prints_only_json_with_json_and_the_trace_replays() {
         run(bin().args(["run", "--task", "stack-red-on-blue", "--seed", "1", "--json", "--model", &spec]));
     assert_eq!(code, 0, "{stderr}");
     assert_eq!(json_lines(&stdout)[0]["steps"], summary[0]["steps"]);
+}
+
+#[test]
+fn replay_names_a_step_whose_pack_changed_and_refuses_it_with_strict() {
+    let dir = tempfile::tempdir().unwrap();
+    let trace = dir.path().join("run.jsonl");
+    let (code, _, stderr) =
+        run(bin().args(["run", "--task", "stack-red-on-blue", "--model", "scripted", "--json", "--trace"]).arg(&trace));
+    assert_eq!(code, 0, "{stderr}");
+    let text = std::fs::read_to_string(&trace).unwrap();
+    let events = json_lines(&text);
+    let recorded =
+        events.iter().find_map(|e| e["pack"]["component_sha256"].as_str()).expect("actions record their pack");
+    assert_eq!(recorded.len(), 64);
+    // As if the trace had been made with another build of the pack.
+    let other = "0".repeat(64);
+    std::fs::write(&trace, text.replace(recorded, &other)).unwrap();
+    let (code, stdout, stderr) = run(bin().args(["replay", "--json"]).arg(&trace));
+    assert_eq!(code, 0, "outcomes are still the same: {stdout}");
+    assert!(
+        stderr.contains("warning: step 1 (2dDetection): the trace ran tabletop 0.1.0 (component 000000000000)"),
+        "{stderr}"
+    );
+    assert!(!json_lines(&stdout)[0]["provenance"].as_array().unwrap().is_empty());
+    let (code, _, stderr) = run(bin().args(["replay", "--strict"]).arg(&trace));
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("error: step 1"), "{stderr}");
 }
 
 #[test]

@@ -124,3 +124,17 @@ fn an_interface_of_another_package_is_refused_by_name() {
     let err = load(&repo).err().expect("an unknown import must not load");
     assert!(err.to_string().contains("imports 'acme:robot/laser@1.0.0', which this host does not provide"), "{err}");
 }
+
+#[test]
+fn a_pinned_component_that_changed_is_refused_and_a_fresh_pin_loads() {
+    let repo = FixtureRepo::new(MISBEHAVE_SKILLS, &["perception", "arm", "log"], quick_limits());
+    lightplanner::pin::pin(&repo.manifest(), true).expect("pin");
+    load(&repo).expect("a freshly pinned pack loads");
+    let manifest = std::fs::read_to_string(repo.manifest()).unwrap();
+    let start = manifest.find("component = \"").unwrap() + "component = \"".len();
+    let mut changed = manifest.clone();
+    changed.replace_range(start..start + 64, &"f".repeat(64));
+    std::fs::write(repo.manifest(), changed).unwrap();
+    let err = load(&repo).err().expect("a component that differs from its pin must not load");
+    assert!(err.to_string().contains("pins.component: the component has sha256"), "{err}");
+}

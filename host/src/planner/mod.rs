@@ -333,6 +333,7 @@ impl<'a> Planner<'a> {
                             parse_error: Some(err.clone()),
                             violations: vec![],
                             valid: false,
+                            pack: None,
                         },
                     )?;
                     (Some(Outcome::host_failure("(none)", Cause::InvalidArgs, err.to_string())), false, None)
@@ -362,6 +363,7 @@ impl<'a> Planner<'a> {
                             parse_error: None,
                             violations: violations.clone(),
                             valid,
+                            pack: trace::PackProvenance::of(self.robot, &action.name),
                         },
                     )?;
                     let (outcome, executed) = if unsourced.is_empty() {

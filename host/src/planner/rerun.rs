@@ -2,7 +2,7 @@
 //! its `start` event, and say whether every outcome — and the goal verdict — came out the same.
 //! The model is not involved: this checks the world and the skills, not the planner.
 
-use super::trace::{self, Event, TraceError};
+use super::trace::{self, Event, PackProvenance, TraceError};
 use crate::catalog::Location;
 use crate::goal;
 use crate::oracle::{self, RunError};
@@ -37,6 +37,21 @@ pub struct RerunReport {
     pub goal_met: Option<bool>,
     /// Every outcome equal and the goal verdict unchanged.
     pub same: bool,
+    /// Steps whose skill is now served by another pack version or component than recorded.
+    pub provenance: Vec<ProvenanceChange>,
+}
+
+/// A step whose pack differs between the trace and now.
+#[derive(Debug, Clone, Serialize)]
+pub struct ProvenanceChange {
+    /// 1-based step.
+    pub step: usize,
+    /// The skill called.
+    pub skill: String,
+    /// The pack the trace recorded.
+    pub recorded: PackProvenance,
+    /// The pack serving it now (none: no pack has the skill any more).
+    pub now: Option<PackProvenance>,
 }
 
 /// Why a trace cannot be replayed.
@@ -72,10 +87,24 @@ pub fn rerun(path: &Path) -> Result<RerunReport, RerunError> {
         recorded_success: None,
         goal_met: None,
         same: true,
+        provenance: Vec::new(),
     };
     for event in &events {
         match event {
-            Event::Action { action: Some(action), valid: true, .. } => pending = Some(action.clone()),
+            Event::Action { step, action: Some(action), valid: true, pack, .. } => {
+                if let Some(recorded) = pack {
+                    let now = PackProvenance::of(&robot, &action.name);
+                    if now.as_ref() != Some(recorded) {
+                        report.provenance.push(ProvenanceChange {
+                            step: *step,
+                            skill: action.name.clone(),
+                            recorded: recorded.clone(),
+                            now,
+                        });
+                    }
+                }
+                pending = Some(action.clone());
+            }
             Event::Outcome { step, outcome, executed: true, .. } => {
                 let Some(action) = pending.take() else { continue };
                 let replayed = robot

@@ -118,6 +118,9 @@ pub enum Event {
         violations: Vec<Violation>,
         /// Whether it goes on to the skill.
         valid: bool,
+        /// The pack serving the skill (none for an unknown skill or no action).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pack: Option<PackProvenance>,
     },
     /// What happened.
     Outcome {
@@ -135,6 +138,29 @@ pub enum Event {
         /// The summary.
         summary: serde_json::Value,
     },
+}
+
+/// Which pack served a skill call: a trace records it so that a replay can tell when the
+/// code or the tool description behind a step has changed since.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PackProvenance {
+    /// Pack name.
+    pub name: String,
+    /// Pack version.
+    pub version: String,
+    /// sha256 of the component bytes.
+    pub component_sha256: String,
+}
+
+impl PackProvenance {
+    /// The provenance of the pack serving `skill` on `robot`.
+    pub fn of(robot: &crate::Robot, skill: &str) -> Option<Self> {
+        robot.pack_of(skill).map(|p| PackProvenance {
+            name: p.manifest.name.clone(),
+            version: p.manifest.version.to_string(),
+            component_sha256: p.component_sha256.clone(),
+        })
+    }
 }
 
 /// Appends events to a trace file, flushing each.

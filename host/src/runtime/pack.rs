@@ -148,6 +148,7 @@ pub fn inspect(location: &Location, grant: &Grant<'_>) -> (Option<LoadedPack>, V
         }
     };
     let imports = check_interfaces(&component, &component_file, &mut problems);
+    check_pins(location, &manifest, &bytes, &mut problems);
     for capability in &imports {
         if !manifest.capabilities.contains(capability) {
             problems.push(Problem::new(
@@ -239,6 +240,50 @@ pub fn component_bytes(location: &Location, manifest: &PackManifest) -> Result<(
     catalog::builtin_component(name).map(|b| (b.to_vec(), format!("<built-in component {name}>"))).ok_or_else(|| {
         Problem::new(location, "component.crate", format!("'{name}' is not a guest crate built into this binary"))
     })
+}
+
+/// The component and every schema file must match their `[pins]`, when the pack has them.
+fn check_pins(location: &Location, manifest: &PackManifest, component: &[u8], problems: &mut Vec<Problem>) {
+    let Some(pins) = &manifest.pins else { return };
+    let changed = |what: &str, now: &str, pinned: &str| {
+        format!(
+            "{what} has sha256 {now}, pack.toml pins {pinned}: it changed since it was pinned (if the change is \
+             yours, review it and run `lightplanner pin`)"
+        )
+    };
+    if let Some(pinned) = &pins.component {
+        let now = super::sha256_hex(component);
+        if &now != pinned {
+            problems.push(Problem::new(location, "pins.component", changed("the component", &now, pinned)));
+        }
+    }
+    for (skill, file) in &manifest.skills {
+        let field = format!("pins.schemas.{skill}");
+        let Some(pinned) = pins.schemas.get(skill) else {
+            problems.push(Problem::new(location, field, "the pack pins its files but not this skill's schema"));
+            continue;
+        };
+        let schema = location.sibling(file);
+        if let Ok(bytes) = schema.read() {
+            let now = super::sha256_hex(&bytes);
+            if &now != pinned {
+                problems.push(Problem::new(location, field, changed(&schema.to_string(), &now, pinned)));
+            }
+        }
+    }
+}
+
+/// The pins of the pack at `location` as they are now: (component sha256, skill -> schema sha256).
+pub fn current_pins(location: &Location) -> Result<(String, IndexMap<String, String>), Problem> {
+    let manifest = PackManifest::load(location).map_err(|e| Problem::new(&e.file, "-", e.reason))?;
+    let (bytes, _) = component_bytes(location, &manifest)?;
+    let mut schemas = IndexMap::new();
+    for (skill, file) in &manifest.skills {
+        let schema = location.sibling(file);
+        let bytes = schema.read().map_err(|e| Problem::new(&schema, "-", format!("cannot read: {e}")))?;
+        schemas.insert(skill.clone(), super::sha256_hex(&bytes));
+    }
+    Ok((super::sha256_hex(&bytes), schemas))
 }
 
 /// The pack folder of component `file` whose manifest names it `rel`, for the build hint.

@@ -1,0 +1,42 @@
+//! `lightplanner pin`: write the sha256 of a pack's component and schema files into its
+//! `[pins]`, so that a later change to either refuses the load until someone re-pins it
+//! (RELIABILITY.md row 9: a changed tool description is a prompt-injection vector).
+
+use crate::catalog::Location;
+use crate::runtime::pack::{Problem, current_pins};
+use std::path::Path;
+
+/// Pin the pack whose manifest is `manifest`: every schema file, and the component unless
+/// `component` is false (a component rebuilt from source on every machine, whose bytes vary
+/// with the toolchain). Replaces any `[pins]` already there; the rest of the file is kept.
+pub fn pin(manifest: &Path, component: bool) -> Result<String, Problem> {
+    let location = Location::Disk(manifest.to_path_buf());
+    let (component_sha, schemas) = current_pins(&location)?;
+    let text =
+        std::fs::read_to_string(manifest).map_err(|e| Problem::new(&location, "-", format!("cannot read: {e}")))?;
+    let mut kept = String::new();
+    let mut in_pins = false;
+    for line in text.lines() {
+        let header = line.trim_start();
+        if header.starts_with('[') {
+            in_pins = header.starts_with("[pins]") || header.starts_with("[pins.");
+        }
+        if !in_pins {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    let mut out = kept.trim_end().to_string();
+    out.push_str(
+        "\n\n# sha256 of what the LLM's tool descriptions and the code come from: `lightplanner pin`.\n[pins]\n",
+    );
+    if component {
+        out.push_str(&format!("component = \"{component_sha}\"\n"));
+    }
+    out.push_str("\n[pins.schemas]\n");
+    for (skill, sha) in &schemas {
+        out.push_str(&format!("{skill:?} = \"{sha}\"\n"));
+    }
+    std::fs::write(manifest, &out).map_err(|e| Problem::new(&location, "-", format!("cannot write: {e}")))?;
+    Ok(out)
+}
