@@ -142,6 +142,11 @@ enum Command {
     ///
     /// Example: lightplanner serve --robot ur3-tabletop --model scripted
     Serve(Box<crate::serve_cmd::ServeArgs>),
+    /// The packs of a running `serve`: list (versions kept, reload log), use NAME@VERSION,
+    /// rollback NAME. A changed pack on disk is reloaded by the server between steps.
+    ///
+    /// Example: lightplanner packs rollback push
+    Packs(crate::pack_cmd::PacksArgs),
     /// Build skill packs written in C, Python or JavaScript (or Rust outside this workspace)
     /// into the component their pack.toml names, from the `[build]` section. Needs each
     /// language's pinned toolchain (`bash sdk/toolchains.sh`); the built-in Rust packs build
@@ -221,6 +226,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::New(command) => crate::pack_cmd::new(command),
         Command::Conformance(args) => crate::pack_cmd::conformance(args),
         Command::Pin(args) => crate::pack_cmd::pin(args),
+        Command::Packs(args) => crate::pack_cmd::packs(args),
         Command::Render { scene, task, seed, output, json } => {
             render(scene.as_deref(), task.as_deref(), seed, &output, json)
         }

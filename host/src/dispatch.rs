@@ -14,7 +14,7 @@ use crate::runtime::pack::{self, Grant, LoadedPack, Problem};
 use crate::runtime::{engine, ticks};
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
-use std::sync::{Arc, OnceLock};
+use std::sync::{Arc, OnceLock, RwLock};
 use std::time::Duration;
 use wasmtime::{Store, Trap};
 
@@ -47,10 +47,36 @@ pub struct Robot {
     pub profile: RobotProfile,
     /// Where the profile came from.
     pub location: Location,
-    /// Its packs, in profile order.
-    pub packs: Vec<LoadedPack>,
-    skills: BTreeMap<String, usize>,
+    /// Its packs, swapped as a whole ([`Robot::swap_packs`]): a call holds the set it started
+    /// with, so it finishes on the versions it began on.
+    packs: RwLock<Arc<PackSet>>,
     caps: Arc<Capabilities>,
+}
+
+/// The packs of a robot at one moment, with the skill -> pack index.
+#[derive(Debug, Clone)]
+pub struct PackSet {
+    /// The packs, in profile order.
+    pub packs: Vec<Arc<LoadedPack>>,
+    skills: BTreeMap<String, usize>,
+}
+
+impl PackSet {
+    /// The set of `packs` (in profile order).
+    pub fn new(packs: Vec<Arc<LoadedPack>>) -> Self {
+        let mut skills = BTreeMap::new();
+        for (index, pack) in packs.iter().enumerate() {
+            for skill in pack.schemas.keys() {
+                skills.insert(skill.clone(), index);
+            }
+        }
+        Self { packs, skills }
+    }
+
+    /// The pack serving `skill`.
+    pub fn pack_of(&self, skill: &str) -> Option<&Arc<LoadedPack>> {
+        self.skills.get(skill).map(|&i| &self.packs[i])
+    }
 }
 
 /// Capabilities over a backend that refuses every command: used to list a component's skills
@@ -126,30 +152,46 @@ impl Robot {
     pub fn load(location: &Location, backend: Box<dyn Backend>) -> Result<Robot, LoadError> {
         let (loaded, problems) = inspect_robot(location);
         let Some((profile, packs)) = loaded else { return Err(LoadError::Problems(problems)) };
+        let packs = packs.into_iter().map(Arc::new).collect();
+        Ok(Self::with_packs(profile, location.clone(), packs, backend))
+    }
+
+    /// A robot of `profile` over `backend` with packs already loaded (by `serve`, which keeps
+    /// the current versions across tasks).
+    pub fn with_packs(
+        profile: RobotProfile,
+        location: Location,
+        packs: Vec<Arc<LoadedPack>>,
+        backend: Box<dyn Backend>,
+    ) -> Robot {
         let worker = BackendWorker::spawn(backend, Duration::from_millis(profile.limits.backend_timeout_ms));
         let caps = Arc::new(Capabilities { worker, envelope: profile.safety });
-        let mut skills = BTreeMap::new();
-        for (index, pack) in packs.iter().enumerate() {
-            for skill in pack.schemas.keys() {
-                skills.insert(skill.clone(), index);
-            }
-        }
-        Ok(Robot { profile, location: location.clone(), packs, skills, caps })
+        Robot { profile, location, packs: RwLock::new(Arc::new(PackSet::new(packs))), caps }
+    }
+
+    /// The packs now.
+    pub fn pack_set(&self) -> Arc<PackSet> {
+        self.packs.read().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+
+    /// Replace the packs at once. A call already running keeps the set it started with.
+    pub fn swap_packs(&self, packs: Vec<Arc<LoadedPack>>) {
+        *self.packs.write().unwrap_or_else(|e| e.into_inner()) = Arc::new(PackSet::new(packs));
     }
 
     /// The function list the LLM sees, in the OpenAI tools format, in pack then manifest order.
     pub fn tools(&self) -> Vec<Value> {
-        self.packs.iter().flat_map(|p| p.schemas.values().map(|s| s.as_tool())).collect()
+        self.pack_set().packs.iter().flat_map(|p| p.schemas.values().map(|s| s.as_tool())).collect()
     }
 
     /// The names of every skill.
-    pub fn skill_names(&self) -> Vec<&str> {
-        self.skills.keys().map(String::as_str).collect()
+    pub fn skill_names(&self) -> Vec<String> {
+        self.pack_set().skills.keys().cloned().collect()
     }
 
     /// The pack serving `skill`.
-    pub fn pack_of(&self, skill: &str) -> Option<&LoadedPack> {
-        self.skills.get(skill).map(|&i| &self.packs[i])
+    pub fn pack_of(&self, skill: &str) -> Option<Arc<LoadedPack>> {
+        self.pack_set().pack_of(skill).cloned()
     }
 
     /// The schema violations of `args` for `skill`; `None` for an unknown skill.
@@ -159,8 +201,8 @@ impl Robot {
 
     /// The arguments of `skill` that must be copied from a detection (empty for an unknown
     /// skill).
-    pub fn detection_sources(&self, skill: &str) -> &[crate::schema::DetectionSource] {
-        self.pack_of(skill).map(|p| p.schemas[skill].detection_sources()).unwrap_or(&[])
+    pub fn detection_sources(&self, skill: &str) -> Vec<crate::schema::DetectionSource> {
+        self.pack_of(skill).map(|p| p.schemas[skill].detection_sources().to_vec()).unwrap_or_default()
     }
 
     /// Run something on the backend's thread (inspect the simulator's state, say).
@@ -184,7 +226,7 @@ impl Robot {
         if !violations.is_empty() {
             return Ok(Outcome::invalid_args(skill, violations));
         }
-        let outcome = self.run_sandboxed(pack, skill, &args.to_string());
+        let outcome = self.run_sandboxed(&pack, skill, &args.to_string());
         if outcome.cause.is_some_and(Cause::halts_arm) {
             self.caps.worker.halt();
         }

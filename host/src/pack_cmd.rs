@@ -41,6 +41,36 @@ pub struct PinArgs {
     no_component: bool,
 }
 
+/// `lightplanner packs ...`: the packs of a running `serve`.
+#[derive(Debug, Args)]
+pub struct PacksArgs {
+    #[command(subcommand)]
+    command: PacksCommand,
+    /// The server.
+    #[arg(long, global = true, default_value = "http://127.0.0.1:8080")]
+    server: String,
+    /// Its bearer token.
+    #[arg(long, global = true, env = "LIGHTPLANNER_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+}
+
+/// What to do with the served packs.
+#[derive(Debug, Subcommand)]
+pub enum PacksCommand {
+    /// Every pack with the version in use, the versions kept and the reload log (JSON).
+    List,
+    /// Use a kept version: NAME@VERSION (a version, or a component sha256 prefix).
+    Use {
+        /// NAME@VERSION.
+        choice: String,
+    },
+    /// Go back to the version in use before the last swap or `use`.
+    Rollback {
+        /// The pack.
+        name: String,
+    },
+}
+
 /// `lightplanner new ...`.
 #[derive(Debug, Subcommand)]
 pub enum NewCommand {
@@ -163,4 +193,41 @@ pub fn pin(args: PinArgs) -> Result<ExitCode> {
         println!("pinned {}", manifest.display());
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Talk to a running `serve` about its packs; exit 1 when it refuses.
+pub fn packs(args: PacksArgs) -> Result<ExitCode> {
+    let (path, body) = match &args.command {
+        PacksCommand::List => ("/packs", None),
+        PacksCommand::Use { choice } => {
+            let (name, version) =
+                choice.split_once('@').ok_or_else(|| anyhow::anyhow!("'{choice}': give NAME@VERSION"))?;
+            ("/packs/use", Some(serde_json::json!({"name": name, "version": version})))
+        }
+        PacksCommand::Rollback { name } => ("/packs/rollback", Some(serde_json::json!({"name": name}))),
+    };
+    let url = format!("{}{path}", args.server.trim_end_matches('/'));
+    let agent: ureq::Agent = ureq::Agent::config_builder().http_status_as_error(false).build().into();
+    let auth = args.token.as_ref().map(|t| format!("Bearer {t}"));
+    let result = match body {
+        None => {
+            let mut call = agent.get(&url);
+            if let Some(a) = &auth {
+                call = call.header("Authorization", a);
+            }
+            call.call()
+        }
+        Some(body) => {
+            let mut call = agent.post(&url).header("Content-Type", "application/json");
+            if let Some(a) = &auth {
+                call = call.header("Authorization", a);
+            }
+            call.send(body.to_string())
+        }
+    };
+    let mut response = result.map_err(|e| anyhow::anyhow!("{url}: {e} (is `lightplanner serve` running there?)"))?;
+    let status = response.status().as_u16();
+    let text = response.body_mut().read_to_string().unwrap_or_default();
+    println!("{text}");
+    Ok(if status < 300 { ExitCode::SUCCESS } else { ExitCode::from(1) })
 }

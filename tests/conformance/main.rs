@@ -49,7 +49,7 @@ fn the_extended_robot_offers_the_other_languages_skills() {
         .unwrap_or_else(|e| panic!("ur3-extended does not load (are the packs built?): {e}"));
     let names = robot.skill_names();
     for skill in ["2dDetection", "pick", "put", "push", "measure", "pointAt"] {
-        assert!(names.contains(&skill), "{skill} missing from {names:?}");
+        assert!(names.iter().any(|n| n == skill), "{skill} missing from {names:?}");
     }
 }
 

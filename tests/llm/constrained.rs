@@ -20,7 +20,7 @@ const PROMPT: &str = "<|im_start|>system\nYou plan robot actions. Reply with Fee
 fn a_constrained_reply_is_a_valid_call_with_a_detected_box() {
     let robot = robot();
     let tools = robot.tools();
-    let sources = |skill: &str| robot.detection_sources(skill).to_vec();
+    let sources = |skill: &str| robot.detection_sources(skill);
     let candidates = [
         Candidate { label: "red block".into(), bbox: [100.0, 200.0, 140.0, 240.0], step: 1, latest: true },
         Candidate { label: "blue block".into(), bbox: [300.0, 200.0, 360.0, 260.0], step: 1, latest: true },

@@ -214,3 +214,69 @@ fn a_made_up_box_is_refused_with_the_detected_boxes_listed() {
     let arm = robot.with_backend(|b| b.pose()).unwrap().unwrap();
     assert_eq!((arm.x, arm.y, arm.z), (0.25, 0.0, 0.40), "the arm left home");
 }
+
+/// Swaps the robot's packs to `next` before step `at`, the way `serve` applies a reload.
+struct SwapAt {
+    at: usize,
+    step: usize,
+    next: Option<Vec<std::sync::Arc<lightplanner::runtime::pack::LoadedPack>>>,
+    events: Vec<Event>,
+}
+
+impl Observer for SwapAt {
+    fn event(&mut self, event: &Event) {
+        self.events.push(event.clone());
+    }
+
+    fn before_step(&mut self, robot: &lightplanner::Robot) {
+        self.step += 1;
+        if self.step == self.at
+            && let Some(next) = self.next.take()
+        {
+            robot.swap_packs(next);
+        }
+    }
+}
+
+#[test]
+fn packs_swapped_between_steps_serve_the_next_step_and_the_run_goes_on() {
+    use lightplanner::runtime::pack::{self, Grant};
+    // Version 0.2.0 of the tabletop pack: the same files, another manifest version.
+    let dir = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    std::fs::create_dir_all(dir.path().join("plugins/tabletop")).unwrap();
+    std::fs::create_dir_all(dir.path().join("schemas/skills")).unwrap();
+    for entry in std::fs::read_dir(root.join("schemas/skills")).unwrap().flatten() {
+        std::fs::copy(entry.path(), dir.path().join("schemas/skills").join(entry.file_name())).unwrap();
+    }
+    let manifest = std::fs::read_to_string(root.join("plugins/tabletop/pack.toml")).unwrap();
+    let manifest_path = dir.path().join("plugins/tabletop/pack.toml");
+    std::fs::write(&manifest_path, manifest.replace("version = \"0.1.0\"", "version = \"0.2.0\"")).unwrap();
+    let granted = lightplanner::capability::Capability::ALL.into_iter().collect();
+    let linker = pack::linker(&granted).unwrap();
+    let grant = Grant { granted: &granted, profile: "test", linker: &linker };
+    let (next, problems) = pack::inspect(&lightplanner::catalog::Location::Disk(manifest_path), &grant);
+    let next = next.unwrap_or_else(|| panic!("{problems:?}"));
+
+    let task = Task::load("stack-red-on-blue").unwrap();
+    let robot = oracle::sim_robot(&task, 0, "ur3-tabletop").unwrap();
+    let mut model = ScriptedModel::new(&task, Box::new(SimTruth(&robot)));
+    let mut observer = SwapAt { at: 3, step: 0, next: Some(vec![std::sync::Arc::new(next)]), events: Vec::new() };
+    let summary =
+        Planner::new(&robot, &task, options(&task, MemoryMode::Compact), None).run(&mut model, &mut observer).unwrap();
+    assert!(summary.success, "{summary:?}");
+    assert_eq!(summary.failed_actions, 0);
+    let versions: Vec<(usize, String)> = observer
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Action { step, pack: Some(p), .. } => Some((*step, p.version.clone())),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        versions,
+        vec![(1, "0.1.0".into()), (2, "0.1.0".into()), (3, "0.2.0".into()), (4, "0.2.0".into())],
+        "the steps before the swap ran on 0.1.0, the ones after on 0.2.0"
+    );
+}

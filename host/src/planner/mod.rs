@@ -108,6 +108,9 @@ pub trait Observer {
     fn should_stop(&self) -> bool {
         false
     }
+    /// Between steps, before the next prompt: the moment to swap the robot's packs
+    /// (`serve`'s live reload); the step that follows sees the new tool list.
+    fn before_step(&mut self, _robot: &Robot) {}
 }
 
 /// An observer that watches nothing.
@@ -209,6 +212,16 @@ impl<'a> Planner<'a> {
         Self { robot, task, tools, all_tools, options, trace, system }
     }
 
+    /// The tool lists again, when the robot's packs were swapped since they were made.
+    fn refresh_tools(&mut self) {
+        let all_tools = self.robot.tools();
+        if all_tools != self.all_tools {
+            self.tools =
+                if self.options.static_skills { templates::static_tools(&all_tools) } else { all_tools.clone() };
+            self.all_tools = all_tools;
+        }
+    }
+
     fn emit(&mut self, observer: &mut dyn Observer, event: Event) -> Result<(), PlanError> {
         if let Some(trace) = &mut self.trace {
             trace.write(&event)?;
@@ -275,6 +288,8 @@ impl<'a> Planner<'a> {
                 (end, detail) = (EndReason::Stopped, Some("stopped by the user".into()));
                 break;
             }
+            observer.before_step(self.robot);
+            self.refresh_tools();
             steps = step;
             let (messages, memory_text) = self.messages(&memory);
             let rendered = self.options.template.render(&messages, &self.tools)?;
@@ -350,7 +365,7 @@ impl<'a> Planner<'a> {
                     let mut unsourced = Vec::new();
                     if check.as_ref().is_some_and(Vec::is_empty) {
                         let sources = self.robot.detection_sources(&action.name);
-                        unsourced = references::check(&action, sources, &memory.candidates());
+                        unsourced = references::check(&action, &sources, &memory.candidates());
                         violations.extend(unsourced.iter().cloned());
                     }
                     times.validate_ms = ms(t);
@@ -490,7 +505,7 @@ impl<'a> Planner<'a> {
         } else {
             grammar::Style::Native { reasoning: self.options.reasoning }
         };
-        let sources = |skill: &str| self.robot.detection_sources(skill).to_vec();
+        let sources = |skill: &str| self.robot.detection_sources(skill);
         let candidates = memory.candidates();
         let inputs = grammar::StepInputs {
             tools: &self.tools,

@@ -5,7 +5,9 @@
 //! |---|---|
 //! | `GET /health` | `{"ok": true, "robot": ...}` |
 //! | `GET /skills` | the function list the model sees |
-//! | `GET /packs` | the robot's packs: name, version, component sha256, skills |
+//! | `GET /packs` | the robot's packs: the version in use, every version kept, the reload log |
+//! | `POST /packs/use` `{"name": N, "version": V}` | select a kept version (a version or a sha256 prefix) |
+//! | `POST /packs/rollback` `{"name": N}` | back to the version in use before the last change |
 //! | `POST /tasks` `{"task": NAME, "seed": N}` | queue a task; `202 {"id": N}` |
 //! | `GET /tasks` | every task's status |
 //! | `GET /tasks/{id}` | one task's status (and summary when done) |
@@ -38,6 +40,8 @@ pub fn router(shared: Arc<Shared>, token: Option<String>) -> Router {
         .route("/health", get(health))
         .route("/skills", get(skills))
         .route("/packs", get(packs))
+        .route("/packs/use", post(use_version))
+        .route("/packs/rollback", post(rollback))
         .route("/tasks", get(tasks).post(submit))
         .route("/tasks/{id}", get(task))
         .route("/tasks/{id}/events", get(events))
@@ -66,11 +70,38 @@ async fn health(State(s): State<AppState>) -> Json<Value> {
 }
 
 async fn skills(State(s): State<AppState>) -> Json<Value> {
-    Json(Value::Array(s.shared.tools.clone()))
+    Json(Value::Array(s.shared.tools()))
 }
 
 async fn packs(State(s): State<AppState>) -> Json<Value> {
-    Json(Value::Array(s.shared.packs.clone()))
+    Json(s.shared.packs.list())
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PackChoice {
+    name: String,
+    #[serde(default)]
+    version: Option<String>,
+}
+
+type Body<T> = Result<Json<T>, axum::extract::rejection::JsonRejection>;
+
+async fn use_version(State(s): State<AppState>, body: Body<PackChoice>) -> Response {
+    let Ok(Json(choice)) = body else { return error(StatusCode::BAD_REQUEST, "body: {\"name\": N, \"version\": V}") };
+    let Some(version) = choice.version else { return error(StatusCode::BAD_REQUEST, "give the version to use") };
+    match s.shared.packs.select(&choice.name, &version) {
+        Ok(v) => Json(v).into_response(),
+        Err(e) => error(StatusCode::NOT_FOUND, e),
+    }
+}
+
+async fn rollback(State(s): State<AppState>, body: Body<PackChoice>) -> Response {
+    let Ok(Json(choice)) = body else { return error(StatusCode::BAD_REQUEST, "body: {\"name\": N}") };
+    match s.shared.packs.rollback(&choice.name) {
+        Ok(v) => Json(v).into_response(),
+        Err(e) => error(StatusCode::CONFLICT, e),
+    }
 }
 
 async fn tasks(State(s): State<AppState>) -> Json<Value> {

@@ -8,11 +8,12 @@
 //! then follows it live. The HTTP side ([`api`]) never blocks on the planner.
 
 pub mod api;
+pub mod packs;
 
 use crate::Robot;
 use crate::model::Model;
 use crate::model::scripted::ScriptedModel;
-use crate::oracle::{self, SimTruth};
+use crate::oracle::SimTruth;
 use crate::planner::grammar::Constrain;
 use crate::planner::prompt::ChatTemplate;
 use crate::planner::trace::Event;
@@ -89,10 +90,8 @@ impl TaskRecord {
 pub struct Shared {
     /// Robot profile reference.
     pub robot: String,
-    /// The function list the model sees.
-    pub tools: Vec<Value>,
-    /// The robot's packs: name, version, component sha256, skills.
-    pub packs: Vec<Value>,
+    /// The robot's packs, every version kept, live-reloaded from disk.
+    pub packs: Arc<packs::PackRegistry>,
     tasks: Mutex<BTreeMap<u64, TaskRecord>>,
     changed: tokio::sync::watch::Sender<u64>,
     stop: AtomicBool,
@@ -101,6 +100,11 @@ pub struct Shared {
 }
 
 impl Shared {
+    /// The function list the model sees now.
+    pub fn tools(&self) -> Vec<Value> {
+        self.packs.current().1.iter().flat_map(|p| p.schemas.values().map(|s| s.as_tool())).collect()
+    }
+
     /// A snapshot of task `id`.
     pub fn task(&self, id: u64) -> Option<TaskRecord> {
         self.tasks.lock().unwrap().get(&id).cloned()
@@ -198,10 +202,12 @@ pub enum Item {
     Gone,
 }
 
-/// Forwards a run's output into its task record.
+/// Forwards a run's output into its task record, and swaps in reloaded packs between steps.
 struct Recorder<'a> {
     shared: &'a Shared,
     id: u64,
+    /// The pack generation the run's robot has.
+    generation: u64,
 }
 
 impl Observer for Recorder<'_> {
@@ -216,31 +222,30 @@ impl Observer for Recorder<'_> {
     fn should_stop(&self) -> bool {
         self.shared.stop.load(Ordering::Acquire)
     }
+
+    fn before_step(&mut self, robot: &Robot) {
+        let (generation, packs) = self.shared.packs.current();
+        if generation != self.generation {
+            let names: Vec<String> = packs
+                .iter()
+                .map(|p| format!("{}@{} ({:.12})", p.manifest.name, p.manifest.version, p.component_sha256))
+                .collect();
+            robot.swap_packs(packs);
+            self.generation = generation;
+            self.shared.push(self.id, json!({"type": "reload", "generation": generation, "packs": names}));
+        }
+    }
 }
 
 /// Start the worker for `robot`; the model is built on its thread by `factory`.
 pub fn start(robot: &str, factory: ModelFactory) -> anyhow::Result<Arc<Shared>> {
     let location = crate::dispatch::resolve_robot(robot)?;
-    let profile = crate::manifest::RobotProfile::load(&location)?;
-    let backend = crate::capability::create_backend(&profile, None, 0).map_err(anyhow::Error::msg)?;
-    let loaded = Robot::load(&location, backend)?;
-    let packs = loaded
-        .packs
-        .iter()
-        .map(|p| {
-            json!({
-                "name": p.manifest.name,
-                "version": p.manifest.version.to_string(),
-                "component_sha256": p.component_sha256,
-                "skills": p.schemas.keys().collect::<Vec<_>>(),
-            })
-        })
-        .collect();
+    let registry = Arc::new(packs::PackRegistry::load(&location)?);
+    registry.watch(std::time::Duration::from_millis(250));
     let (jobs, queue) = mpsc::channel();
     let shared = Arc::new(Shared {
         robot: robot.to_string(),
-        tools: loaded.tools(),
-        packs,
+        packs: registry,
         tasks: Mutex::default(),
         changed: tokio::sync::watch::channel(0).0,
         stop: AtomicBool::new(false),
@@ -287,8 +292,12 @@ fn work(shared: &Shared, factory: ModelFactory, queue: &mpsc::Receiver<u64>) {
 
 fn run_one(shared: &Shared, model: &mut ServeModel, record: &TaskRecord) -> anyhow::Result<Value> {
     let task = Task::load(&record.task)?;
-    let robot = oracle::sim_robot(&task, record.seed, &shared.robot)?;
-    let mut recorder = Recorder { shared, id: record.id };
+    let registry = &shared.packs;
+    let backend = crate::capability::sim::SimBackend::new(&task.scene, record.seed)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", task.scene_location))?;
+    let (generation, packs) = registry.current();
+    let robot = Robot::with_packs(registry.profile.clone(), registry.location.clone(), packs, Box::new(backend));
+    let mut recorder = Recorder { shared, id: record.id, generation };
     let summary = match model {
         ServeModel::Scripted => {
             let options = RunOptions::defaults(&task, ChatTemplate::chatml(), record.seed, &shared.robot);

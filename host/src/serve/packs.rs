@@ -1,0 +1,240 @@
+//! Live pack reload for `serve`: the robot's packs as versions kept in memory, a watcher that
+//! notices a changed pack on disk and loads it with the same rules as `lightplanner check`,
+//! and the selection the next step of a run (and every later task) is given.
+//!
+//! A changed pack that fails its check is refused with the problems and the running version
+//! stays. A swap never lands inside a step: the planner asks for the current set between
+//! steps ([`crate::planner::Observer::before_step`]), so a step in flight finishes on the
+//! version it started with. Every loaded version is kept, so `use` and `rollback` need no
+//! rebuild.
+
+use crate::capability::Capability;
+use crate::catalog::{self, Location};
+use crate::manifest::{PackManifest, RobotProfile};
+use crate::runtime::pack::{self, Grant, LoadedPack};
+use serde_json::{Value, json};
+use std::collections::BTreeSet;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant, SystemTime};
+
+/// One pack of the profile: every version loaded so far and which one is in use.
+struct Slot {
+    location: Location,
+    versions: Vec<Arc<LoadedPack>>,
+    selected: usize,
+    /// Earlier selections, for `rollback`.
+    before: Vec<usize>,
+    fingerprint: Vec<(PathBuf, u64, Option<SystemTime>)>,
+}
+
+struct State {
+    slots: Vec<Slot>,
+    generation: u64,
+    log: Vec<Value>,
+}
+
+/// The packs of a served robot, versioned.
+pub struct PackRegistry {
+    /// The robot's profile.
+    pub profile: RobotProfile,
+    /// Where it came from.
+    pub location: Location,
+    granted: BTreeSet<Capability>,
+    state: Mutex<State>,
+}
+
+/// The files a pack is made of, with their sizes and modification times (on disk only: a
+/// built-in pack cannot change).
+fn fingerprint(location: &Location) -> Vec<(PathBuf, u64, Option<SystemTime>)> {
+    let Location::Disk(manifest) = location else { return Vec::new() };
+    let mut files = vec![manifest.clone()];
+    if let Ok(m) = PackManifest::load(location) {
+        files.extend(m.component.path.iter().map(|p| location.sibling(p)).filter_map(disk));
+        files.extend(m.skills.values().map(|f| location.sibling(f)).filter_map(disk));
+    }
+    files
+        .into_iter()
+        .map(|f| {
+            let meta = std::fs::metadata(&f).ok();
+            let (len, mtime) = meta.map_or((0, None), |m| (m.len(), m.modified().ok()));
+            (f, len, mtime)
+        })
+        .collect()
+}
+
+fn disk(location: Location) -> Option<PathBuf> {
+    match location {
+        Location::Disk(p) => Some(p),
+        Location::Builtin(_) => None,
+    }
+}
+
+fn describe(pack: &LoadedPack) -> Value {
+    json!({
+        "version": pack.manifest.version.to_string(),
+        "component_sha256": pack.component_sha256,
+        "skills": pack.schemas.keys().collect::<Vec<_>>(),
+    })
+}
+
+impl PackRegistry {
+    /// Load the robot at `location` (every pack must pass its check).
+    pub fn load(location: &Location) -> anyhow::Result<Self> {
+        let (loaded, problems) = crate::dispatch::inspect_robot(location);
+        let Some((profile, packs)) = loaded else {
+            anyhow::bail!("{}", problems.iter().map(ToString::to_string).collect::<Vec<_>>().join("\n"))
+        };
+        let mut slots = Vec::new();
+        for (reference, pack) in profile.packs.iter().zip(packs) {
+            let pack_location = catalog::pack(reference, location).expect("inspect_robot resolved it");
+            let fingerprint = fingerprint(&pack_location);
+            slots.push(Slot {
+                location: pack_location,
+                versions: vec![Arc::new(pack)],
+                selected: 0,
+                before: Vec::new(),
+                fingerprint,
+            });
+        }
+        let granted = profile.grants.iter().copied().collect();
+        let state = State { slots, generation: 0, log: Vec::new() };
+        Ok(Self { profile, location: location.clone(), granted, state: Mutex::new(state) })
+    }
+
+    fn state(&self) -> std::sync::MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The selected version of every pack, in profile order, and the generation it is (a
+    /// number that changes with every swap).
+    pub fn current(&self) -> (u64, Vec<Arc<LoadedPack>>) {
+        let state = self.state();
+        (state.generation, state.slots.iter().map(|s| s.versions[s.selected].clone()).collect())
+    }
+
+    /// Every pack with its selected version, every version kept, and the reload log.
+    pub fn list(&self) -> Value {
+        let state = self.state();
+        let packs: Vec<Value> = state
+            .slots
+            .iter()
+            .map(|s| {
+                let current = &s.versions[s.selected];
+                json!({
+                    "name": current.manifest.name,
+                    "location": s.location.to_string(),
+                    "current": describe(current),
+                    "versions": s.versions.iter().map(|v| describe(v)).collect::<Vec<_>>(),
+                })
+            })
+            .collect();
+        json!({"generation": state.generation, "packs": packs, "log": state.log})
+    }
+
+    /// Look for changed packs on disk and load each; returns how many were swapped in.
+    pub fn poll(&self) -> usize {
+        let changed: Vec<(usize, Location)> = {
+            let mut state = self.state();
+            let mut changed = Vec::new();
+            for (i, slot) in state.slots.iter_mut().enumerate() {
+                let now = fingerprint(&slot.location);
+                if now != slot.fingerprint {
+                    slot.fingerprint = now;
+                    changed.push((i, slot.location.clone()));
+                }
+            }
+            changed
+        };
+        let mut swapped = 0;
+        for (i, location) in changed {
+            let started = Instant::now();
+            let outcome = pack::linker(&self.granted).map_err(|e| pack::root_message(&e)).map(|linker| {
+                let grant = Grant { granted: &self.granted, profile: &self.profile.name, linker: &linker };
+                pack::inspect(&location, &grant)
+            });
+            let ms = started.elapsed().as_secs_f64() * 1e3;
+            let mut state = self.state();
+            match outcome {
+                Ok((Some(pack), _)) => {
+                    let entry = json!({
+                        "pack": pack.manifest.name, "status": "swapped", "load_ms": (ms * 10.0).round() / 10.0,
+                        "version": pack.manifest.version.to_string(), "component_sha256": pack.component_sha256,
+                    });
+                    let slot = &mut state.slots[i];
+                    slot.versions.push(Arc::new(pack));
+                    let newest = slot.versions.len() - 1;
+                    slot.before.push(slot.selected);
+                    slot.selected = newest;
+                    state.generation += 1;
+                    state.log.push(entry);
+                    swapped += 1;
+                }
+                Ok((None, problems)) => {
+                    let reasons: Vec<String> = problems.iter().map(ToString::to_string).collect();
+                    tracing::warn!(pack = %location, "reload refused: {}", reasons.join("; "));
+                    state.log.push(json!({"pack": location.to_string(), "status": "refused", "problems": reasons}));
+                }
+                Err(reason) => {
+                    state.log.push(json!({"pack": location.to_string(), "status": "refused", "problems": [reason]}))
+                }
+            }
+        }
+        swapped
+    }
+
+    /// Select version `version` (a semantic version, or a component sha256 prefix) of pack
+    /// `name`, among the versions kept.
+    pub fn select(&self, name: &str, version: &str) -> Result<Value, String> {
+        let mut state = self.state();
+        let slot = state
+            .slots
+            .iter_mut()
+            .find(|s| s.versions[0].manifest.name == name)
+            .ok_or_else(|| format!("the robot has no pack '{name}'"))?;
+        let found = slot
+            .versions
+            .iter()
+            .rposition(|v| v.manifest.version.to_string() == version || v.component_sha256.starts_with(version))
+            .ok_or_else(|| format!("no kept version '{version}' of '{name}' (see GET /packs)"))?;
+        if found != slot.selected {
+            slot.before.push(slot.selected);
+            slot.selected = found;
+        }
+        let chosen = describe(&slot.versions[found]);
+        state.generation += 1;
+        state.log.push(json!({"pack": name, "status": "selected", "version": chosen["version"]}));
+        Ok(chosen)
+    }
+
+    /// Go back to the version of pack `name` in use before the last swap or selection.
+    pub fn rollback(&self, name: &str) -> Result<Value, String> {
+        let mut state = self.state();
+        let slot = state
+            .slots
+            .iter_mut()
+            .find(|s| s.versions[0].manifest.name == name)
+            .ok_or_else(|| format!("the robot has no pack '{name}'"))?;
+        let previous = slot.before.pop().ok_or_else(|| format!("'{name}' has no earlier version to roll back to"))?;
+        slot.selected = previous;
+        let chosen = describe(&slot.versions[previous]);
+        state.generation += 1;
+        state.log.push(json!({"pack": name, "status": "rolled-back", "version": chosen["version"]}));
+        Ok(chosen)
+    }
+
+    /// Poll every `interval` on a thread of its own while the registry lives.
+    pub fn watch(self: &Arc<Self>, interval: Duration) {
+        let weak = Arc::downgrade(self);
+        let spawned = std::thread::Builder::new().name("lightplanner-reload".into()).spawn(move || {
+            while let Some(registry) = weak.upgrade() {
+                registry.poll();
+                drop(registry);
+                std::thread::sleep(interval);
+            }
+        });
+        if let Err(e) = spawned {
+            tracing::warn!(%e, "no pack watcher: live reload is off");
+        }
+    }
+}
