@@ -29,6 +29,9 @@ pub enum BenchCommand {
     /// Skill packs per language: component size, cold load (compile), cached load, and a warm
     /// call (fresh instance + invoke) of each pack's first conformance case.
     Packs(crate::bench_packs::PacksArgs),
+    /// Live pack reload: swap latency with a warm compile cache, and N swaps during a running
+    /// task loop with no failed or lost step.
+    Reload(crate::bench_reload::ReloadArgs),
 }
 
 /// Arguments of `bench llm`.
@@ -94,6 +97,7 @@ pub fn run(command: BenchCommand) -> Result<ExitCode> {
         BenchCommand::Constrain(args) => return crate::bench_constrain::run(args),
         BenchCommand::Speculative(args) => return crate::bench_speculative::run(args),
         BenchCommand::Packs(args) => return crate::bench_packs::run(args),
+        BenchCommand::Reload(args) => return crate::bench_reload::run(args),
     };
     if args.runs == 0 {
         bail!("--runs must be at least 1");

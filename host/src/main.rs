@@ -3,6 +3,7 @@
 mod bench_cmd;
 mod bench_constrain;
 mod bench_packs;
+mod bench_reload;
 mod bench_speculative;
 mod cli;
 mod eval_cmd;
