@@ -34,6 +34,16 @@ struct State {
     log: Vec<Value>,
 }
 
+impl State {
+    /// The slot of pack `name`.
+    fn slot(&mut self, name: &str) -> Result<&mut Slot, String> {
+        self.slots
+            .iter_mut()
+            .find(|s| s.versions[0].manifest.name == name)
+            .ok_or_else(|| format!("the robot has no pack '{name}'"))
+    }
+}
+
 /// The packs of a served robot, versioned.
 pub struct PackRegistry {
     /// The robot's profile.
@@ -187,11 +197,7 @@ impl PackRegistry {
     /// `name`, among the versions kept.
     pub fn select(&self, name: &str, version: &str) -> Result<Value, String> {
         let mut state = self.state();
-        let slot = state
-            .slots
-            .iter_mut()
-            .find(|s| s.versions[0].manifest.name == name)
-            .ok_or_else(|| format!("the robot has no pack '{name}'"))?;
+        let slot = state.slot(name)?;
         let found = slot
             .versions
             .iter()
@@ -210,11 +216,7 @@ impl PackRegistry {
     /// Go back to the version of pack `name` in use before the last swap or selection.
     pub fn rollback(&self, name: &str) -> Result<Value, String> {
         let mut state = self.state();
-        let slot = state
-            .slots
-            .iter_mut()
-            .find(|s| s.versions[0].manifest.name == name)
-            .ok_or_else(|| format!("the robot has no pack '{name}'"))?;
+        let slot = state.slot(name)?;
         let previous = slot.before.pop().ok_or_else(|| format!("'{name}' has no earlier version to roll back to"))?;
         slot.selected = previous;
         let chosen = describe(&slot.versions[previous]);
