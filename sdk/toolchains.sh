@@ -21,7 +21,7 @@ JCO=1.42.0
 COMPONENTIZE_JS=0.23.0
 DEBIAN_C_PACKAGES=(clang lld wasi-libc libclang-rt-14-dev-wasm32)
 
-DIR="${LIGHTPLANNER_TOOLCHAINS:-${XDG_CACHE_HOME:-$HOME/.cache}/lightplanner/toolchains}"
+DIR="${LIGHTPLANNER_TOOLCHAINS:-${LIGHTPLANNER_CACHE_DIR:-${XDG_CACHE_HOME:-$HOME/.cache}/lightplanner}/toolchains}"
 langs=("$@")
 [ ${#langs[@]} -eq 0 ] && langs=(c python js)
 

@@ -79,11 +79,7 @@ impl Observer for Follower<'_> {
     }
 
     fn before_step(&mut self, robot: &Robot) {
-        let (generation, packs) = self.registry.current();
-        if generation != self.generation {
-            robot.swap_packs(packs);
-            self.generation = generation;
-        }
+        self.registry.refresh(robot, &mut self.generation);
     }
 }
 
@@ -127,11 +123,22 @@ pub fn run(args: ReloadArgs) -> Result<ExitCode> {
     let tally = Mutex::new(Tally::default());
     let done = AtomicBool::new(false);
     let mut latencies = Vec::new();
+    /// Ends the task loop however the swapping side leaves the scope.
+    struct Done<'a>(&'a AtomicBool);
+    impl Drop for Done<'_> {
+        fn drop(&mut self) {
+            self.0.store(true, Ordering::Release);
+        }
+    }
     std::thread::scope(|scope| -> Result<()> {
+        let _done = Done(&done);
         scope.spawn(|| {
             while !done.load(Ordering::Acquire) {
                 let (generation, packs) = registry.current();
-                let Ok(backend) = lightplanner::capability::sim::SimBackend::new(&task.scene, 0) else { return };
+                let Ok(backend) = lightplanner::capability::sim::SimBackend::new(&task.scene, 0) else {
+                    tally.lock().unwrap().unsuccessful += 1;
+                    return;
+                };
                 let robot =
                     Robot::with_packs(registry.profile.clone(), registry.location.clone(), packs, Box::new(backend));
                 let options = RunOptions::defaults(&task, ChatTemplate::chatml(), 0, "ur3-tabletop");
@@ -159,7 +166,6 @@ pub fn run(args: ReloadArgs) -> Result<ExitCode> {
             let started = Instant::now();
             while registry.poll() == 0 {
                 if started.elapsed() > Duration::from_secs(10) {
-                    done.store(true, Ordering::Release);
                     bail!("swap {i} did not happen within 10 s: {}", registry.list()["log"]);
                 }
                 std::thread::sleep(Duration::from_millis(1));
@@ -167,7 +173,6 @@ pub fn run(args: ReloadArgs) -> Result<ExitCode> {
             latencies.push(started.elapsed().as_secs_f64() * 1e3);
             std::thread::sleep(Duration::from_millis(20));
         }
-        done.store(true, Ordering::Release);
         Ok(())
     })?;
     let _ = std::fs::remove_dir_all(&dir);
@@ -198,7 +203,7 @@ pub fn run(args: ReloadArgs) -> Result<ExitCode> {
             t.versions.len()
         );
     }
-    let clean = t.failed_steps == 0 && t.unsuccessful == 0 && lost == 0;
+    let clean = t.runs > 0 && t.failed_steps == 0 && t.unsuccessful == 0 && lost == 0;
     Ok(if clean { ExitCode::SUCCESS } else { ExitCode::from(1) })
 }
 

@@ -224,12 +224,12 @@ fn bless_pack(path: &Path, report: &mut Report) {
             Err(e) => report.problems.push(Problem::new(&file, "-", format!("cannot write: {e}"))),
         }
     }
-    // Blessing is a reviewed change of the schema files: re-pin them (and the component, if
-    // it was pinned) so the check that follows sees the new files as the pinned ones.
+    // Blessing is a reviewed change of the schema files: re-pin them (the component's pin stays
+    // as it was) so the check that follows sees the new files as the pinned ones.
     if rewrote
         && let Ok(manifest) = crate::manifest::PackManifest::load(&location)
         && let Some(pins) = manifest.pins
-        && let Err(p) = crate::pin::pin(path, pins.component.is_some())
+        && let Err(p) = crate::pin::pin(path, crate::pin::Pin::Keep(pins.component))
     {
         report.problems.push(p);
     }

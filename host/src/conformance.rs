@@ -244,7 +244,7 @@ fn run_case(harness: &Harness, case: &Case, fuel: u64) -> Result<String> {
         bail!("the result does not include {want}: {shown}");
     }
     for (kind, count) in &expect.events {
-        let got = after.count_events(kind) - before.count_events(kind);
+        let got = after.count_events(kind).saturating_sub(before.count_events(kind));
         if got != *count {
             bail!("expected {count} '{kind}' events, the call logged {got}: {shown}");
         }
@@ -312,7 +312,7 @@ fn invalid_variants(schema: &Value, valid: &Value) -> Vec<(String, Value)> {
             out.push((format!("'{key}' longer than {max}"), Value::Object(args)));
         }
         if property["type"] == "array"
-            && let Some(n) = property["minItems"].as_u64()
+            && let Some(n) = property["minItems"].as_u64().filter(|&n| n > 0)
         {
             let mut args = base.clone();
             args.insert(key.clone(), json!(vec![0; n as usize - 1]));

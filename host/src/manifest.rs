@@ -105,6 +105,17 @@ pub struct BuildSpec {
     pub sources: Vec<String>,
 }
 
+/// The worlds of `wit/skill.wit` a pack may target.
+pub const WORLDS: &[&str] = &["skill-pack", "motion-pack", "perception-pack"];
+
+/// A path a build may write or read: relative, below the manifest's folder, not an option.
+fn inside_pack(path: &str) -> bool {
+    let p = std::path::Path::new(path);
+    !path.starts_with('-')
+        && p.is_relative()
+        && p.components().all(|c| matches!(c, std::path::Component::Normal(_) | std::path::Component::CurDir))
+}
+
 fn default_world() -> String {
     "skill-pack".into()
 }
@@ -224,6 +235,19 @@ impl PackManifest {
                 return Err(ManifestError::new(
                     location,
                     format!("build.sources: a {} pack lists its source files", build.lang),
+                ));
+            }
+            if !WORLDS.contains(&build.world.as_str()) {
+                return Err(ManifestError::new(
+                    location,
+                    format!("build.world: '{}' is not a world of wit/skill.wit ({})", build.world, WORLDS.join(", ")),
+                ));
+            }
+            let paths = build.sources.iter().chain(manifest.component.path.iter());
+            if let Some(bad) = paths.into_iter().find(|p| !inside_pack(p)) {
+                return Err(ManifestError::new(
+                    location,
+                    format!("build: '{bad}' must be a relative path inside the pack folder (no '..', not absolute)"),
                 ));
             }
         }

@@ -44,7 +44,8 @@ pub fn build(manifest_path: &Path) -> Result<Built> {
             manifest_path.display()
         )
     })?;
-    let dir = manifest_path.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
+    // Absolute, so no path handed to a tool can read as one of its options.
+    let dir = absolute(manifest_path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new(".")))?;
     let out = dir.join(manifest.component.path.as_deref().unwrap_or_default());
     let work = dir.join("build");
     std::fs::create_dir_all(&work).with_context(|| format!("cannot create {}", work.display()))?;

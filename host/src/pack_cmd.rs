@@ -189,7 +189,8 @@ pub fn conformance(args: ConformanceArgs) -> Result<ExitCode> {
 pub fn pin(args: PinArgs) -> Result<ExitCode> {
     let manifests = lightplanner::catalog::named_or_plugin_manifests(&args.packs).map_err(anyhow::Error::msg)?;
     for manifest in &manifests {
-        lightplanner::pin::pin(manifest, !args.no_component).map_err(|p| anyhow::anyhow!("{p}"))?;
+        let component = if args.no_component { lightplanner::pin::Pin::Off } else { lightplanner::pin::Pin::Now };
+        lightplanner::pin::pin(manifest, component).map_err(|p| anyhow::anyhow!("{p}"))?;
         println!("pinned {}", manifest.display());
     }
     Ok(ExitCode::SUCCESS)

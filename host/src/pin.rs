@@ -6,10 +6,24 @@ use crate::catalog::Location;
 use crate::runtime::pack::{Problem, current_pins};
 use std::path::Path;
 
-/// Pin the pack whose manifest is `manifest`: every schema file, and the component unless
-/// `component` is false (a component rebuilt from source on every machine, whose bytes vary
-/// with the toolchain). Replaces any `[pins]` already there; the rest of the file is kept.
-pub fn pin(manifest: &Path, component: bool) -> Result<String, Problem> {
+/// The line written above `[pins]` (and recognised when re-pinning).
+const PINS_COMMENT: &str = "# sha256 of what the LLM's tool descriptions and the code come from: `lightplanner pin`.";
+
+/// What to do with the component's pin.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Pin {
+    /// Pin the component as it is now.
+    Now,
+    /// Leave it as it was (`check --bless` re-pins only the schema files it rewrote).
+    Keep(Option<String>),
+    /// No component pin (a component rebuilt from source on each machine, whose bytes vary
+    /// with the toolchain).
+    Off,
+}
+
+/// Pin the pack whose manifest is `manifest`: every schema file, and the component as
+/// `component` says. Replaces any `[pins]` already there; the rest of the file is kept.
+pub fn pin(manifest: &Path, component: Pin) -> Result<String, Problem> {
     let location = Location::Disk(manifest.to_path_buf());
     let (component_sha, schemas) = current_pins(&location)?;
     let text =
@@ -21,17 +35,17 @@ pub fn pin(manifest: &Path, component: bool) -> Result<String, Problem> {
         if header.starts_with('[') {
             in_pins = header.starts_with("[pins]") || header.starts_with("[pins.");
         }
-        if !in_pins {
+        if !in_pins && line != PINS_COMMENT {
             kept.push_str(line);
             kept.push('\n');
         }
     }
     let mut out = kept.trim_end().to_string();
-    out.push_str(
-        "\n\n# sha256 of what the LLM's tool descriptions and the code come from: `lightplanner pin`.\n[pins]\n",
-    );
-    if component {
-        out.push_str(&format!("component = \"{component_sha}\"\n"));
+    out.push_str(&format!("\n\n{PINS_COMMENT}\n[pins]\n"));
+    match component {
+        Pin::Now => out.push_str(&format!("component = \"{component_sha}\"\n")),
+        Pin::Keep(Some(sha)) => out.push_str(&format!("component = \"{sha}\"\n")),
+        Pin::Keep(None) | Pin::Off => {}
     }
     out.push_str("\n[pins.schemas]\n");
     for (skill, sha) in &schemas {

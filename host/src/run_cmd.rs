@@ -274,16 +274,16 @@ pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
     let report = planner::rerun::rerun(&args.trace)?;
     for change in &report.provenance {
         let now = change.now.as_ref().map_or("no pack".to_string(), |p| {
-            format!("{} {} (component {})", p.name, p.version, &p.component_sha256[..12])
+            format!("{} {} (component {:.12})", p.name, p.version, p.component_sha256)
         });
         eprintln!(
-            "{}: step {} ({}): the trace ran {} {} (component {}), now it is {now}",
+            "{}: step {} ({}): the trace ran {} {} (component {:.12}), now it is {now}",
             if args.strict { "error" } else { "warning" },
             change.step,
             change.skill,
             change.recorded.name,
             change.recorded.version,
-            &change.recorded.component_sha256[..12.min(change.recorded.component_sha256.len())]
+            change.recorded.component_sha256
         );
     }
     if args.strict && !report.provenance.is_empty() {

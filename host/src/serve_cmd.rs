@@ -28,6 +28,9 @@ pub struct ServeArgs {
 
 /// Serve until killed.
 pub fn run(args: ServeArgs) -> Result<ExitCode> {
+    if args.token.as_deref().is_some_and(|t| t.len() < 8) {
+        bail!("--token: use at least 8 characters");
+    }
     if !args.addr.ip().is_loopback() && args.token.is_none() {
         bail!(
             "--addr {} is not loopback: give --token (or LIGHTPLANNER_TOKEN) so that not anyone can drive the robot",

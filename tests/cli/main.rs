@@ -318,7 +318,10 @@ impl Server {
     fn request(&self, method: &str, path: &str, body: Option<&str>, headers: &[&str]) -> (u16, String) {
         use std::io::{Read, Write};
         let mut stream = std::net::TcpStream::connect(&self.addr).unwrap();
-        let mut head = format!("{method} {path} HTTP/1.1\r\nHost: {}\r\nConnection: close\r\n", self.addr);
+        let mut head = format!("{method} {path} HTTP/1.1\r\nConnection: close\r\n");
+        if !headers.iter().any(|h| h.starts_with("Host:")) {
+            head.push_str(&format!("Host: {}\r\n", self.addr));
+        }
         for h in headers {
             head.push_str(h);
             head.push_str("\r\n");
@@ -388,12 +391,21 @@ fn serve_runs_a_submitted_task_and_streams_its_events_to_the_end() {
 }
 
 #[test]
+fn serve_without_a_token_answers_only_loopback_host_names() {
+    let server = Server::start(&[]);
+    let (status, body) = server.request("GET", "/skills", None, &["Host: attacker.example"]);
+    assert_eq!(status, 403, "{body}");
+}
+
+#[test]
 fn serve_with_a_token_refuses_requests_without_it() {
-    let server = Server::start(&["--token", "s3cret"]);
+    let server = Server::start(&["--token", "s3cret-token"]);
     let (status, body) = server.request("GET", "/skills", None, &[]);
     assert_eq!(status, 401, "{body}");
-    let (status, _) = server.request("GET", "/skills", None, &["Authorization: Bearer s3cret"]);
+    let (status, _) = server.request("GET", "/skills", None, &["Authorization: Bearer s3cret-token"]);
     assert_eq!(status, 200);
+    let (status, _) = server.request("GET", "/skills", None, &["Authorization: Bearer s3cret-tokeX"]);
+    assert_eq!(status, 401);
     let (code, _, err) = run(bin().args(["serve", "--model", "scripted", "--addr", "0.0.0.0:0"]));
     assert_eq!(code, 2);
     assert!(err.contains("not loopback"), "{err}");

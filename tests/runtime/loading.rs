@@ -128,7 +128,7 @@ fn an_interface_of_another_package_is_refused_by_name() {
 #[test]
 fn a_pinned_component_that_changed_is_refused_and_a_fresh_pin_loads() {
     let repo = FixtureRepo::new(MISBEHAVE_SKILLS, &["perception", "arm", "log"], quick_limits());
-    lightplanner::pin::pin(&repo.manifest(), true).expect("pin");
+    lightplanner::pin::pin(&repo.manifest(), lightplanner::pin::Pin::Now).expect("pin");
     load(&repo).expect("a freshly pinned pack loads");
     let manifest = std::fs::read_to_string(repo.manifest()).unwrap();
     let start = manifest.find("component = \"").unwrap() + "component = \"".len();
@@ -137,4 +137,20 @@ fn a_pinned_component_that_changed_is_refused_and_a_fresh_pin_loads() {
     std::fs::write(repo.manifest(), changed).unwrap();
     let err = load(&repo).err().expect("a component that differs from its pin must not load");
     assert!(err.to_string().contains("pins.component: the component has sha256"), "{err}");
+}
+
+#[test]
+fn a_build_section_may_not_reach_outside_its_pack() {
+    let dir = tempfile::tempdir().unwrap();
+    let manifest = dir.path().join("pack.toml");
+    let base = "name = \"p\"\nversion = \"0.1.0\"\n[component]\npath = \"build/p.wasm\"\n[skills]\np = \"p.json\"\n";
+    for (build, expected) in [
+        ("[build]\nlang = \"c\"\nsources = [\"../../etc/x.c\"]\n", "must be a relative path inside the pack folder"),
+        ("[build]\nlang = \"c\"\nsources = [\"-fplugin=x.so\"]\n", "must be a relative path inside the pack folder"),
+        ("[build]\nlang = \"c\"\nworld = \"everything\"\nsources = [\"p.c\"]\n", "is not a world of wit/skill.wit"),
+    ] {
+        std::fs::write(&manifest, format!("{base}{build}")).unwrap();
+        let err = lightplanner::manifest::PackManifest::load(&Location::Disk(manifest.clone())).unwrap_err();
+        assert!(err.to_string().contains(expected), "{err}");
+    }
 }

@@ -1,5 +1,6 @@
-//! The HTTP JSON API of `lightplanner serve` (axum). Loopback by default; with a token set,
-//! every request must carry `Authorization: Bearer TOKEN`.
+//! The HTTP JSON API of `lightplanner serve` (axum). Loopback by default, answering only
+//! requests addressed to a loopback host name; with a token set, every request must carry
+//! `Authorization: Bearer TOKEN`.
 //!
 //! | method and path | what |
 //! |---|---|
@@ -11,7 +12,7 @@
 //! | `POST /tasks` `{"task": NAME, "seed": N}` | queue a task; `202 {"id": N}` |
 //! | `GET /tasks` | every task's status |
 //! | `GET /tasks/{id}` | one task's status (and summary when done) |
-//! | `GET /tasks/{id}/events` | server-sent events: `token`, `event` (trace events), `end` |
+//! | `GET /tasks/{id}/events` | server-sent events: `token`, `event` (trace events), `reload`, `end` |
 //! | `GET /tasks/{id}/trace` | the trace events so far, JSON lines |
 //! | `POST /stop` | stop the running task after its step (the arm goes home), cancel the queue |
 
@@ -56,13 +57,30 @@ fn error(status: StatusCode, message: impl Into<String>) -> Response {
 }
 
 async fn authorize(State(state): State<AppState>, request: Request, next: Next) -> Response {
-    if let Some(token) = &state.token {
-        let given = request.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok());
-        if given.and_then(|v| v.strip_prefix("Bearer ")) != Some(token.as_ref()) {
-            return error(StatusCode::UNAUTHORIZED, "missing or wrong token: send Authorization: Bearer TOKEN");
+    match &state.token {
+        Some(token) => {
+            let given = request.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok());
+            let given = given.and_then(|v| v.strip_prefix("Bearer ")).unwrap_or_default();
+            if !same_secret(given.as_bytes(), token.as_bytes()) {
+                return error(StatusCode::UNAUTHORIZED, "missing or wrong token: send Authorization: Bearer TOKEN");
+            }
+        }
+        None => {
+            // Without a token the server is on loopback: accept only loopback host names, so a
+            // web page cannot reach it through DNS rebinding.
+            let host = request.headers().get(header::HOST).and_then(|v| v.to_str().ok()).unwrap_or_default();
+            let name = host.rsplit_once(':').map_or(host, |(name, _)| name);
+            if !["127.0.0.1", "localhost", "[::1]"].contains(&name) {
+                return error(StatusCode::FORBIDDEN, format!("Host '{host}' is not loopback; serve with --token"));
+            }
         }
     }
     next.run(request).await
+}
+
+/// Compare a given token with the secret in time independent of where they differ.
+fn same_secret(given: &[u8], secret: &[u8]) -> bool {
+    given.len() == secret.len() && given.iter().zip(secret).fold(0u8, |acc, (a, b)| acc | (a ^ b)) == 0
 }
 
 async fn health(State(s): State<AppState>) -> Json<Value> {
@@ -133,7 +151,7 @@ async fn submit(
 }
 
 async fn task(State(s): State<AppState>, Path(id): Path<u64>) -> Response {
-    match s.shared.task(id) {
+    match s.shared.task_status(id) {
         Some(t) => Json(t).into_response(),
         None => error(StatusCode::NOT_FOUND, format!("no task {id}")),
     }
@@ -154,7 +172,7 @@ async fn trace(State(s): State<AppState>, Path(id): Path<u64>) -> Response {
 }
 
 async fn events(State(s): State<AppState>, Path(id): Path<u64>) -> Response {
-    if s.shared.task(id).is_none() {
+    if matches!(s.shared.item(id, 0), Item::Gone) && s.shared.task_status(id).is_none() {
         return error(StatusCode::NOT_FOUND, format!("no task {id}"));
     }
     let shared = s.shared.clone();

@@ -80,6 +80,19 @@ pub struct TaskRecord {
 }
 
 impl TaskRecord {
+    /// The record without its stream (cheap to copy).
+    pub fn status(&self) -> TaskRecord {
+        TaskRecord {
+            id: self.id,
+            task: self.task.clone(),
+            seed: self.seed,
+            state: self.state,
+            summary: self.summary.clone(),
+            error: self.error.clone(),
+            stream: Vec::new(),
+        }
+    }
+
     /// Whether nothing more will be appended.
     pub fn finished(&self) -> bool {
         matches!(self.state, TaskState::Done | TaskState::Error)
@@ -110,9 +123,14 @@ impl Shared {
         self.tasks.lock().unwrap().get(&id).cloned()
     }
 
+    /// Task `id` without its stream.
+    pub fn task_status(&self, id: u64) -> Option<TaskRecord> {
+        self.tasks.lock().unwrap().get(&id).map(TaskRecord::status)
+    }
+
     /// Every task, without their streams.
     pub fn tasks(&self) -> Vec<TaskRecord> {
-        self.tasks.lock().unwrap().values().map(|t| TaskRecord { stream: Vec::new(), ..t.clone() }).collect()
+        self.tasks.lock().unwrap().values().map(TaskRecord::status).collect()
     }
 
     /// Stream item `index` of task `id`, or whether the stream has ended.
@@ -162,8 +180,10 @@ impl Shared {
                     touched += 1;
                 }
                 TaskState::Queued => {
+                    let error = "cancelled by a stop request";
                     t.state = TaskState::Error;
-                    t.error = Some("cancelled by a stop request".into());
+                    t.error = Some(error.into());
+                    t.stream.push(json!({"type": "end", "error": error}).to_string().into());
                     touched += 1;
                 }
                 _ => {}
@@ -172,6 +192,20 @@ impl Shared {
         drop(tasks);
         self.bump();
         touched
+    }
+
+    /// Move a queued task to running (clearing any earlier stop request) in one step under the
+    /// lock, so a stop cannot land between the check and the start; `None` when it is no longer
+    /// queued (cancelled).
+    fn try_start(&self, id: u64) -> Option<TaskRecord> {
+        let mut tasks = self.tasks.lock().unwrap();
+        let task = tasks.get_mut(&id).filter(|t| t.state == TaskState::Queued)?;
+        task.state = TaskState::Running;
+        self.stop.store(false, Ordering::Release);
+        let started = task.status();
+        drop(tasks);
+        self.bump();
+        Some(started)
     }
 
     fn update(&self, id: u64, f: impl FnOnce(&mut TaskRecord)) {
@@ -224,15 +258,8 @@ impl Observer for Recorder<'_> {
     }
 
     fn before_step(&mut self, robot: &Robot) {
-        let (generation, packs) = self.shared.packs.current();
-        if generation != self.generation {
-            let names: Vec<String> = packs
-                .iter()
-                .map(|p| format!("{}@{} ({:.12})", p.manifest.name, p.manifest.version, p.component_sha256))
-                .collect();
-            robot.swap_packs(packs);
-            self.generation = generation;
-            self.shared.push(self.id, json!({"type": "reload", "generation": generation, "packs": names}));
+        if let Some(packs) = self.shared.packs.refresh(robot, &mut self.generation) {
+            self.shared.push(self.id, json!({"type": "reload", "generation": self.generation, "packs": packs}));
         }
     }
 }
@@ -260,12 +287,7 @@ pub fn start(robot: &str, factory: ModelFactory) -> anyhow::Result<Arc<Shared>> 
 fn work(shared: &Shared, factory: ModelFactory, queue: &mpsc::Receiver<u64>) {
     let mut model = factory();
     for id in queue {
-        let Some(record) = shared.task(id) else { continue };
-        if record.state != TaskState::Queued {
-            continue;
-        }
-        shared.stop.store(false, Ordering::Release);
-        shared.update(id, |t| t.state = TaskState::Running);
+        let Some(record) = shared.try_start(id) else { continue };
         let result = match &mut model {
             Ok(model) => run_one(shared, model, &record),
             Err(e) => Err(anyhow::anyhow!("the model did not load: {e:#}")),

@@ -18,6 +18,9 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime};
 
+/// The files of a pack with their sizes and modification times: what the watcher compares.
+type Fingerprint = Vec<(PathBuf, u64, Option<SystemTime>)>;
+
 /// One pack of the profile: every version loaded so far and which one is in use.
 struct Slot {
     location: Location,
@@ -25,7 +28,7 @@ struct Slot {
     selected: usize,
     /// Earlier selections, for `rollback`.
     before: Vec<usize>,
-    fingerprint: Vec<(PathBuf, u64, Option<SystemTime>)>,
+    fingerprint: Fingerprint,
 }
 
 struct State {
@@ -34,7 +37,32 @@ struct State {
     log: Vec<Value>,
 }
 
+/// Same component and same schema files: a reload that changes nothing.
+fn same_pack(a: &LoadedPack, b: &LoadedPack) -> bool {
+    a.component_sha256 == b.component_sha256
+        && a.manifest.version == b.manifest.version
+        && a.schemas.len() == b.schemas.len()
+        && a.schemas.iter().zip(&b.schemas).all(|((na, sa), (nb, sb))| na == nb && sa.function == sb.function)
+}
+
 impl State {
+    /// Whether `pack` may take slot `i`: the same pack name, and no skill another pack has
+    /// (the robot-level rule of `check`).
+    fn fits(&self, i: usize, pack: &LoadedPack) -> Result<(), Vec<String>> {
+        let name = &self.slots[i].versions[0].manifest.name;
+        if &pack.manifest.name != name {
+            return Err(vec![format!("the pack in slot '{name}' renamed itself '{}'", pack.manifest.name)]);
+        }
+        let mut problems = Vec::new();
+        for (j, other) in self.slots.iter().enumerate().filter(|(j, _)| *j != i) {
+            let other = &other.versions[other.selected];
+            for skill in pack.schemas.keys().filter(|k| other.schemas.contains_key(*k)) {
+                problems.push(format!("skill '{skill}' is also in '{}' (pack {j})", other.manifest.name));
+            }
+        }
+        if problems.is_empty() { Ok(()) } else { Err(problems) }
+    }
+
     /// The slot of pack `name`.
     fn slot(&mut self, name: &str) -> Result<&mut Slot, String> {
         self.slots
@@ -56,7 +84,7 @@ pub struct PackRegistry {
 
 /// The files a pack is made of, with their sizes and modification times (on disk only: a
 /// built-in pack cannot change).
-fn fingerprint(location: &Location) -> Vec<(PathBuf, u64, Option<SystemTime>)> {
+fn fingerprint(location: &Location) -> Fingerprint {
     let Location::Disk(manifest) = location else { return Vec::new() };
     let mut files = vec![manifest.clone()];
     if let Ok(m) = PackManifest::load(location) {
@@ -144,34 +172,42 @@ impl PackRegistry {
 
     /// Look for changed packs on disk and load each; returns how many were swapped in.
     pub fn poll(&self) -> usize {
-        let changed: Vec<(usize, Location)> = {
-            let mut state = self.state();
-            let mut changed = Vec::new();
-            for (i, slot) in state.slots.iter_mut().enumerate() {
-                let now = fingerprint(&slot.location);
-                if now != slot.fingerprint {
-                    slot.fingerprint = now;
-                    changed.push((i, slot.location.clone()));
-                }
-            }
-            changed
-        };
+        let locations: Vec<(Location, Fingerprint)> =
+            self.state().slots.iter().map(|s| (s.location.clone(), s.fingerprint.clone())).collect();
+        // Read the disk without the lock: `current()` runs before every step.
+        let changed: Vec<(usize, Fingerprint)> = locations
+            .iter()
+            .enumerate()
+            .filter_map(|(i, (location, before))| {
+                let now = fingerprint(location);
+                (&now != before).then_some((i, now))
+            })
+            .collect();
         let mut swapped = 0;
-        for (i, location) in changed {
+        for (i, now) in changed {
+            let location = locations[i].0.clone();
             let started = Instant::now();
-            let outcome = pack::linker(&self.granted).map_err(|e| pack::root_message(&e)).map(|linker| {
+            let loaded = pack::linker(&self.granted).map_err(|e| vec![pack::root_message(&e)]).and_then(|linker| {
                 let grant = Grant { granted: &self.granted, profile: &self.profile.name, linker: &linker };
-                pack::inspect(&location, &grant)
+                match pack::inspect(&location, &grant) {
+                    (Some(pack), _) => Ok(pack),
+                    (None, problems) => Err(problems.iter().map(ToString::to_string).collect()),
+                }
             });
             let ms = started.elapsed().as_secs_f64() * 1e3;
             let mut state = self.state();
-            match outcome {
-                Ok((Some(pack), _)) => {
+            state.slots[i].fingerprint = now;
+            let checked = loaded.and_then(|pack| state.fits(i, &pack).map(|()| pack));
+            match checked {
+                Ok(pack) => {
+                    let slot = &mut state.slots[i];
+                    if same_pack(&slot.versions[slot.selected], &pack) {
+                        continue; // touched, not changed
+                    }
                     let entry = json!({
                         "pack": pack.manifest.name, "status": "swapped", "load_ms": (ms * 10.0).round() / 10.0,
                         "version": pack.manifest.version.to_string(), "component_sha256": pack.component_sha256,
                     });
-                    let slot = &mut state.slots[i];
                     slot.versions.push(Arc::new(pack));
                     let newest = slot.versions.len() - 1;
                     slot.before.push(slot.selected);
@@ -180,17 +216,29 @@ impl PackRegistry {
                     state.log.push(entry);
                     swapped += 1;
                 }
-                Ok((None, problems)) => {
-                    let reasons: Vec<String> = problems.iter().map(ToString::to_string).collect();
+                Err(reasons) => {
                     tracing::warn!(pack = %location, "reload refused: {}", reasons.join("; "));
                     state.log.push(json!({"pack": location.to_string(), "status": "refused", "problems": reasons}));
-                }
-                Err(reason) => {
-                    state.log.push(json!({"pack": location.to_string(), "status": "refused", "problems": [reason]}))
                 }
             }
         }
         swapped
+    }
+
+    /// The current packs into `robot` when they changed since `generation` (which is updated);
+    /// returns the new set's `name@version (sha)` list. What a run calls between steps.
+    pub fn refresh(&self, robot: &crate::Robot, generation: &mut u64) -> Option<Vec<String>> {
+        let (now, packs) = self.current();
+        if now == *generation {
+            return None;
+        }
+        let names = packs
+            .iter()
+            .map(|p| format!("{}@{} ({:.12})", p.manifest.name, p.manifest.version, p.component_sha256))
+            .collect();
+        robot.swap_packs(packs);
+        *generation = now;
+        Some(names)
     }
 
     /// Select version `version` (a semantic version, or a component sha256 prefix) of pack
@@ -198,11 +246,17 @@ impl PackRegistry {
     pub fn select(&self, name: &str, version: &str) -> Result<Value, String> {
         let mut state = self.state();
         let slot = state.slot(name)?;
-        let found = slot
-            .versions
-            .iter()
-            .rposition(|v| v.manifest.version.to_string() == version || v.component_sha256.starts_with(version))
-            .ok_or_else(|| format!("no kept version '{version}' of '{name}' (see GET /packs)"))?;
+        let matches: Vec<usize> = (0..slot.versions.len())
+            .filter(|&k| {
+                let v = &slot.versions[k];
+                v.manifest.version.to_string() == version
+                    || (version.len() >= 7 && v.component_sha256.starts_with(version))
+            })
+            .collect();
+        // A version loaded twice (the same number, other bytes) means its latest load.
+        let found = *matches.last().ok_or_else(|| {
+            format!("no kept version '{version}' of '{name}' (a version, or 7+ characters of a component sha256; see GET /packs)")
+        })?;
         if found != slot.selected {
             slot.before.push(slot.selected);
             slot.selected = found;
