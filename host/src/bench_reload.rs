@@ -139,8 +139,7 @@ pub fn run(args: ReloadArgs) -> Result<ExitCode> {
                     tally.lock().unwrap().unsuccessful += 1;
                     return;
                 };
-                let robot =
-                    Robot::with_packs(registry.profile.clone(), registry.location.clone(), packs, Box::new(backend));
+                let robot = Robot::with_packs(registry.profile(), registry.location.clone(), packs, Box::new(backend));
                 let options = RunOptions::defaults(&task, ChatTemplate::chatml(), 0, "ur3-tabletop");
                 let mut model = ScriptedModel::new(&task, Box::new(SimTruth(&robot)));
                 let mut follower = Follower { registry: &registry, generation, tally: &tally };

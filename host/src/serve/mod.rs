@@ -318,7 +318,7 @@ fn run_one(shared: &Shared, model: &mut ServeModel, record: &TaskRecord) -> anyh
     let backend = crate::capability::sim::SimBackend::new(&task.scene, record.seed)
         .map_err(|e| anyhow::anyhow!("{}: {e}", task.scene_location))?;
     let (generation, packs) = registry.current();
-    let robot = Robot::with_packs(registry.profile.clone(), registry.location.clone(), packs, Box::new(backend));
+    let robot = Robot::with_packs(registry.profile(), registry.location.clone(), packs, Box::new(backend));
     let mut recorder = Recorder { shared, id: record.id, generation };
     let summary = match model {
         ServeModel::Scripted => {

@@ -32,6 +32,11 @@ struct Slot {
 }
 
 struct State {
+    /// The profile as last loaded: grants and limits for new tasks and later reloads.
+    profile: RobotProfile,
+    granted: BTreeSet<Capability>,
+    /// The profile file, for noticing an edit.
+    profile_fingerprint: Fingerprint,
     slots: Vec<Slot>,
     generation: u64,
     log: Vec<Value>,
@@ -74,31 +79,31 @@ impl State {
 
 /// The packs of a served robot, versioned.
 pub struct PackRegistry {
-    /// The robot's profile.
-    pub profile: RobotProfile,
-    /// Where it came from.
+    /// Where the robot's profile is.
     pub location: Location,
-    granted: BTreeSet<Capability>,
     state: Mutex<State>,
+}
+
+/// Size and modification time of one file (none when it is not on disk).
+fn file_fingerprint(location: &Location) -> Fingerprint {
+    disk(location.clone())
+        .map(|f| {
+            let meta = std::fs::metadata(&f).ok();
+            let (len, mtime) = meta.map_or((0, None), |m| (m.len(), m.modified().ok()));
+            vec![(f, len, mtime)]
+        })
+        .unwrap_or_default()
 }
 
 /// The files a pack is made of, with their sizes and modification times (on disk only: a
 /// built-in pack cannot change).
 fn fingerprint(location: &Location) -> Fingerprint {
-    let Location::Disk(manifest) = location else { return Vec::new() };
-    let mut files = vec![manifest.clone()];
+    let mut files = vec![location.clone()];
     if let Ok(m) = PackManifest::load(location) {
-        files.extend(m.component.path.iter().map(|p| location.sibling(p)).filter_map(disk));
-        files.extend(m.skills.values().map(|f| location.sibling(f)).filter_map(disk));
+        files.extend(m.component.path.iter().map(|p| location.sibling(p)));
+        files.extend(m.skills.values().map(|f| location.sibling(f)));
     }
-    files
-        .into_iter()
-        .map(|f| {
-            let meta = std::fs::metadata(&f).ok();
-            let (len, mtime) = meta.map_or((0, None), |m| (m.len(), m.modified().ok()));
-            (f, len, mtime)
-        })
-        .collect()
+    files.iter().flat_map(file_fingerprint).collect()
 }
 
 fn disk(location: Location) -> Option<PathBuf> {
@@ -119,25 +124,87 @@ fn describe(pack: &LoadedPack) -> Value {
 impl PackRegistry {
     /// Load the robot at `location` (every pack must pass its check).
     pub fn load(location: &Location) -> anyhow::Result<Self> {
-        let (loaded, problems) = crate::dispatch::inspect_robot(location);
-        let Some((profile, packs)) = loaded else {
-            anyhow::bail!("{}", problems.iter().map(ToString::to_string).collect::<Vec<_>>().join("\n"))
-        };
+        let (profile, packs) = Self::inspect(location).map_err(|p| anyhow::anyhow!("{}", p.join("\n")))?;
+        let granted = profile.grants.iter().copied().collect();
+        let profile_fingerprint = file_fingerprint(location);
+        let mut state =
+            State { profile, granted, profile_fingerprint, slots: Vec::new(), generation: 0, log: Vec::new() };
+        state.slots = Self::slots(location, &state.profile, packs, Vec::new());
+        Ok(Self { location: location.clone(), state: Mutex::new(state) })
+    }
+
+    /// The profile at `location` with its packs, checked as `check` would.
+    fn inspect(location: &Location) -> Result<(RobotProfile, Vec<LoadedPack>), Vec<String>> {
+        match crate::dispatch::inspect_robot(location) {
+            (Some(loaded), _) => Ok(loaded),
+            (None, problems) => Err(problems.iter().map(ToString::to_string).collect()),
+        }
+    }
+
+    /// Slots for `packs` (in `profile` order), keeping the versions of the `old` slots whose
+    /// pack is still there; a pack that changed gets a new version.
+    fn slots(location: &Location, profile: &RobotProfile, packs: Vec<LoadedPack>, mut old: Vec<Slot>) -> Vec<Slot> {
         let mut slots = Vec::new();
         for (reference, pack) in profile.packs.iter().zip(packs) {
             let pack_location = catalog::pack(reference, location).expect("inspect_robot resolved it");
             let fingerprint = fingerprint(&pack_location);
-            slots.push(Slot {
-                location: pack_location,
-                versions: vec![Arc::new(pack)],
-                selected: 0,
-                before: Vec::new(),
-                fingerprint,
-            });
+            match old.iter().position(|s| s.location == pack_location) {
+                Some(i) => {
+                    let mut slot = old.swap_remove(i);
+                    if !same_pack(&slot.versions[slot.selected], &pack) {
+                        slot.versions.push(Arc::new(pack));
+                        slot.before.push(slot.selected);
+                        slot.selected = slot.versions.len() - 1;
+                    }
+                    slot.fingerprint = fingerprint;
+                    slots.push(slot);
+                }
+                None => slots.push(Slot {
+                    location: pack_location,
+                    versions: vec![Arc::new(pack)],
+                    selected: 0,
+                    before: Vec::new(),
+                    fingerprint,
+                }),
+            }
         }
-        let granted = profile.grants.iter().copied().collect();
-        let state = State { slots, generation: 0, log: Vec::new() };
-        Ok(Self { profile, location: location.clone(), granted, state: Mutex::new(state) })
+        slots
+    }
+
+    /// The profile as last loaded.
+    pub fn profile(&self) -> RobotProfile {
+        self.state().profile.clone()
+    }
+
+    /// Reload the whole profile when its file changed (packs added, removed or reordered,
+    /// grants changed): all of it passes `check`'s rules or none of it is taken.
+    fn poll_profile(&self) -> bool {
+        let now = file_fingerprint(&self.location);
+        if now == self.state().profile_fingerprint {
+            return false;
+        }
+        let inspected = Self::inspect(&self.location);
+        let mut state = self.state();
+        state.profile_fingerprint = now;
+        match inspected {
+            Ok((profile, packs)) => {
+                let old = std::mem::take(&mut state.slots);
+                state.slots = Self::slots(&self.location, &profile, packs, old);
+                state.granted = profile.grants.iter().copied().collect();
+                let names: Vec<String> =
+                    state.slots.iter().map(|s| s.versions[s.selected].manifest.name.clone()).collect();
+                state.profile = profile;
+                state.generation += 1;
+                state.log.push(json!({"profile": self.location.to_string(), "status": "reloaded", "packs": names}));
+                true
+            }
+            Err(problems) => {
+                state
+                    .log
+                    .push(json!({"profile": self.location.to_string(), "status": "refused", "problems": problems}));
+                false
+            }
+        }
     }
 
     fn state(&self) -> std::sync::MutexGuard<'_, State> {
@@ -172,6 +239,9 @@ impl PackRegistry {
 
     /// Look for changed packs on disk and load each; returns how many were swapped in.
     pub fn poll(&self) -> usize {
+        if self.poll_profile() {
+            return 1;
+        }
         let locations: Vec<(Location, Fingerprint)> =
             self.state().slots.iter().map(|s| (s.location.clone(), s.fingerprint.clone())).collect();
         // Read the disk without the lock: `current()` runs before every step.
@@ -187,8 +257,12 @@ impl PackRegistry {
         for (i, now) in changed {
             let location = locations[i].0.clone();
             let started = Instant::now();
-            let loaded = pack::linker(&self.granted).map_err(|e| vec![pack::root_message(&e)]).and_then(|linker| {
-                let grant = Grant { granted: &self.granted, profile: &self.profile.name, linker: &linker };
+            let (granted, profile_name) = {
+                let state = self.state();
+                (state.granted.clone(), state.profile.name.clone())
+            };
+            let loaded = pack::linker(&granted).map_err(|e| vec![pack::root_message(&e)]).and_then(|linker| {
+                let grant = Grant { granted: &granted, profile: &profile_name, linker: &linker };
                 match pack::inspect(&location, &grant) {
                     (Some(pack), _) => Ok(pack),
                     (None, problems) => Err(problems.iter().map(ToString::to_string).collect()),
@@ -196,6 +270,9 @@ impl PackRegistry {
             });
             let ms = started.elapsed().as_secs_f64() * 1e3;
             let mut state = self.state();
+            if state.slots.get(i).is_none_or(|slot| slot.location != location) {
+                continue; // the profile was reloaded meanwhile
+            }
             state.slots[i].fingerprint = now;
             let checked = loaded.and_then(|pack| state.fits(i, &pack).map(|()| pack));
             match checked {
