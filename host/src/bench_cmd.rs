@@ -62,9 +62,20 @@ pub struct LlmArgs {
     json: bool,
 }
 
-fn median(mut xs: Vec<f64>) -> f64 {
-    xs.sort_by(f64::total_cmp);
-    xs[xs.len() / 2]
+/// The `p` quantile of `xs` (0.5: the median), nearest rank; NaN when empty. The one rule
+/// every bench prints its figures with.
+pub fn percentile(xs: &[f64], p: f64) -> f64 {
+    let mut sorted = xs.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+}
+
+/// The median of `xs`.
+pub fn median(xs: &[f64]) -> f64 {
+    percentile(xs, 0.5)
 }
 
 use lightplanner::eval::peak_rss_mib;
@@ -158,8 +169,8 @@ pub fn run(command: BenchCommand) -> Result<ExitCode> {
     let with_cache = per_step(true)?;
     eprintln!(
         "prefill {:.1} tok/s, decode {:.1} tok/s; per step with the prefix cache: {:.0?} ms",
-        median(prefill.clone()),
-        median(decode.clone()),
+        median(&prefill),
+        median(&decode),
         with_cache
     );
     let without_cache = if args.cached_only { vec![f64::NAN; with_cache.len()] } else { per_step(false)? };
@@ -170,9 +181,9 @@ pub fn run(command: BenchCommand) -> Result<ExitCode> {
         "weights": format!("{:?}", args.local.weights).to_lowercase(),
         "runs": args.runs,
         "prefill_tokens": prompt.len(),
-        "prefill_tok_s": median(prefill),
+        "prefill_tok_s": median(&prefill),
         "decode_tokens": args.decode_tokens,
-        "decode_tok_s": median(decode),
+        "decode_tok_s": median(&decode),
         "peak_rss_mib": peak_rss_mib(),
         "task": args.task,
         "step_prompt_tokens": steps.iter().map(Vec::len).collect::<Vec<_>>(),

@@ -119,13 +119,6 @@ impl Observer for Mistakes {
     }
 }
 
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
-}
-
 /// Run `bench constrain`.
 pub fn run(args: ConstrainArgs) -> Result<ExitCode> {
     if args.modes.is_empty() {
@@ -170,8 +163,8 @@ pub fn run(args: ConstrainArgs) -> Result<ExitCode> {
         report.unsourced_box = mistakes.unsourced_box;
         report.forced_tokens = recording.stats.iter().map(|s| s.forced).sum();
         report.sampled_tokens = recording.stats.iter().map(|s| s.sampled).sum();
-        report.mask_us_p50 = percentile(&mask_us, 0.5);
-        report.mask_us_p99 = percentile(&mask_us, 0.99);
+        report.mask_us_p50 = crate::bench_cmd::percentile(&mask_us, 0.5);
+        report.mask_us_p99 = crate::bench_cmd::percentile(&mask_us, 0.99);
         report.mask_ms = mask_us.iter().fold(0.0, |a, b| a + b) / 1e3;
         report.decode_ms = recording.decode_ms;
         report.mask_share = report.mask_ms / recording.decode_ms.max(1e-9);

@@ -2,6 +2,7 @@
 //! load (compiling the component), the cached load (the compiled-code cache) and a warm call
 //! (a fresh instance and one `invoke`, the way every skill call runs).
 
+use crate::bench_cmd::{median, percentile};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use lightplanner::catalog::Location;
@@ -39,16 +40,6 @@ struct Figures {
     skill: String,
     warm_call_p50_ms: f64,
     warm_call_p90_ms: f64,
-}
-
-fn median(mut xs: Vec<f64>) -> f64 {
-    xs.sort_by(f64::total_cmp);
-    xs[xs.len() / 2]
-}
-
-fn percentile(mut xs: Vec<f64>, p: f64) -> f64 {
-    xs.sort_by(f64::total_cmp);
-    xs[((xs.len() - 1) as f64 * p).round() as usize]
 }
 
 fn ms(since: Instant) -> f64 {
@@ -95,11 +86,11 @@ fn measure(manifest_path: &std::path::Path, args: &PacksArgs) -> Result<Figures>
         pack: manifest.name,
         lang,
         component_bytes: bytes.len(),
-        cold_compile_ms: median(cold),
-        cached_load_ms: median(cached),
+        cold_compile_ms: median(&cold),
+        cached_load_ms: median(&cached),
         skill: skill.clone(),
-        warm_call_p50_ms: percentile(warm.clone(), 0.5),
-        warm_call_p90_ms: percentile(warm, 0.9),
+        warm_call_p50_ms: percentile(&warm, 0.5),
+        warm_call_p90_ms: percentile(&warm, 0.9),
     })
 }
 

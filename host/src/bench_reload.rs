@@ -8,6 +8,7 @@
 //! loading and checking the pack). At the end: swaps, latency p50/p90/max, runs, steps, failed
 //! steps, actions without an outcome, and the pack versions the runs' actions were served by.
 
+use crate::bench_cmd::percentile;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use lightplanner::Robot;
@@ -96,11 +97,6 @@ fn copy_dir(from: &Path, to: &Path) -> std::io::Result<()> {
     Ok(())
 }
 
-fn percentile(xs: &mut [f64], p: f64) -> f64 {
-    xs.sort_by(f64::total_cmp);
-    xs[((xs.len() - 1) as f64 * p).round() as usize]
-}
-
 /// Run the bench from a checkout (it copies robots/ur3-tabletop.toml, plugins/tabletop and
 /// schemas/).
 pub fn run(args: ReloadArgs) -> Result<ExitCode> {
@@ -177,8 +173,7 @@ pub fn run(args: ReloadArgs) -> Result<ExitCode> {
     let _ = std::fs::remove_dir_all(&dir);
     let t = tally.into_inner().unwrap();
     let lost = t.actions - t.outcomes;
-    let (p50, p90, max) =
-        (percentile(&mut latencies, 0.5), percentile(&mut latencies, 0.9), percentile(&mut latencies, 1.0));
+    let (p50, p90, max) = (percentile(&latencies, 0.5), percentile(&latencies, 0.9), percentile(&latencies, 1.0));
     let figures = serde_json::json!({
         "swaps": latencies.len(), "swap_ms_p50": p50, "swap_ms_p90": p90, "swap_ms_max": max,
         "runs": t.runs, "unsuccessful_runs": t.unsuccessful, "steps": t.steps, "failed_steps": t.failed_steps,

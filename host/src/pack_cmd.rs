@@ -100,14 +100,14 @@ pub enum NewCommand {
 
 /// Build the named packs (or every buildable one); exit 1 when one fails.
 pub fn build(args: BuildArgs) -> Result<ExitCode> {
-    let manifests: Vec<PathBuf> = if args.packs.is_empty() {
+    let manifests = if args.packs.is_empty() {
         let found = pack_build::buildable_packs(Path::new("."));
         if found.is_empty() {
             anyhow::bail!("no plugins/*/pack.toml with a [build] section under the current folder; name the packs");
         }
         found
     } else {
-        args.packs.iter().map(|p| if p.is_dir() { p.join("pack.toml") } else { p.clone() }).collect()
+        lightplanner::catalog::named_or_plugin_manifests(&args.packs).map_err(anyhow::Error::msg)?
     };
     let mut failed = 0;
     for manifest in &manifests {
