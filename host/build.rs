@@ -11,7 +11,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 /// Guest crates the host embeds: (crate name, artifact stem).
-const BUILTIN_GUESTS: &[(&str, &str)] = &[("lightplanner-pack-tabletop", "lightplanner_pack_tabletop")];
+const BUILTIN_GUESTS: &[(&str, &str)] = &[
+    ("lightplanner-pack-tabletop", "lightplanner_pack_tabletop"),
+    ("lightplanner-pack-mobile", "lightplanner_pack_mobile"),
+];
 /// Guest crates only the tests use: (crate name, artifact stem, env var carrying its path).
 const FIXTURE_GUESTS: &[(&str, &str, &str)] =
     &[("lightplanner-pack-misbehave", "lightplanner_pack_misbehave", "LIGHTPLANNER_FIXTURE_MISBEHAVE_WASM")];

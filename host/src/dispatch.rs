@@ -8,8 +8,8 @@ use crate::capability::mock::MockBackend;
 use crate::catalog::{self, Location};
 use crate::manifest::{Limits, RobotProfile};
 use crate::outcome::{Cause, Outcome, Status};
+use crate::runtime::guest::RawOutcome;
 use crate::runtime::host::{Capabilities, HostState};
-use crate::runtime::lightplanner::skill::types as wit;
 use crate::runtime::pack::{self, Grant, LoadedPack, Problem};
 use crate::runtime::{engine, ticks};
 use serde_json::Value;
@@ -242,9 +242,7 @@ impl Robot {
             return Outcome::host_failure(skill, Cause::Trap, format!("could not set the fuel budget: {e}"));
         }
         store.set_epoch_deadline(ticks(limits.timeout_ms));
-        let result = pack
-            .instantiate(&mut store)
-            .and_then(|instance| instance.lightplanner_skill_skill().call_invoke(&mut store, skill, args));
+        let result = pack.invoke(&mut store, skill, args);
         let state = store.data();
         match result {
             Ok(raw) => self.verdict(skill, raw, state, &limits),
@@ -258,7 +256,7 @@ impl Robot {
 
     /// The host's verdict on a skill that returned: faults it recorded win over what the
     /// skill says; the result must be JSON and within the output limit.
-    fn verdict(&self, skill: &str, raw: wit::Outcome, state: &HostState, limits: &Limits) -> Outcome {
+    fn verdict(&self, skill: &str, raw: RawOutcome, state: &HostState, limits: &Limits) -> Outcome {
         let size = raw.result.as_ref().map_or(0, String::len) + raw.feedback.as_ref().map_or(0, String::len);
         if size > limits.max_output_bytes {
             return Outcome::host_failure(
@@ -281,10 +279,7 @@ impl Robot {
                 );
             }
         };
-        let status = match raw.status {
-            wit::Status::Success => Status::Success,
-            wit::Status::Failed => Status::Failed,
-        };
+        let status = if raw.success { Status::Success } else { Status::Failed };
         let mut outcome = Outcome {
             skill: skill.to_string(),
             status,

@@ -31,6 +31,11 @@ pub enum Predicate {
     StainClean(String),
     /// The object never fell over.
     NotToppled(String),
+    /// `[a, site]`: mobile scenes: `a` is at that site (on its table, or carried by the base
+    /// standing there).
+    AtSite([String; 2]),
+    /// Mobile scenes: the base is at this site.
+    RobotAt(String),
 }
 
 impl Predicate {
@@ -47,6 +52,8 @@ impl Predicate {
             Predicate::ButtonReleased(_) => "button_released",
             Predicate::StainClean(_) => "stain_clean",
             Predicate::NotToppled(_) => "not_toppled",
+            Predicate::AtSite(_) => "at_site",
+            Predicate::RobotAt(_) => "robot_at",
         }
     }
 
@@ -69,6 +76,16 @@ impl Predicate {
             Predicate::DrawerOpen(d) | Predicate::DrawerClosed(d) => vec![(d.as_str(), &[Category::Drawer])],
             Predicate::ButtonPressed(b) | Predicate::ButtonReleased(b) => vec![(b.as_str(), &[Category::Button])],
             Predicate::StainClean(s) => vec![(s.as_str(), &[Category::Stain])],
+            Predicate::AtSite([a, _]) => vec![(a.as_str(), &[])],
+            Predicate::RobotAt(_) => vec![],
+        }
+    }
+
+    /// The site names the predicate refers to, checked against the scene's sites.
+    pub fn sites(&self) -> Vec<&str> {
+        match self {
+            Predicate::AtSite([_, site]) | Predicate::RobotAt(site) => vec![site.as_str()],
+            _ => vec![],
         }
     }
 }
@@ -76,7 +93,7 @@ impl Predicate {
 impl std::fmt::Display for Predicate {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Predicate::On([a, b]) | Predicate::In([a, b]) | Predicate::Above([a, b]) => {
+            Predicate::On([a, b]) | Predicate::In([a, b]) | Predicate::Above([a, b]) | Predicate::AtSite([a, b]) => {
                 write!(f, "{}({a}, {b})", self.key())
             }
             Predicate::Holding(None) => write!(f, "holding(nothing)"),
@@ -86,7 +103,8 @@ impl std::fmt::Display for Predicate {
             | Predicate::ButtonPressed(a)
             | Predicate::ButtonReleased(a)
             | Predicate::StainClean(a)
-            | Predicate::NotToppled(a) => write!(f, "{}({a})", self.key()),
+            | Predicate::NotToppled(a)
+            | Predicate::RobotAt(a) => write!(f, "{}({a})", self.key()),
         }
     }
 }
@@ -209,6 +227,17 @@ pub fn check(predicate: &Predicate, state: &SceneState) -> Check {
             Some(o) => (!o.toppled, format!("{a} {}", if o.toppled { "toppled" } else { "stayed upright" })),
             None => (false, missing(a)),
         },
+        Predicate::AtSite([a, site]) => match state.object(a) {
+            Some(o) => {
+                let at = o.site.as_deref().unwrap_or("no site");
+                (state.at_site(a, site), format!("{a} is at {at}"))
+            }
+            None => (false, missing(a)),
+        },
+        Predicate::RobotAt(site) => {
+            let at = state.base_site.as_deref().unwrap_or("no site");
+            (state.base_site.as_deref() == Some(site.as_str()), format!("the base is at {at}"))
+        }
     };
     Check { predicate: predicate.clone(), holds, reason }
 }

@@ -106,7 +106,7 @@ pub struct BuildSpec {
 }
 
 /// The worlds of `wit/skill.wit` a pack may target.
-pub const WORLDS: &[&str] = &["skill-pack", "motion-pack", "perception-pack"];
+pub const WORLDS: &[&str] = &["skill-pack", "motion-pack", "perception-pack", "mobile-pack"];
 
 /// A path a build may write or read: relative, below the manifest's folder, not an option.
 fn inside_pack(path: &str) -> bool {

@@ -14,7 +14,7 @@ use crate::dispatch::{self, LoadError, Robot, UnknownSkill};
 use crate::goal::{self, GoalReport};
 use crate::manifest::RobotProfile;
 use crate::outcome::Outcome;
-use crate::task::{DETECT, PUT, Task};
+use crate::task::{DETECT, FACES, PUT, Task, is_detection_skill};
 use lightplanner_sim::perception;
 use lightplanner_sim::{Category, ObjectState, SceneState, Shape, World};
 use serde::{Deserialize, Serialize};
@@ -185,7 +185,13 @@ pub fn next_action(task: &Task, history: &[Turn], truth: &dyn GroundTruth) -> Re
         Ok(Decision::Act(Action { skill: skill.to_string(), args, step: p.cursor, redetect }))
     };
     if step.is_detection() {
-        return act(DETECT, json!({ "object": step.object }), p.tries > 0);
+        return act(&step.skill, json!({ "object": step.object }), p.tries > 0);
+    }
+    if let Some(site) = &step.site {
+        return act(&step.skill, json!({ "site": site }), false);
+    }
+    if let Some(id) = &step.id {
+        return act(&step.skill, json!({ "id": id }), false);
     }
     let Some(target) = step.target.as_deref() else { return act(&step.skill, json!({}), false) };
     let (object, label) = match (task.object(target), task.label_for(step)) {
@@ -194,7 +200,12 @@ pub fn next_action(task: &Task, history: &[Turn], truth: &dyn GroundTruth) -> Re
     };
     let handle = !label.eq_ignore_ascii_case(&object.name);
     let latest = history.iter().rev().find(|t| {
-        t.skill == DETECT && query_of(t).is_some_and(|q| perception::matches(q, &object.name, object.category, handle))
+        let by_query = is_detection_skill(&t.skill)
+            && query_of(t).is_some_and(|q| perception::matches(q, &object.name, object.category, handle));
+        let by_face = t.skill == FACES
+            && object.face_id.is_some()
+            && t.args.get("id").and_then(Value::as_str) == object.face_id.as_deref();
+        by_query || by_face
     });
     let detect_again = |query: Option<&str>| {
         if p.tries >= MAX_REDETECTIONS {

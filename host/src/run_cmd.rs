@@ -26,9 +26,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 /// Arguments of `run`.
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// Robot profile: a built-in name or a path to a profile .toml.
-    #[arg(long, default_value = "ur3-tabletop")]
-    robot: String,
+    /// Robot profile: a built-in name or a path to a profile .toml (default: the task's
+    /// `robot`, else ur3-tabletop).
+    #[arg(long)]
+    robot: Option<String>,
     /// The instruction, in words (with --scene); or a built-in task name.
     #[arg(long, conflicts_with = "task_file")]
     task: Option<String>,
@@ -192,7 +193,8 @@ fn load_task(args: &RunArgs) -> Result<Task> {
 pub fn run(args: RunArgs) -> Result<ExitCode> {
     let task = load_task(&args)?;
     let spec: ModelSpec = args.model.parse()?;
-    let robot = oracle::sim_robot(&task, args.seed, &args.robot)?;
+    let robot_name = args.robot.clone().unwrap_or_else(|| task.robot().to_string());
+    let robot = oracle::sim_robot(&task, args.seed, &robot_name)?;
     let stop = crate::cli::stop_on_ctrl_c("stopping after this step (Ctrl-C again to quit now)");
     let mut template = match &args.chat_template {
         Some(path) => ChatTemplate::from_file(path)?,
@@ -235,7 +237,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         example: args.example == "on",
         template,
         seed: args.seed,
-        robot: args.robot.clone(),
+        robot: robot_name.clone(),
         approve: args.approve,
         trace_prompts: args.trace_prompts,
         reasoning: true,

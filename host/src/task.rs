@@ -13,10 +13,18 @@ use std::path::PathBuf;
 
 /// The detection skill: plan steps naming it carry a query instead of a target.
 pub const DETECT: &str = "2dDetection";
+/// The robot a task runs on unless it names another.
+pub const DEFAULT_ROBOT: &str = "ur3-tabletop";
 /// The skill that ends a task.
 pub const FINISH: &str = "taskFinish";
 /// The skill that puts the held object somewhere (its arguments differ from the others').
 pub const PUT: &str = "put";
+/// The mobile skill that drives from site to site until a query is seen: a detection too.
+pub const SEARCH: &str = "search";
+/// The mobile skill that drives to a named site (plan steps name the `site`).
+pub const NAVIGATE: &str = "navigation";
+/// The face skill (plan steps name the face `id`); it returns the person's box.
+pub const FACES: &str = "faceRecognition";
 
 /// A task file that cannot be used, naming the file and the field at fault.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -85,12 +93,27 @@ pub struct PlanStep {
     /// (default: the name, or "<name> handle" for `open`/`close` on a drawer).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub label: Option<String>,
+    /// `navigation` only: the site to drive to.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub site: Option<String>,
+    /// `faceRecognition` only: the face id to find.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub id: Option<String>,
 }
 
 impl PlanStep {
-    /// Whether this step is a detection.
+    /// Whether this step is a detection (2dDetection, or search, which also returns boxes).
     pub fn is_detection(&self) -> bool {
-        self.skill == DETECT
+        is_detection_skill(&self.skill)
+    }
+
+    /// Whether this step returns boxes that show `object` (`handle`: its drawer handle).
+    pub fn sees(&self, object: &lightplanner_sim::ObjectSpec, handle: bool) -> bool {
+        if self.skill == FACES {
+            return !handle && self.id.is_some() && self.id == object.face_id;
+        }
+        self.is_detection()
+            && self.object.as_deref().is_some_and(|q| perception::matches(q, &object.name, object.category, handle))
     }
 
     /// Whether this step counts toward the action-chain length (everything but `taskFinish`).
@@ -119,6 +142,10 @@ pub struct TaskSpec {
     /// Free text for people.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub description: Option<String>,
+    /// The robot profile the task is written for (default `ur3-tabletop`); `run` uses it
+    /// unless `--robot` says otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<String>,
     /// What must hold in the final state.
     pub goal: Vec<Predicate>,
     /// A plan that achieves the goal.
@@ -144,6 +171,11 @@ impl Task {
         &self.spec.name
     }
 
+    /// The robot profile the task is written for.
+    pub fn robot(&self) -> &str {
+        self.spec.robot.as_deref().unwrap_or(DEFAULT_ROBOT)
+    }
+
     /// Action-chain length of the reference plan: detections included, `taskFinish` not (the
     /// paper's count, which decides the horizon class).
     pub fn length(&self) -> usize {
@@ -164,6 +196,16 @@ impl Task {
             }
         }
         out
+    }
+
+    /// `Err` unless `site` is a site of the task's scene.
+    fn known_site(&self, field: String, site: &str) -> Result<(), (String, String)> {
+        if self.scene.sites.iter().any(|s| s.name == site) {
+            return Ok(());
+        }
+        let names: Vec<&str> = self.scene.sites.iter().map(|s| s.name.as_str()).collect();
+        let known = if names.is_empty() { "the scene has no sites".to_string() } else { names.join(", ") };
+        Err((field, format!("'{site}' is not a site of the scene ({known})")))
     }
 
     /// The scene object with this id.
@@ -212,6 +254,7 @@ impl Task {
             category: TaskCategory::Simple,
             horizon: 0,
             description: None,
+            robot: None,
             goal: Vec::new(),
             plan: Vec::new(),
         };
@@ -270,14 +313,38 @@ impl Task {
             for (id, categories) in predicate.requirements() {
                 known(format!("goal[{i}].{}", predicate.key()), id, categories)?;
             }
+            for site in predicate.sites() {
+                self.known_site(format!("goal[{i}].{}", predicate.key()), site)?;
+            }
         }
         for (i, step) in spec.plan.iter().enumerate() {
             let at = |f: &str| format!("plan[{i}].{f}");
             let forbid = |f: &str, present: bool| {
                 if present { Err((at(f), format!("does not apply to {}", step.skill))) } else { Ok(()) }
             };
+            if step.skill != NAVIGATE {
+                forbid("site", step.site.is_some())?;
+            }
+            if step.skill != FACES {
+                forbid("id", step.id.is_some())?;
+            }
             match step.skill.as_str() {
-                DETECT => {
+                NAVIGATE | FACES => {
+                    forbid("object", step.object.is_some())?;
+                    forbid("target", step.target.is_some())?;
+                    forbid("holding", step.holding.is_some())?;
+                    forbid("label", step.label.is_some())?;
+                    if step.skill == NAVIGATE {
+                        let site = step.site.as_deref().ok_or((at("site"), "navigation needs a site".into()))?;
+                        self.known_site(at("site"), site)?;
+                    } else {
+                        let id = step.id.as_deref().ok_or((at("id"), "faceRecognition needs a face id".into()))?;
+                        if !self.scene.objects.iter().any(|o| o.face_id.as_deref() == Some(id)) {
+                            return Err((at("id"), format!("no person of the scene has face id '{id}'")));
+                        }
+                    }
+                }
+                DETECT | SEARCH => {
                     forbid("target", step.target.is_some())?;
                     forbid("holding", step.holding.is_some())?;
                     forbid("label", step.label.is_some())?;
@@ -304,6 +371,7 @@ impl Task {
                         "open" | "close" => &[Category::Drawer],
                         "pushButton" => &[Category::Button],
                         "wipe" => &[Category::Stain],
+                        "follow" => &[Category::Person],
                         _ => &[],
                     };
                     known(at("target"), target, categories)?;
@@ -347,15 +415,15 @@ impl Task {
             let target = self.object(step.target.as_deref()?)?;
             let label = self.label_for(step)?;
             let handle = !label.eq_ignore_ascii_case(&target.name);
-            let seen = plan[..i].iter().any(|s| {
-                s.is_detection()
-                    && s.object
-                        .as_deref()
-                        .is_some_and(|q| perception::matches(q, &target.name, target.category, handle))
-            });
+            let seen = plan[..i].iter().any(|s| s.sees(target, handle));
             (!seen).then_some(i)
         })
     }
+}
+
+/// Whether `skill` is a detection: its argument is a query and its result a list of boxes.
+pub fn is_detection_skill(skill: &str) -> bool {
+    skill == DETECT || skill == SEARCH
 }
 
 /// Parse a task file's text; errors carry the JSON path of the offending field.
@@ -367,13 +435,23 @@ pub fn parse(text: &str) -> Result<TaskSpec, (String, String)> {
     })
 }
 
-/// A task by built-in name (`stack-red-on-blue`, from `tasks/`) or by path.
+/// A task by built-in name (`stack-red-on-blue`, or `mobile/...` for a suite's task, from
+/// `tasks/`) or by path; a file on disk wins over a built-in of the same name.
 pub fn location(reference: &str) -> Option<Location> {
-    if catalog::is_path(reference) {
+    let path = format!("tasks/{reference}.json");
+    let builtin = !reference.ends_with(".json") && catalog::builtin_file(&path).is_some();
+    let on_disk = std::path::Path::new(reference).exists();
+    if catalog::is_path(reference) && (on_disk || !builtin) {
         return Some(Location::Disk(PathBuf::from(reference)));
     }
-    let path = format!("tasks/{reference}.json");
-    catalog::builtin_file(&path).map(|_| Location::Builtin(path))
+    builtin.then_some(Location::Builtin(path))
+}
+
+/// The mobile manipulator's tasks (`tasks/mobile/`), by name as `location` takes them.
+pub fn mobile_tasks() -> Vec<String> {
+    catalog::builtin_files("tasks/mobile/")
+        .filter_map(|p| p.strip_prefix("tasks/")?.strip_suffix(".json").map(str::to_string))
+        .collect()
 }
 
 /// Names of the shipped tasks (files directly in `tasks/`; scenes and later suites live in

@@ -8,9 +8,9 @@
 // robot's safety envelope comes back as a `denied` capability error, one the arm cannot reach
 // as `refused`, and the skill reports either as a failure without moving.
 
-import { pixelToPoint } from 'lightplanner:skill/perception@0.1.0';
-import { moveLinear } from 'lightplanner:skill/arm@0.1.0';
-import { log } from 'lightplanner:skill/log@0.1.0';
+import { pixelToPoint } from 'lightplanner:skill/perception@0.2.0';
+import { moveLinear } from 'lightplanner:skill/arm@0.2.0';
+import { log } from 'lightplanner:skill/log@0.2.0';
 
 const NAME = 'pointAt';
 const DESCRIPTION =

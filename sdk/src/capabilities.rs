@@ -39,6 +39,23 @@ pub mod perception {
     pub fn camera() -> CameraInfo {
         imp::camera()
     }
+
+    /// Detections as every seeing skill returns them to the planner: label, box
+    /// `[x0, y0, x1, y1]` in whole pixels, score to two decimals. One format, so the planner's
+    /// memory and the box check treat 2dDetection, search and the rest alike.
+    pub fn detections_json(found: &[Detection]) -> Vec<serde_json::Value> {
+        found
+            .iter()
+            .map(|d| {
+                let b = &d.bbox;
+                serde_json::json!({
+                    "label": d.label,
+                    "box": [b.x0.round() as i64, b.y0.round() as i64, b.x1.round() as i64, b.y1.round() as i64],
+                    "score": (d.score * 100.0).round() / 100.0,
+                })
+            })
+            .collect()
+    }
 }
 
 /// The arm and its gripper; every command passes the host's safety envelope first.
@@ -110,5 +127,48 @@ pub mod log {
     /// An error the skill recovered from.
     pub fn error(message: &str) {
         imp::log(Level::Error, message);
+    }
+}
+
+/// The mobile base carrying the arm (WIT 0.2.0 on): sites, driving, following a person.
+pub mod base {
+    use super::wit::base as imp;
+    pub use super::wit::types::Site;
+    use super::{CapabilityError, Vec3};
+
+    /// Every site the base can drive to.
+    pub fn sites() -> Vec<Site> {
+        imp::sites()
+    }
+
+    /// The site the base is at, if any.
+    pub fn current_site() -> Option<String> {
+        imp::current_site()
+    }
+
+    /// Drive to site `name` and dock there (the arm must be at home).
+    pub fn navigate(name: &str) -> Result<(), CapabilityError> {
+        imp::navigate(name)
+    }
+
+    /// Drive along the table so the robot-frame point `target` comes to the arm.
+    pub fn approach(target: Vec3) -> Result<(), CapabilityError> {
+        imp::approach(target)
+    }
+
+    /// Follow the person standing at `target` until they stop; the site where they stopped.
+    pub fn follow(target: Vec3) -> Result<String, CapabilityError> {
+        imp::follow(target)
+    }
+}
+
+/// Face detection and identification (WIT 0.2.0 on).
+pub mod faces {
+    use super::CapabilityError;
+    pub use super::wit::types::Face;
+
+    /// Every face in view with the identity recognised.
+    pub fn recognize() -> Result<Vec<Face>, CapabilityError> {
+        super::wit::faces::recognize()
     }
 }

@@ -44,7 +44,9 @@ mod outcome;
 mod schema;
 
 pub use args::{IMAGE_HEIGHT, IMAGE_WIDTH, ObjectName, PixelBox};
-pub use capabilities::{CapabilityError, Detection, GripperState, Pose, Vec3, arm, evaluator, log, perception};
+pub use capabilities::{
+    CapabilityError, Detection, GripperState, Pose, Vec3, arm, base, evaluator, faces, log, perception,
+};
 pub use outcome::Outcome;
 pub use schema::parameters_schema;
 
@@ -54,8 +56,8 @@ pub use serde::{self, Deserialize, Serialize};
 pub use serde_json::{self, Value, json};
 
 /// The WIT package version this SDK was built against. It also travels inside every component
-/// as the version in its export name (`lightplanner:skill/skill@0.1.0`).
-pub const WIT_VERSION: &str = "0.1.0";
+/// as the version in its export name (`lightplanner:skill/skill@0.2.0`).
+pub const WIT_VERSION: &str = "0.2.0";
 
 /// One skill a pack exports: what the LLM sees (name, description, the schema of `Args`) and
 /// the code that runs once the host has validated the arguments against that schema.

@@ -1,6 +1,8 @@
 //! The `lightplanner` binary as a user runs it: exit codes, output formats, and the checks
 //! the issues name (`check` on the repo and on a drifted copy, `skills`, `call`).
 
+mod mobile;
+
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

@@ -23,7 +23,7 @@ fn every_pack_in_plugins_passes_the_suite() {
     let packs = lightplanner::catalog::plugin_manifests(&repo()).unwrap();
     let names: Vec<String> =
         packs.iter().map(|p| p.parent().unwrap().file_name().unwrap().to_string_lossy().into()).collect();
-    for expected in ["tabletop", "push", "measure", "point-at"] {
+    for expected in ["tabletop", "push", "measure", "point-at", "mobile"] {
         assert!(names.iter().any(|n| n == expected), "plugins/{expected} is missing: {names:?}");
     }
     let mut report = String::new();
@@ -86,4 +86,46 @@ fn a_js_scaffold_builds_and_passes() {
 #[test]
 fn a_rust_scaffold_builds_and_passes() {
     scaffolded_pack_passes(Lang::Rust);
+}
+
+/// The tabletop component as built against WIT 0.1.0 before 0.2.0 existed (committed bytes,
+/// pinned by sha256): it imports and exports the 0.1.0 interfaces only, passes the whole
+/// tabletop suite on this host, and runs beside a 0.2.0 pack in one robot.
+#[test]
+fn a_pack_built_against_wit_0_1_loads_unchanged_beside_0_2_packs() {
+    let fixture = repo().join("tests/fixtures/wit-0.1.0/tabletop");
+    let bytes = std::fs::read(fixture.join("tabletop.wasm")).unwrap();
+    let has = |needle: &str| bytes.windows(needle.len()).any(|w| w == needle.as_bytes());
+    assert!(has("lightplanner:skill/skill@0.1.0") && has("lightplanner:skill/perception@0.1.0"));
+    assert!(!has("lightplanner:skill/skill@0.2"), "the fixture must be a 0.1.0 component");
+
+    let checks = conformance::run(&fixture.join("pack.toml")).unwrap();
+    assert!(checks.len() > 50, "only {} checks", checks.len());
+    assert_eq!(failures(&checks), "", "the 0.1.0 component fails the suite");
+
+    let tmp = tempfile::tempdir().unwrap();
+    let profile = tmp.path().join("both.toml");
+    std::fs::write(
+        &profile,
+        format!(
+            "name = \"both-versions\"\nbackend = \"sim\"\nscene = \"apartment\"\npacks = [{:?}, \"mobile\"]\n\
+             grants = [\"perception\", \"arm\", \"evaluator\", \"log\", \"base\", \"faces\"]\n\n[safety]\n\
+             reach = 0.45\nx = [0.05, 0.45]\ny = [-0.12, 0.12]\nz = [0.0, 0.60]\nmax_speed = 0.25\n",
+            fixture.display().to_string()
+        ),
+    )
+    .unwrap();
+    let location = lightplanner::catalog::Location::Disk(profile);
+    let loaded = lightplanner::manifest::RobotProfile::load(&location).unwrap();
+    let backend = lightplanner::capability::create_backend(&loaded, None, 0).unwrap();
+    let robot = lightplanner::Robot::load(&location, backend).unwrap();
+    let versions: Vec<(String, &str)> =
+        robot.pack_set().packs.iter().map(|p| (p.manifest.name.clone(), p.wit_version())).collect();
+    assert!(versions.contains(&("tabletop-wit-0-1".into(), "0.1")), "{versions:?}");
+    assert!(versions.contains(&("mobile".into(), "0.2")), "{versions:?}");
+    let drive = robot.call("navigation", &serde_json::json!({ "site": "kitchen" })).unwrap();
+    assert!(drive.is_success(), "{drive:?}");
+    let seen = robot.call("2dDetection", &serde_json::json!({ "object": "cup" })).unwrap();
+    assert!(seen.is_success(), "the 0.1.0 pack sees the kitchen the 0.2.0 pack drove to: {seen:?}");
+    assert_eq!(seen.result.as_ref().and_then(|r| r.as_array()).map(Vec::len), Some(2), "{seen:?}");
 }

@@ -95,7 +95,7 @@ fn component_importing(package: &str, interface: &str) -> Vec<u8> {
         .push_str(
             "world.wit",
             &format!(
-                "package test:importer;\nworld w {{\n  import {name}/{interface}@{version};\n  export lightplanner:skill/skill@0.1.0;\n}}\n"
+                "package test:importer;\nworld w {{\n  import {name}/{interface}@{version};\n  export lightplanner:skill/skill@0.2.0;\n}}\n"
             ),
         )
         .unwrap();

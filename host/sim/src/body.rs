@@ -115,6 +115,10 @@ pub(crate) struct Body {
     pub pressed: bool,
     /// Stain coverage.
     pub stain: Option<StainCover>,
+    /// Person only: face id.
+    pub face_id: Option<String>,
+    /// Person only: index of the site they walk to when followed.
+    pub walks_to: Option<usize>,
 }
 
 impl Body {

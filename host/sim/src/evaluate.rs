@@ -42,9 +42,16 @@ fn verb_of(text: &str) -> Option<Verb> {
 
 impl World {
     /// Bodies mentioned in `text` (by name or id), in order of mention; longer names win.
+    /// Where several share a name (a plate at every site), the one nearest the arm is meant.
     fn mentioned(&self, text: &str) -> Vec<usize> {
         let mut found: Vec<(usize, usize, usize)> = Vec::new();
-        for (i, b) in self.bodies.iter().enumerate() {
+        let mut nearest_first: Vec<usize> = (0..self.bodies.len()).collect();
+        nearest_first.sort_by(|&a, &b| {
+            let d = |i: usize| self.bodies[i].pos[0].hypot(self.bodies[i].pos[1]);
+            d(a).total_cmp(&d(b))
+        });
+        for i in nearest_first {
+            let b = &self.bodies[i];
             for key in [b.name.to_lowercase(), b.id.to_lowercase()] {
                 if let Some(pos) = text.find(&key) {
                     found.push((pos, key.len(), i));

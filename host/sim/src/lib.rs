@@ -8,7 +8,7 @@
 //! cx = 320, cy = 240) sits 5 cm behind the tool, looking straight down; perception always
 //! uses the home-pose camera. See the modules for the physical rules:
 //! [`grasp`] (grasp, release, stacking, containment, toppling), [`motion`] (contact, drawers,
-//! buttons, wiping), [`push`] (sliding a block), [`perception`] (query matching, visibility,
+//! buttons, wiping), [`push`] (sliding a block), [`mobile`] (sites, the base, people), [`perception`] (query matching, visibility,
 //! drawer detections, noise),
 //! [`scene`] (file format), [`evaluate`] (feedback), [`protocols`] (the skills' motions).
 
@@ -21,6 +21,7 @@ pub mod error;
 pub mod evaluate;
 mod geometry;
 pub mod grasp;
+pub mod mobile;
 pub mod motion;
 pub mod perception;
 pub mod protocols;
@@ -33,7 +34,8 @@ mod world;
 pub use arm::{GripState, HOME, Pose};
 pub use camera::CameraInfo;
 pub use error::SimError;
+pub use mobile::{Face, SiteInfo};
 pub use perception::Detection;
-pub use scene::{Category, ObjectSpec, Scene, Shape};
+pub use scene::{Category, ObjectSpec, Scene, Shape, SiteSpec};
 pub use state::{DrawerState, Event, EventKind, ObjectState, SceneState};
 pub use world::World;

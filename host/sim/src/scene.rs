@@ -41,6 +41,10 @@ pub enum Category {
     Button,
     /// A flat dirty area on the table, cleaned by wiping.
     Stain,
+    /// A person at the table, modelled by their hands held out over it: seen as "person",
+    /// identified by face, a support an object can be handed onto, never grasped. Mobile
+    /// scenes only ([`crate::mobile`]).
+    Person,
 }
 
 impl Category {
@@ -54,6 +58,7 @@ impl Category {
             Category::Drawer => "drawer",
             Category::Button => "button",
             Category::Stain => "stain",
+            Category::Person => "person",
         }
     }
 
@@ -67,6 +72,7 @@ impl Category {
             Category::Drawer => &["drawer", "cabinet"],
             Category::Button => &["button"],
             Category::Stain => &["stain", "dirty", "area", "dirt", "spill", "mess"],
+            Category::Person => &["person", "people", "human", "man", "woman", "hand"],
         }
     }
 
@@ -128,7 +134,37 @@ pub struct ObjectSpec {
     /// Stain only: whether it starts clean (default dirty).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub clean: Option<bool>,
+    /// Mobile scenes: the site whose table the object is on (default: the start site). `x`
+    /// and `y` are then in the frame of the base docked at that site.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub site: Option<String>,
+    /// Person only: the face id face recognition reports ("alice").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub face_id: Option<String>,
+    /// Person only: the site the person walks to when followed (the same spot at its table).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub walks_to: Option<String>,
 }
+
+/// A place a mobile base can dock at: a table in a room, at a map position.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SiteSpec {
+    /// The name navigation takes (`kitchen-counter`).
+    pub name: String,
+    /// The room it is in (`kitchen`).
+    pub room: String,
+    /// Free text for people and the planner.
+    #[serde(default)]
+    pub description: String,
+    /// Map position of the docked base, metres (at least 3 m from every other site).
+    pub x: f64,
+    /// Map position of the docked base, metres.
+    pub y: f64,
+}
+
+/// Closest two sites may be, so the tables of different sites never interact.
+pub const MIN_SITE_DISTANCE: f64 = 3.0;
 
 /// A whole scene: a table top and the objects on it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -144,6 +180,12 @@ pub struct Scene {
     pub description: Option<String>,
     /// The objects, supports before what rests on them.
     pub objects: Vec<ObjectSpec>,
+    /// Mobile scenes: the sites the base can drive to (empty: a fixed arm at one table).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sites: Vec<SiteSpec>,
+    /// Mobile scenes: where the base starts (default: the first site).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_site: Option<String>,
 }
 
 /// The solid an object occupies.
@@ -234,6 +276,7 @@ impl Scene {
         if self.objects.is_empty() {
             return Err(SimError::InvalidScene("objects: the scene has no objects".into()));
         }
+        self.validate_sites()?;
         for (i, o) in self.objects.iter().enumerate() {
             if o.id.trim().is_empty() || o.name.trim().is_empty() {
                 return Err(bad(i, o, "`id` and `name` must be non-empty".into()));
@@ -265,6 +308,24 @@ impl Scene {
             only("open", o.open.is_some(), Category::Drawer)?;
             only("pressed", o.pressed.is_some(), Category::Button)?;
             only("clean", o.clean.is_some(), Category::Stain)?;
+            only("face_id", o.face_id.is_some(), Category::Person)?;
+            only("walks_to", o.walks_to.is_some(), Category::Person)?;
+            if o.category == Category::Person && o.face_id.as_deref().is_none_or(|f| f.trim().is_empty()) {
+                return Err(bad(i, o, "a person needs a `face_id`".into()));
+            }
+            for (field, site) in [("site", &o.site), ("walks_to", &o.walks_to)] {
+                if let Some(site) = site
+                    && !self.sites.iter().any(|s| &s.name == site)
+                {
+                    return Err(bad(i, o, format!("`{field}` names '{site}', which is not a site of the scene")));
+                }
+            }
+            if let Some(c) = &o.inside
+                && let Some(container) = self.objects[..i].iter().find(|p| &p.id == c)
+                && container.site != o.site
+            {
+                return Err(bad(i, o, format!("`inside` names '{c}', which is at another site")));
+            }
             match (o.category, shape) {
                 (Category::Drawer, Shape::Cuboid { sx, sy, sz }) => {
                     if sx < 0.06 || sy < 0.08 || sz < 0.04 {
@@ -294,6 +355,43 @@ impl Scene {
             }
         }
         Ok(())
+    }
+}
+
+impl Scene {
+    fn validate_sites(&self) -> Result<(), SimError> {
+        let bad = |msg: String| SimError::InvalidScene(msg);
+        for (i, s) in self.sites.iter().enumerate() {
+            if s.name.trim().is_empty() || s.room.trim().is_empty() {
+                return Err(bad(format!("sites[{i}]: `name` and `room` must be non-empty")));
+            }
+            if !s.x.is_finite() || !s.y.is_finite() {
+                return Err(bad(format!("sites[{i}] ('{}'): `x` and `y` must be finite", s.name)));
+            }
+            for earlier in &self.sites[..i] {
+                if earlier.name == s.name {
+                    return Err(bad(format!("sites[{i}]: the name '{}' is used by an earlier site", s.name)));
+                }
+                let d = (earlier.x - s.x).hypot(earlier.y - s.y);
+                if d < MIN_SITE_DISTANCE {
+                    return Err(bad(format!(
+                        "sites[{i}] ('{}'): {d:.2} m from site '{}'; sites must be at least {MIN_SITE_DISTANCE} m apart",
+                        s.name, earlier.name
+                    )));
+                }
+            }
+        }
+        if let Some(start) = &self.start_site
+            && !self.sites.iter().any(|s| &s.name == start)
+        {
+            return Err(bad(format!("start_site: '{start}' is not a site of the scene")));
+        }
+        Ok(())
+    }
+
+    /// Index of the site the base starts at (0 when the scene names none).
+    pub fn start_index(&self) -> usize {
+        self.start_site.as_ref().and_then(|n| self.sites.iter().position(|s| &s.name == n)).unwrap_or(0)
     }
 }
 

@@ -96,6 +96,27 @@ pub enum EventKind {
         /// Its centre after.
         to: [f64; 2],
     },
+    /// The mobile base drove to a site and docked there.
+    Navigated {
+        /// The site it left, if it was at one.
+        from: Option<String>,
+        /// The site it docked at.
+        to: String,
+    },
+    /// The mobile base moved along the current table to bring a target to the arm.
+    Approached {
+        /// The site.
+        site: String,
+        /// Where the base now stands from its docking position, (forward, left) metres.
+        offset: [f64; 2],
+    },
+    /// The base followed a person to the site they walked to.
+    Followed {
+        /// The person's id.
+        person: String,
+        /// The site where they stopped.
+        to: String,
+    },
     /// A move stopped on contact with an obstacle (the move returned an error).
     Collision {
         /// What was hit (object id, or "table").
@@ -165,6 +186,12 @@ pub struct ObjectState {
     /// Stain only: fraction of its area wiped.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub wiped_fraction: Option<f64>,
+    /// Mobile scenes: the site whose table the object is at (also when held: where the base is).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub site: Option<String>,
+    /// Person only: face id.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub face_id: Option<String>,
 }
 
 /// Snapshot of the whole world: what goal checkers and metrics read.
@@ -188,9 +215,17 @@ pub struct SceneState {
     pub motion_time_s: f64,
     /// Physical event log.
     pub events: Vec<Event>,
+    /// Mobile scenes: the site the base is at.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base_site: Option<String>,
 }
 
 impl SceneState {
+    /// Whether object `a` is at site `site` (on its table, or carried by the base there).
+    pub fn at_site(&self, a: &str, site: &str) -> bool {
+        self.object(a).is_some_and(|o| o.site.as_deref() == Some(site))
+    }
+
     /// The object with this id, or else with this exact name (case-insensitive).
     pub fn object(&self, key: &str) -> Option<&ObjectState> {
         self.objects
@@ -296,6 +331,9 @@ pub fn event_name(kind: &EventKind) -> &'static str {
         EventKind::ButtonToggled { .. } => "button_toggled",
         EventKind::StainCleaned { .. } => "stain_cleaned",
         EventKind::Pushed { .. } => "pushed",
+        EventKind::Navigated { .. } => "navigated",
+        EventKind::Approached { .. } => "approached",
+        EventKind::Followed { .. } => "followed",
         EventKind::Collision { .. } => "collision",
     }
 }

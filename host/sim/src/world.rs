@@ -9,7 +9,7 @@ use crate::body::{Body, CABINET_WALL, DrawerMech, Part, PartKind};
 use crate::camera::CameraInfo;
 use crate::error::SimError;
 use crate::geometry::{Footprint, V3};
-use crate::scene::{Category, ObjectSpec, Scene, parse_color};
+use crate::scene::{Category, ObjectSpec, Scene, SiteSpec, parse_color};
 use crate::state::{DrawerState, Event, EventKind, ObjectState, SceneState};
 
 /// Salt separating the perception noise stream from the placement stream of one seed.
@@ -61,6 +61,11 @@ pub struct World {
     pub(crate) events: Vec<Event>,
     pub(crate) time_s: f64,
     pub(crate) last_failure: Option<String>,
+    /// Mobile scenes: the sites (empty for a fixed arm).
+    pub(crate) sites: Vec<SiteSpec>,
+    /// Map position of the base (the robot frame's origin); bodies are stored in the robot
+    /// frame, so when the base drives every body not in the gripper shifts the other way.
+    pub(crate) base: [f64; 2],
 }
 
 impl std::fmt::Debug for World {
@@ -76,6 +81,7 @@ fn jitter_amplitude(c: Category) -> (f64, f64) {
         Category::Drawer => (0.003, 0.02),
         Category::Button => (0.004, 0.0),
         Category::Stain => (0.005, 0.10),
+        Category::Person => (0.005, 0.0),
     }
 }
 
@@ -96,9 +102,15 @@ impl World {
             events: Vec::new(),
             time_s: 0.0,
             last_failure: None,
+            sites: scene.sites.clone(),
+            base: [0.0, 0.0],
         };
+        if let Some(start) = scene.sites.get(scene.start_index()) {
+            w.base = [start.x, start.y];
+        }
         for spec in &scene.objects {
-            w.place(spec, spec.x, spec.y, spec.yaw, true)?;
+            let [dx, dy] = w.site_offset(spec.site.as_deref());
+            w.place(spec, spec.x + dx, spec.y + dy, spec.yaw, true)?;
         }
         if seed != 0 {
             let base = std::mem::take(&mut w.bodies);
@@ -139,6 +151,15 @@ impl World {
         Ok(w)
     }
 
+    /// Where the table of site `name` (default: the start site) lies in the robot frame of the
+    /// base at its start: the offset from that site's docking frame.
+    fn site_offset(&self, name: Option<&str>) -> [f64; 2] {
+        match name.and_then(|n| self.sites.iter().find(|s| s.name == n)) {
+            Some(site) => [site.x - self.base[0], site.y - self.base[1]],
+            None => [0.0, 0.0],
+        }
+    }
+
     /// Appends a body for `spec` at (x, y, yaw), settling it onto what is already placed.
     fn place(&mut self, spec: &ObjectSpec, x: f64, y: f64, yaw: f64, strict: bool) -> Result<(), SimError> {
         let shape = spec.shape().map_err(SimError::InvalidScene)?;
@@ -159,6 +180,8 @@ impl World {
             drawer: None,
             pressed: spec.pressed.unwrap_or(false),
             stain: None,
+            face_id: spec.face_id.clone(),
+            walks_to: spec.walks_to.as_ref().and_then(|n| self.sites.iter().position(|s| &s.name == n)),
         };
         if let crate::scene::Shape::Cuboid { sx, .. } = shape
             && spec.category == Category::Drawer
@@ -218,20 +241,32 @@ impl World {
 
     /// An earlier body that body `i` interpenetrates (stains and containment excepted).
     fn overlaps_any(&self, i: usize) -> Option<usize> {
-        let a = &self.bodies[i];
-        if a.category == Category::Stain {
-            return None;
+        (0..i).find(|&j| self.interpenetrate(i, j))
+    }
+
+    /// A body outside `group` that body `i` interpenetrates.
+    pub(crate) fn overlapping_other(&self, i: usize, group: &[usize]) -> Option<usize> {
+        (0..self.bodies.len()).find(|j| !group.contains(j) && self.interpenetrate(i, *j))
+    }
+
+    /// Whether bodies `i` and `j` occupy the same space (a stain, or one resting on or inside
+    /// the other, does not count).
+    fn interpenetrate(&self, i: usize, j: usize) -> bool {
+        let (a, b) = (&self.bodies[i], &self.bodies[j]);
+        if a.category == Category::Stain
+            || b.category == Category::Stain
+            || a.inside == Some(j)
+            || a.rests_on == Some(j)
+            || b.inside == Some(i)
+            || b.rests_on == Some(i)
+        {
+            return false;
         }
-        self.bodies[..i].iter().enumerate().position(|(j, b)| {
-            if b.category == Category::Stain || a.inside == Some(j) || a.rests_on == Some(j) {
-                return false;
-            }
-            let vertical = a.pos[2] < b.top() - 0.002 && b.pos[2] < a.top() - 0.002;
-            let (fa, fb) = (a.footprint(), b.footprint());
-            vertical
-                && (fa.samples(5, 0.001).iter().any(|&(x, y)| fb.contains(x, y, 0.0))
-                    || fb.samples(5, 0.001).iter().any(|&(x, y)| fa.contains(x, y, 0.0)))
-        })
+        let vertical = a.pos[2] < b.top() - 0.002 && b.pos[2] < a.top() - 0.002;
+        let (fa, fb) = (a.footprint(), b.footprint());
+        vertical
+            && (fa.samples(5, 0.001).iter().any(|&(x, y)| fb.contains(x, y, 0.0))
+                || fb.samples(5, 0.001).iter().any(|&(x, y)| fa.contains(x, y, 0.0)))
     }
 
     /// Bodies moving with the gripper.
@@ -358,6 +393,8 @@ impl World {
                 pressed: (b.category == Category::Button).then_some(b.pressed),
                 clean: b.stain.as_ref().map(|s| s.clean),
                 wiped_fraction: b.stain.as_ref().map(|s| (s.fraction() * 1e4).round() / 1e4),
+                site: self.site_near([b.pos[0], b.pos[1]]).map(|k| self.sites[k].name.clone()),
+                face_id: b.face_id.clone(),
             })
             .collect();
         SceneState {
@@ -376,6 +413,7 @@ impl World {
             arm: self.tool,
             motion_time_s: self.time_s,
             events: self.events.clone(),
+            base_site: self.current_site(),
         }
     }
 }

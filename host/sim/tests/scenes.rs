@@ -26,10 +26,19 @@ fn every_shipped_object_is_in_view_and_in_reach() {
     for name in shipped() {
         let scene = scene(&name);
         assert_eq!(scene.name, name, "scene name matches the file stem");
-        for seed in [0, 1, 2, 3, 42] {
-            let w = World::new(&scene, seed).unwrap_or_else(|e| panic!("{name} seed {seed}: {e}"));
+        // A mobile scene is checked site by site, with the base docked at each.
+        let sites: Vec<Option<String>> = if scene.sites.is_empty() {
+            vec![None]
+        } else {
+            scene.sites.iter().map(|s| Some(s.name.clone())).collect()
+        };
+        for (seed, site) in [0, 1, 2, 3, 42].into_iter().flat_map(|seed| sites.iter().map(move |s| (seed, s))) {
+            let mut w = World::new(&scene, seed).unwrap_or_else(|e| panic!("{name} seed {seed}: {e}"));
+            if let Some(site) = site {
+                w.navigate(site).unwrap();
+            }
             let s = w.state();
-            for o in &s.objects {
+            for o in s.objects.iter().filter(|o| site.is_none() || o.site == *site) {
                 let hidden = o
                     .inside
                     .as_ref()
@@ -85,6 +94,9 @@ fn scene_files_match_the_schema_fields() {
         open: Some(true),
         pressed: Some(true),
         clean: Some(true),
+        site: Some("s".into()),
+        face_id: Some("f".into()),
+        walks_to: Some("s".into()),
     };
     let v = serde_json::to_value(&full).unwrap();
     let mut rust: Vec<&String> = v.as_object().unwrap().keys().collect();

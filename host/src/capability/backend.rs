@@ -88,6 +88,33 @@ pub struct Verdict {
     pub feedback: String,
 }
 
+/// A site a mobile base can drive to.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Site {
+    /// The name `navigate` takes.
+    pub name: String,
+    /// The room it is in.
+    pub room: String,
+    /// Free text.
+    pub description: String,
+}
+
+/// A face seen and identified.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Face {
+    /// The identity ("alice").
+    pub id: String,
+    /// Confidence in [0, 1].
+    pub score: f64,
+    /// The person's pixel box `[x0, y0, x1, y1]`.
+    pub bbox: [f64; 4],
+}
+
+/// The refusal of a backend without a mobile base or face detector.
+fn no_base(what: &str) -> BackendError {
+    BackendError::Refused(format!("this robot has no {what}"))
+}
+
 /// A backend's answer when it did not do what was asked.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum BackendError {
@@ -126,6 +153,30 @@ pub trait Backend: Send + 'static {
     /// Judge the step just done, if this backend can.
     fn assess(&mut self, _context: &str) -> Option<Verdict> {
         None
+    }
+    /// Mobile base: every site it can drive to.
+    fn sites(&mut self) -> Result<Vec<Site>, BackendError> {
+        Err(no_base("mobile base"))
+    }
+    /// Mobile base: the site it is at.
+    fn current_site(&mut self) -> Result<Option<String>, BackendError> {
+        Err(no_base("mobile base"))
+    }
+    /// Mobile base: drive to a site and dock there.
+    fn navigate(&mut self, _site: &str) -> Result<(), BackendError> {
+        Err(no_base("mobile base"))
+    }
+    /// Mobile base: bring a robot-frame point to the arm's working point.
+    fn approach(&mut self, _target: Vec3) -> Result<(), BackendError> {
+        Err(no_base("mobile base"))
+    }
+    /// Mobile base: follow the person at a robot-frame point; the site where they stopped.
+    fn follow(&mut self, _target: Vec3) -> Result<String, BackendError> {
+        Err(no_base("mobile base"))
+    }
+    /// Faces in view, identified.
+    fn faces(&mut self) -> Result<Vec<Face>, BackendError> {
+        Err(no_base("face detector"))
     }
     /// An out-of-band protective stop, callable from any thread even while the backend's own
     /// thread is stuck (a real robot's stop line). Called after any fault in a skill.

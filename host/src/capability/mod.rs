@@ -22,11 +22,22 @@ pub enum Capability {
     Evaluator,
     /// Diagnostics into the trace.
     Log,
+    /// The mobile base: sites, navigation, following (WIT 0.2.0 on).
+    Base,
+    /// Face identification (WIT 0.2.0 on).
+    Faces,
 }
 
 impl Capability {
     /// Every capability, in WIT order.
-    pub const ALL: [Capability; 4] = [Capability::Perception, Capability::Arm, Capability::Evaluator, Capability::Log];
+    pub const ALL: [Capability; 6] = [
+        Capability::Perception,
+        Capability::Arm,
+        Capability::Evaluator,
+        Capability::Log,
+        Capability::Base,
+        Capability::Faces,
+    ];
 
     /// The WIT interface name (`perception`, ...).
     pub fn interface(self) -> &'static str {
@@ -35,6 +46,8 @@ impl Capability {
             Capability::Arm => "arm",
             Capability::Evaluator => "evaluator",
             Capability::Log => "log",
+            Capability::Base => "base",
+            Capability::Faces => "faces",
         }
     }
 

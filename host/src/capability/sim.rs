@@ -1,6 +1,6 @@
 //! The built-in simulator (`lightplanner-sim`) as a backend: the product's default world.
 
-use super::backend::{Backend, BackendError, CameraInfo, Detection, GripperState, Pose, Vec3, Verdict};
+use super::backend::{Backend, BackendError, CameraInfo, Detection, Face, GripperState, Pose, Site, Vec3, Verdict};
 use crate::catalog::{self, Location};
 use lightplanner_sim::{Scene, SimError, World};
 use std::any::Any;
@@ -42,6 +42,17 @@ impl SimBackend {
     /// A world built from `scene` under trial seed `seed` (0: exactly the file, no noise).
     pub fn new(scene: &Scene, seed: u64) -> Result<Self, SimError> {
         Ok(Self { world: World::new(scene, seed)?, stops: Arc::default() })
+    }
+}
+
+impl SimBackend {
+    /// Refused unless the scene has a mobile base.
+    fn mobile(&self) -> Result<(), BackendError> {
+        if self.world.is_mobile() {
+            Ok(())
+        } else {
+            Err(BackendError::Refused(format!("scene '{}' has no mobile base (no sites)", self.world.scene_name())))
+        }
     }
 }
 
@@ -108,6 +119,37 @@ impl Backend for SimBackend {
 
     fn assess(&mut self, context: &str) -> Option<Verdict> {
         self.world.evaluate(context).map(|feedback| Verdict { success: false, feedback })
+    }
+
+    fn sites(&mut self) -> Result<Vec<Site>, BackendError> {
+        self.mobile()?;
+        Ok(self
+            .world
+            .sites()
+            .into_iter()
+            .map(|s| Site { name: s.name, room: s.room, description: s.description })
+            .collect())
+    }
+
+    fn current_site(&mut self) -> Result<Option<String>, BackendError> {
+        self.mobile()?;
+        Ok(self.world.current_site())
+    }
+
+    fn navigate(&mut self, site: &str) -> Result<(), BackendError> {
+        self.world.navigate(site).map_err(refused)
+    }
+
+    fn approach(&mut self, t: Vec3) -> Result<(), BackendError> {
+        self.world.approach([t.x, t.y, t.z]).map_err(refused)
+    }
+
+    fn follow(&mut self, t: Vec3) -> Result<String, BackendError> {
+        self.world.follow([t.x, t.y, t.z]).map_err(refused)
+    }
+
+    fn faces(&mut self) -> Result<Vec<Face>, BackendError> {
+        Ok(self.world.faces().into_iter().map(|f| Face { id: f.id, score: f.score, bbox: f.bbox }).collect())
     }
 
     fn stopper(&self) -> Arc<dyn Fn() + Send + Sync> {

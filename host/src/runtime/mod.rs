@@ -1,6 +1,7 @@
 //! The wasmtime side: one engine per process (fuel and epochs on), an epoch ticker thread as
 //! the wall-clock backstop, and a compiled-code cache so a second load of a component is fast.
 
+pub mod guest;
 pub mod host;
 pub mod pack;
 
@@ -19,6 +20,15 @@ wasmtime::component::bindgen!({
     path: "../wit",
     world: "skill-pack",
 });
+
+/// The previous WIT version (`wit/v0.1.0/skill.wit`), served beside the current one so packs
+/// built against it load unchanged: the same host code implements both ([`host`]).
+pub mod v0_1 {
+    wasmtime::component::bindgen!({
+        path: "../wit/v0.1.0",
+        world: "skill-pack",
+    });
+}
 
 /// The process-wide engine, with its epoch ticker started.
 pub fn engine() -> &'static Engine {

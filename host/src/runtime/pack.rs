@@ -5,8 +5,9 @@
 //! Inspection collects every problem rather than stopping at the first, so `check` can list
 //! them all; loading refuses a pack with any problem.
 
+use super::guest::AnySkillPre;
 use super::host::HostState;
-use super::{SkillPack, SkillPackPre, compile_cached, engine, lightplanner};
+use super::{compile_cached, engine, lightplanner, v0_1};
 use crate::capability::Capability;
 use crate::catalog::{self, Location};
 use crate::manifest::{Limits, PackManifest};
@@ -20,8 +21,11 @@ use wasmtime::component::{Component, HasSelf, Linker};
 
 /// The WIT package and the version range this host serves.
 pub const WIT_PACKAGE: &str = "lightplanner:skill";
-/// The WIT version this host implements; components built against any 0.1.x load.
-pub const WIT_VERSION: semver::Version = semver::Version::new(0, 1, 0);
+/// The WIT version this host implements.
+pub const WIT_VERSION: semver::Version = semver::Version::new(0, 2, 0);
+/// Every WIT `major.minor` this host serves: components built against any of them load
+/// unchanged (0.1: perception, arm, evaluator, log; 0.2 adds base and faces).
+pub const SERVED_VERSIONS: &[(u64, u64)] = &[(0, 1), (0, 2)];
 
 /// The WASI 0.2 packages the linker serves (`wasmtime_wasi::p2::add_to_linker_sync`): what
 /// guest runtimes such as wasi-libc's adapter import. Anything else under `wasi:` is refused
@@ -78,7 +82,7 @@ pub struct LoadedPack {
     pub schemas: IndexMap<String, SkillSchema>,
     /// What the component says it exports.
     pub exported: Vec<ExportedSkill>,
-    pre: SkillPackPre<HostState>,
+    pre: AnySkillPre,
 }
 
 impl fmt::Debug for LoadedPack {
@@ -88,32 +92,52 @@ impl fmt::Debug for LoadedPack {
 }
 
 impl LoadedPack {
-    /// A fresh instance of the component in `store`.
-    pub fn instantiate(&self, store: &mut Store<HostState>) -> wasmtime::Result<SkillPack> {
-        self.pre.instantiate(store)
+    /// Run skill `name` with `args` in a fresh instance of the component in `store`.
+    pub fn invoke(
+        &self,
+        store: &mut Store<HostState>,
+        name: &str,
+        args: &str,
+    ) -> wasmtime::Result<super::guest::RawOutcome> {
+        self.pre.invoke(store, name, args)
+    }
+
+    /// The WIT version the component was built against (`0.1`, `0.2`).
+    pub fn wit_version(&self) -> &'static str {
+        self.pre.wit_version()
     }
 }
 
 /// A linker offering WASI (with an empty sandbox: no files, network or environment) and the
-/// granted host interfaces only.
+/// granted host interfaces only, in every WIT version served ([`SERVED_VERSIONS`]).
 pub fn linker(granted: &BTreeSet<Capability>) -> wasmtime::Result<Linker<HostState>> {
+    type Data = HasSelf<HostState>;
+    use lightplanner::skill as now;
+    use v0_1::lightplanner::skill as old;
     let mut linker = Linker::new(engine());
     wasmtime_wasi::p2::add_to_linker_sync(&mut linker)?;
-    lightplanner::skill::types::add_to_linker::<HostState, HasSelf<HostState>>(&mut linker, |s| s)?;
+    now::types::add_to_linker::<HostState, Data>(&mut linker, |s| s)?;
+    old::types::add_to_linker::<HostState, Data>(&mut linker, |s| s)?;
     for capability in granted {
         match capability {
             Capability::Perception => {
-                lightplanner::skill::perception::add_to_linker::<HostState, HasSelf<HostState>>(&mut linker, |s| s)?
+                now::perception::add_to_linker::<HostState, Data>(&mut linker, |s| s)?;
+                old::perception::add_to_linker::<HostState, Data>(&mut linker, |s| s)?;
             }
             Capability::Arm => {
-                lightplanner::skill::arm::add_to_linker::<HostState, HasSelf<HostState>>(&mut linker, |s| s)?
+                now::arm::add_to_linker::<HostState, Data>(&mut linker, |s| s)?;
+                old::arm::add_to_linker::<HostState, Data>(&mut linker, |s| s)?;
             }
             Capability::Evaluator => {
-                lightplanner::skill::evaluator::add_to_linker::<HostState, HasSelf<HostState>>(&mut linker, |s| s)?
+                now::evaluator::add_to_linker::<HostState, Data>(&mut linker, |s| s)?;
+                old::evaluator::add_to_linker::<HostState, Data>(&mut linker, |s| s)?;
             }
             Capability::Log => {
-                lightplanner::skill::log::add_to_linker::<HostState, HasSelf<HostState>>(&mut linker, |s| s)?
+                now::log::add_to_linker::<HostState, Data>(&mut linker, |s| s)?;
+                old::log::add_to_linker::<HostState, Data>(&mut linker, |s| s)?;
             }
+            Capability::Base => now::base::add_to_linker::<HostState, Data>(&mut linker, |s| s)?,
+            Capability::Faces => now::faces::add_to_linker::<HostState, Data>(&mut linker, |s| s)?,
         }
     }
     Ok(linker)
@@ -179,7 +203,7 @@ pub fn inspect(location: &Location, grant: &Grant<'_>) -> (Option<LoadedPack>, V
     }
     // Keep going past schema and grant problems so `check` reports the export mismatches too;
     // without every import in the linker the component cannot be instantiated at all.
-    let pre = match grant.linker.instantiate_pre(&component).and_then(SkillPackPre::new) {
+    let pre = match grant.linker.instantiate_pre(&component).and_then(AnySkillPre::new) {
         Ok(pre) => pre,
         Err(e) => {
             if problems.is_empty() {
@@ -319,7 +343,9 @@ fn check_interfaces(component: &Component, file: &str, problems: &mut Vec<Proble
             Some((package, interface, version)) if package == WIT_PACKAGE => {
                 if !compatible(&version) {
                     problems.push(Problem::new(file, "imports", version_reason(name, &version)));
-                } else if let Some(capability) = Capability::from_interface(interface) {
+                } else if let Some(capability) = Capability::from_interface(interface)
+                    && (version.minor >= 2 || !matches!(capability, Capability::Base | Capability::Faces))
+                {
                     imports.insert(capability);
                 } else if interface != "types" {
                     problems.push(Problem::new(
@@ -360,14 +386,12 @@ fn check_interfaces(component: &Component, file: &str, problems: &mut Vec<Proble
 }
 
 fn version_reason(name: &str, version: &semver::Version) -> String {
-    format!(
-        "'{name}' is WIT version {version}; this host serves {WIT_PACKAGE}@{}.{}.x",
-        WIT_VERSION.major, WIT_VERSION.minor
-    )
+    let served: Vec<String> = SERVED_VERSIONS.iter().map(|(major, minor)| format!("{major}.{minor}.x")).collect();
+    format!("'{name}' is WIT version {version}; this host serves {WIT_PACKAGE}@{}", served.join(" and "))
 }
 
 fn compatible(version: &semver::Version) -> bool {
-    version.major == WIT_VERSION.major && version.minor == WIT_VERSION.minor
+    SERVED_VERSIONS.contains(&(version.major, version.minor))
 }
 
 /// `pkg:name/interface@1.2.3` -> (`pkg:name`, `interface`, 1.2.3).
@@ -378,15 +402,14 @@ fn split_interface(name: &str) -> Option<(&str, &str, semver::Version)> {
 }
 
 /// Call `list-skills` in a throwaway instance with a small budget.
-fn list_skills(pre: &SkillPackPre<HostState>) -> Result<Vec<ExportedSkill>, String> {
+fn list_skills(pre: &AnySkillPre) -> Result<Vec<ExportedSkill>, String> {
     let limits = Limits::default();
     let caps = super::super::dispatch::inert_capabilities();
     let mut store = Store::new(engine(), HostState::new(caps, (limits.memory_mib as usize) << 20));
     store.limiter(|s| &mut s.memory);
     store.set_fuel(200_000_000).map_err(|e| e.to_string())?;
     store.set_epoch_deadline(super::ticks(limits.timeout_ms));
-    let instance = pre.instantiate(&mut store).map_err(|e| root_message(&e))?;
-    let infos = instance.lightplanner_skill_skill().call_list_skills(&mut store).map_err(|e| root_message(&e))?;
+    let infos = pre.list_skills(&mut store).map_err(|e| root_message(&e))?;
     infos
         .into_iter()
         .map(|info| {
@@ -449,7 +472,7 @@ pub fn derived_functions(location: &Location, linker: &Linker<HostState>) -> Res
     let component = compile_cached(&bytes).map_err(|e| Problem::new(&file, "-", root_message(&e)))?;
     let pre = linker
         .instantiate_pre(&component)
-        .and_then(SkillPackPre::new)
+        .and_then(AnySkillPre::new)
         .map_err(|e| Problem::new(&file, "-", root_message(&e)))?;
     let exported = list_skills(&pre).map_err(|reason| Problem::new(&file, "list-skills", reason))?;
     let fallback_dir = manifest.skills.values().next().cloned().unwrap_or_else(|| "x.json".into());

@@ -4,7 +4,7 @@
 use crate::motion::{
     Failure, approach, check_with_evaluator, move_to, point_at_centre, recover, retreat, with_evaluation,
 };
-use lightplanner_sdk::{ObjectName, Outcome, PixelBox, Skill, arm, json, perception};
+use lightplanner_sdk::{ObjectName, Outcome, PixelBox, Skill, arm, perception};
 
 /// How far below the top surface the fingers close on an object (metres).
 const GRASP_DEPTH: f64 = 0.015;
@@ -61,19 +61,7 @@ impl Skill for Detect2d {
     fn run(args: DetectArgs) -> Outcome {
         match perception::detect(&args.object.0) {
             Ok(found) if found.is_empty() => Outcome::failed("Detection result is empty."),
-            Ok(found) => Outcome::success_with(
-                found
-                    .iter()
-                    .map(|d| {
-                        let b = &d.bbox;
-                        json!({
-                            "label": d.label,
-                            "box": [b.x0.round() as i64, b.y0.round() as i64, b.x1.round() as i64, b.y1.round() as i64],
-                            "score": (d.score * 100.0).round() / 100.0,
-                        })
-                    })
-                    .collect::<Vec<_>>(),
-            ),
+            Ok(found) => Outcome::success_with(perception::detections_json(&found)),
             Err(err) => Outcome::failed(crate::motion::describe(&err)),
         }
     }

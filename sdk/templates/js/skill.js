@@ -5,7 +5,7 @@
 // build/@PACK@.wasm. The host has validated the arguments against @NAME@.json before
 // `invoke` runs; PARAMETERS must stay equal to that file's "parameters".
 
-import { detect } from 'lightplanner:skill/perception@0.1.0';
+import { detect } from 'lightplanner:skill/perception@0.2.0';
 
 const NAME = '@NAME@';
 const DESCRIPTION =
