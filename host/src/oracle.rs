@@ -14,8 +14,7 @@ use crate::dispatch::{self, LoadError, Robot, UnknownSkill};
 use crate::goal::{self, GoalReport};
 use crate::manifest::RobotProfile;
 use crate::outcome::Outcome;
-use crate::task::{DETECT, FACES, PUT, Task, is_detection_skill};
-use lightplanner_sim::perception;
+use crate::task::{DETECT, PUT, Task, call_sees};
 use lightplanner_sim::{Category, ObjectState, SceneState, Shape, World};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -200,12 +199,8 @@ pub fn next_action(task: &Task, history: &[Turn], truth: &dyn GroundTruth) -> Re
     };
     let handle = !label.eq_ignore_ascii_case(&object.name);
     let latest = history.iter().rev().find(|t| {
-        let by_query = is_detection_skill(&t.skill)
-            && query_of(t).is_some_and(|q| perception::matches(q, &object.name, object.category, handle));
-        let by_face = t.skill == FACES
-            && object.face_id.is_some()
-            && t.args.get("id").and_then(Value::as_str) == object.face_id.as_deref();
-        by_query || by_face
+        let face = t.args.get("id").and_then(Value::as_str);
+        call_sees(&t.skill, query_of(t), face, object, handle)
     });
     let detect_again = |query: Option<&str>| {
         if p.tries >= MAX_REDETECTIONS {

@@ -109,11 +109,7 @@ impl PlanStep {
 
     /// Whether this step returns boxes that show `object` (`handle`: its drawer handle).
     pub fn sees(&self, object: &lightplanner_sim::ObjectSpec, handle: bool) -> bool {
-        if self.skill == FACES {
-            return !handle && self.id.is_some() && self.id == object.face_id;
-        }
-        self.is_detection()
-            && self.object.as_deref().is_some_and(|q| perception::matches(q, &object.name, object.category, handle))
+        call_sees(&self.skill, self.object.as_deref(), self.id.as_deref(), object, handle)
     }
 
     /// Whether this step counts toward the action-chain length (everything but `taskFinish`).
@@ -419,6 +415,21 @@ impl Task {
             (!seen).then_some(i)
         })
     }
+}
+
+/// Whether a call of `skill` with detection query `query` or face id `face` returns boxes
+/// that show `object` (`handle`: its drawer handle): the one rule for plan checks and oracle.
+pub fn call_sees(
+    skill: &str,
+    query: Option<&str>,
+    face: Option<&str>,
+    object: &lightplanner_sim::ObjectSpec,
+    handle: bool,
+) -> bool {
+    if skill == FACES {
+        return !handle && face.is_some() && face == object.face_id.as_deref();
+    }
+    is_detection_skill(skill) && query.is_some_and(|q| perception::matches(q, &object.name, object.category, handle))
 }
 
 /// Whether `skill` is a detection: its argument is a query and its result a list of boxes.
