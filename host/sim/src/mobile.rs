@@ -69,7 +69,7 @@ impl World {
 
     /// The site the base is at (within [`AT_SITE_RADIUS`] of its docking position).
     pub fn current_site(&self) -> Option<String> {
-        self.site_near([0.0, 0.0]).map(|i| self.sites[i].name.clone())
+        self.current_site_index().map(|i| self.sites[i].name.clone())
     }
 
     /// Index of the site whose table a robot-frame point `p` (x, y) belongs to.

@@ -26,6 +26,33 @@ pub struct RawOutcome {
     pub feedback: Option<String>,
 }
 
+/// A skill's `status`, in whichever version's generated enum it came.
+trait Succeeded {
+    fn succeeded(&self) -> bool;
+}
+
+impl Succeeded for super::lightplanner::skill::types::Status {
+    fn succeeded(&self) -> bool {
+        matches!(self, Self::Success)
+    }
+}
+
+impl Succeeded for super::v0_1::lightplanner::skill::types::Status {
+    fn succeeded(&self) -> bool {
+        matches!(self, Self::Success)
+    }
+}
+
+/// The same code over either version's generated types (they differ only in their paths).
+macro_rules! each_version {
+    ($pre:expr, $p:ident => $body:expr) => {
+        match $pre {
+            AnySkillPre::Current($p) => $body,
+            AnySkillPre::V0_1($p) => $body,
+        }
+    };
+}
+
 /// A pre-instantiated pack of either WIT version.
 pub enum AnySkillPre {
     /// Built against the current WIT (0.2.x).
@@ -53,37 +80,20 @@ impl AnySkillPre {
 
     /// `list-skills` in a fresh instance.
     pub fn list_skills(&self, store: &mut Store<HostState>) -> wasmtime::Result<Vec<RawSkillInfo>> {
-        Ok(match self {
-            Self::Current(pre) => pre
-                .instantiate(&mut *store)?
-                .lightplanner_skill_skill()
-                .call_list_skills(store)?
-                .into_iter()
-                .map(|i| RawSkillInfo { name: i.name, description: i.description, parameters: i.parameters })
-                .collect(),
-            Self::V0_1(pre) => pre
-                .instantiate(&mut *store)?
-                .lightplanner_skill_skill()
-                .call_list_skills(store)?
-                .into_iter()
-                .map(|i| RawSkillInfo { name: i.name, description: i.description, parameters: i.parameters })
-                .collect(),
-        })
+        Ok(each_version!(self, pre => pre
+            .instantiate(&mut *store)?
+            .lightplanner_skill_skill()
+            .call_list_skills(store)?
+            .into_iter()
+            .map(|i| RawSkillInfo { name: i.name, description: i.description, parameters: i.parameters })
+            .collect()))
     }
 
     /// `invoke(name, args)` in a fresh instance.
     pub fn invoke(&self, store: &mut Store<HostState>, name: &str, args: &str) -> wasmtime::Result<RawOutcome> {
-        use super::lightplanner::skill::types::Status as Current;
-        use super::v0_1::lightplanner::skill::types::Status as Old;
-        Ok(match self {
-            Self::Current(pre) => {
-                let o = pre.instantiate(&mut *store)?.lightplanner_skill_skill().call_invoke(store, name, args)?;
-                RawOutcome { success: o.status == Current::Success, result: o.result, feedback: o.feedback }
-            }
-            Self::V0_1(pre) => {
-                let o = pre.instantiate(&mut *store)?.lightplanner_skill_skill().call_invoke(store, name, args)?;
-                RawOutcome { success: o.status == Old::Success, result: o.result, feedback: o.feedback }
-            }
-        })
+        Ok(each_version!(self, pre => {
+            let o = pre.instantiate(&mut *store)?.lightplanner_skill_skill().call_invoke(store, name, args)?;
+            RawOutcome { success: o.status.succeeded(), result: o.result, feedback: o.feedback }
+        }))
     }
 }

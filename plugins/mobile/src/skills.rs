@@ -27,6 +27,16 @@ fn drive_to(site: &str) -> Result<(), String> {
     base::navigate(site).map_err(|e| describe(&e))
 }
 
+/// Fold the arm home and hand the point under `bbox` to a base command (approach, follow).
+fn drive_at<R>(
+    bbox: &PixelBox,
+    command: impl FnOnce(lightplanner_sdk::Vec3) -> Result<R, CapabilityError>,
+) -> Result<R, String> {
+    let p = point_at(bbox)?;
+    arm::home().map_err(|e| describe(&e))?;
+    command(p).map_err(|e| describe(&e))
+}
+
 /// The robot-frame point at the centre of `bbox`, from the depth map.
 fn point_at(bbox: &PixelBox) -> Result<lightplanner_sdk::Vec3, String> {
     let (u, v) = bbox.centre();
@@ -135,11 +145,7 @@ impl Skill for MoveTo {
     type Args = MoveToArgs;
 
     fn run(args: MoveToArgs) -> Outcome {
-        let result = point_at(&args.bbox).and_then(|p| {
-            arm::home().map_err(|e| describe(&e))?;
-            base::approach(p).map_err(|e| describe(&e))
-        });
-        match result {
+        match drive_at(&args.bbox, base::approach) {
             Ok(()) => Outcome::success()
                 .with_feedback(format!("The {} is now in front of the arm. Detect again before acting.", args.object)),
             Err(why) => Outcome::failed(why),
@@ -169,11 +175,7 @@ impl Skill for Follow {
     type Args = FollowArgs;
 
     fn run(args: FollowArgs) -> Outcome {
-        let result = point_at(&args.bbox).and_then(|p| {
-            arm::home().map_err(|e| describe(&e))?;
-            base::follow(p).map_err(|e| describe(&e))
-        });
-        match result {
+        match drive_at(&args.bbox, base::follow) {
             Ok(site) => Outcome::success_with(json!({ "site": site }))
                 .with_feedback(format!("Followed the {} to '{site}'. Detect again before acting.", args.object)),
             Err(why) => Outcome::failed(why),
