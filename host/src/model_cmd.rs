@@ -112,8 +112,9 @@ pub struct LocalArgs {
     #[arg(long, default_value_t = 4096)]
     pub context: usize,
     /// How the weights are held: `mapped` (the GGUF file mapped, one copy, multiplied in place
-    /// by our AVX-512 VNNI kernels: ~1.35 GB resident for the 1.5B model) or `repacked`
-    /// (candle's QMatMul with interleaved copies: faster prefill, ~2.8x the memory).
+    /// by our AVX-512 VNNI or AVX2 kernels: ~1.35 GB resident for the 1.5B model) or
+    /// `repacked` (candle's QMatMul with interleaved copies: faster prefill on AVX-512 VNNI CPUs,
+    /// ~2.8x the memory).
     #[arg(long, default_value = "mapped")]
     pub weights: WeightLayout,
     /// Constrained decoding: `full` (the default) masks every token against the step grammar

@@ -3,9 +3,9 @@
 //!
 //! Activations are quantized once per matmul to 8 bits (super-blocks of 256 for the k-quants,
 //! blocks of 32 for the legacy types), then each weight row is multiplied against them with
-//! integer dot products: AVX-512 VNNI (`vpdpwssd` / `vpdpbusd`) where the CPU has it, chosen at
-//! run time. Elsewhere (an AVX2-only x86, aarch64) [`supported`] says no and the caller uses
-//! candle's kernels on the same views, so the binary runs on any AVX2 machine.
+//! integer dot products: AVX-512 VNNI (`vpdpwssd` / `vpdpbusd`) where the CPU has it, else AVX2
+//! (`vpmaddubsw` + `vpmaddwd`), chosen once at run time. Elsewhere (aarch64) [`supported`]
+//! says no and the caller uses candle's kernels on the same views.
 //!
 //! Work is split over candle's barrier pool (the same threads candle's own ops use), so on two
 //! cores our matmuls and candle's element-wise ops never compete for them.
@@ -20,6 +20,8 @@
 // compiles there, so an aarch64 build checks it, but nothing calls it.
 #![cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 
@@ -105,8 +107,11 @@ pub fn quantize_32(x: &[f32], out: &mut Vec<Act32>) {
 pub enum Isa {
     /// Our AVX-512 BW/VL + VNNI kernels.
     Avx512Vnni,
-    /// candle's kernels (AVX2 on x86, NEON on aarch64): the CPU lacks AVX-512 VNNI, or
-    /// `LIGHTPLANNER_KERNELS=candle` asked for them (to compare the two).
+    /// Our AVX2 + FMA kernels: x86 CPUs without AVX-512 VNNI (AMD Zen 2/3, older Intel), or
+    /// `LIGHTPLANNER_KERNELS=avx2` on one that has it (to compare the two).
+    Avx2,
+    /// candle's kernels (AVX2 on x86, NEON on aarch64): aarch64, or
+    /// `LIGHTPLANNER_KERNELS=candle` (to compare ours with candle's).
     Candle,
 }
 
@@ -114,31 +119,42 @@ pub enum Isa {
 pub fn isa() -> Isa {
     static ISA: OnceLock<Isa> = OnceLock::new();
     *ISA.get_or_init(|| {
-        if std::env::var("LIGHTPLANNER_KERNELS").is_ok_and(|v| v == "candle") {
-            return Isa::Candle;
+        let best = available().into_iter().next().unwrap_or(Isa::Candle);
+        match std::env::var("LIGHTPLANNER_KERNELS").as_deref() {
+            Ok("candle") => Isa::Candle,
+            Ok("avx2") if available().contains(&Isa::Avx2) => Isa::Avx2,
+            _ => best,
         }
-        detect()
     })
 }
 
-#[cfg(target_arch = "x86_64")]
-fn detect() -> Isa {
-    let all = is_x86_feature_detected!("avx512f")
-        && is_x86_feature_detected!("avx512bw")
-        && is_x86_feature_detected!("avx512vl")
-        && is_x86_feature_detected!("avx512vnni");
-    if all { Isa::Avx512Vnni } else { Isa::Candle }
+/// Our kernel sets this CPU can run, widest first.
+pub fn available() -> Vec<Isa> {
+    // Pushed to on x86-64 only.
+    #[allow(unused_mut)]
+    let mut sets = Vec::new();
+    #[cfg(target_arch = "x86_64")]
+    {
+        if is_x86_feature_detected!("avx512f")
+            && is_x86_feature_detected!("avx512bw")
+            && is_x86_feature_detected!("avx512vl")
+            && is_x86_feature_detected!("avx512vnni")
+        {
+            sets.push(Isa::Avx512Vnni);
+        }
+        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+            sets.push(Isa::Avx2);
+        }
+    }
+    sets
 }
 
-#[cfg(not(target_arch = "x86_64"))]
-fn detect() -> Isa {
-    Isa::Candle
-}
+/// The weight types our kernels multiply.
+const TYPES: [GgmlDType; 5] = [GgmlDType::Q4K, GgmlDType::Q6K, GgmlDType::Q5_0, GgmlDType::Q4_1, GgmlDType::Q8_0];
 
 /// Whether our kernels multiply weights of `dtype` on this CPU.
 pub fn supported(dtype: GgmlDType) -> bool {
-    isa() == Isa::Avx512Vnni
-        && matches!(dtype, GgmlDType::Q4K | GgmlDType::Q6K | GgmlDType::Q5_0 | GgmlDType::Q4_1 | GgmlDType::Q8_0)
+    isa() != Isa::Candle && TYPES.contains(&dtype)
 }
 
 /// Bytes of one block of `dtype`, and the values it holds.
@@ -169,6 +185,23 @@ const ROWS_PER_ITEM: usize = 16;
 /// `m x cols`; `out` is `m x rows`. Callers check [`supported`] first.
 pub fn matmul(dtype: GgmlDType, weights: &[u8], rows: usize, cols: usize, x: &[f32], m: usize, out: &mut [f32]) {
     assert!(supported(dtype), "no kernel of ours for {dtype:?} on this CPU");
+    matmul_with(isa(), dtype, weights, rows, cols, x, m, out);
+}
+
+/// [`matmul`] with a chosen kernel set (one of [`available`]): the tests run every set the
+/// CPU has.
+#[allow(clippy::too_many_arguments)]
+fn matmul_with(
+    isa: Isa,
+    dtype: GgmlDType,
+    weights: &[u8],
+    rows: usize,
+    cols: usize,
+    x: &[f32],
+    m: usize,
+    out: &mut [f32],
+) {
+    assert!(available().contains(&isa) && TYPES.contains(&dtype), "no {isa:?} kernel for {dtype:?} on this CPU");
     let (block_bytes, block_values) = block_shape(dtype);
     let row_bytes = cols / block_values * block_bytes;
     assert_eq!(weights.len(), rows * row_bytes, "weight bytes do not match {rows}x{cols} {dtype:?}");
@@ -176,37 +209,43 @@ pub fn matmul(dtype: GgmlDType, weights: &[u8], rows: usize, cols: usize, x: &[f
     assert_eq!(out.len(), m * rows);
     #[cfg(target_arch = "x86_64")]
     {
-        use avx512::*;
-        match dtype {
-            GgmlDType::Q4K | GgmlDType::Q6K => {
-                let acts = quantize_rows(x, cols, quantize_k);
-                let kernels: Kernels<ActK> = match dtype {
-                    GgmlDType::Q4K => {
-                        Kernels { four: dot_q4k::<4>, one: dot_q4k::<1>, inputs: dot_q4k_inputs::<INPUTS> }
+        // One kernel table per (set, type): the same driver runs either set.
+        macro_rules! table {
+            ($set:ident, $four:ident, $inputs:ident) => {
+                Kernels { four: $set::$four::<4>, one: $set::$four::<1>, inputs: $set::$inputs::<INPUTS> }
+            };
+        }
+        macro_rules! tables {
+            ($set:ident) => {
+                match dtype {
+                    GgmlDType::Q4K | GgmlDType::Q6K => {
+                        let kernels: Kernels<ActK> = match dtype {
+                            GgmlDType::Q4K => table!($set, dot_q4k, dot_q4k_inputs),
+                            _ => table!($set, dot_q6k, dot_q6k_inputs),
+                        };
+                        run(&quantize_rows(x, cols, quantize_k), weights, rows, row_bytes, &kernels, out);
                     }
-                    _ => Kernels { four: dot_q6k::<4>, one: dot_q6k::<1>, inputs: dot_q6k_inputs::<INPUTS> },
-                };
-                run(&acts, weights, rows, row_bytes, &kernels, out);
-            }
-            _ => {
-                let acts = quantize_rows(x, cols, quantize_32);
-                let kernels: Kernels<Act32> = match dtype {
-                    GgmlDType::Q5_0 => {
-                        Kernels { four: dot_q5_0::<4>, one: dot_q5_0::<1>, inputs: dot_q5_0_inputs::<INPUTS> }
+                    _ => {
+                        let kernels: Kernels<Act32> = match dtype {
+                            GgmlDType::Q5_0 => table!($set, dot_q5_0, dot_q5_0_inputs),
+                            GgmlDType::Q4_1 => table!($set, dot_q4_1, dot_q4_1_inputs),
+                            _ => table!($set, dot_q8_0, dot_q8_0_inputs),
+                        };
+                        run(&quantize_rows(x, cols, quantize_32), weights, rows, row_bytes, &kernels, out);
                     }
-                    GgmlDType::Q4_1 => {
-                        Kernels { four: dot_q4_1::<4>, one: dot_q4_1::<1>, inputs: dot_q4_1_inputs::<INPUTS> }
-                    }
-                    _ => Kernels { four: dot_q8_0::<4>, one: dot_q8_0::<1>, inputs: dot_q8_0_inputs::<INPUTS> },
-                };
-                run(&acts, weights, rows, row_bytes, &kernels, out);
-            }
+                }
+            };
+        }
+        match isa {
+            Isa::Avx512Vnni => tables!(avx512),
+            Isa::Avx2 => tables!(avx2),
+            Isa::Candle => unreachable!("not one of `available`"),
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        let _ = (weights, row_bytes, x, out);
-        unreachable!("`supported` is false off x86_64");
+        let _ = (isa, weights, row_bytes, x, out);
+        unreachable!("`available` is empty off x86_64");
     }
 }
 

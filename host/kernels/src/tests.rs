@@ -69,13 +69,13 @@ fn activations(dtype: GgmlDType, x: &[f32]) -> Vec<f32> {
     }
 }
 
-fn check(dtype: GgmlDType, rows: usize, cols: usize, m: usize) {
+fn check(isa: Isa, dtype: GgmlDType, rows: usize, cols: usize, m: usize) {
     let mut rng = Rng(0x9e37_79b9_7f4a_7c15 ^ (rows * 31 + cols + m) as u64);
     let bytes = random_rows(dtype, rows, cols, &mut rng);
     let w = dequantize(dtype, &bytes, rows, cols);
     let x: Vec<f32> = (0..m * cols).map(|_| rng.unit() * 3.0).collect();
     let mut out = vec![0f32; m * rows];
-    matmul(dtype, &bytes, rows, cols, &x, m, &mut out);
+    matmul_with(isa, dtype, &bytes, rows, cols, &x, m, &mut out);
     for i in 0..m {
         let a = activations(dtype, &x[i * cols..(i + 1) * cols]);
         for r in 0..rows {
@@ -85,29 +85,34 @@ fn check(dtype: GgmlDType, rows: usize, cols: usize, m: usize) {
             let got = out[i * rows + r] as f64;
             assert!(
                 (got - exact).abs() <= 1e-5 * scale + 1e-6,
-                "{dtype:?} {rows}x{cols} m={m}: row {r} of input {i}: {got} vs {exact} (scale {scale})"
+                "{isa:?} {dtype:?} {rows}x{cols} m={m}: row {r} of input {i}: {got} vs {exact} (scale {scale})"
             );
         }
     }
 }
 
-const TYPES: [GgmlDType; 5] = [GgmlDType::Q4K, GgmlDType::Q6K, GgmlDType::Q5_0, GgmlDType::Q4_1, GgmlDType::Q8_0];
-
 #[test]
 fn kernels_match_candles_dequantization() {
-    if isa() != Isa::Avx512Vnni {
-        // The kernels cannot run on this CPU; the dispatch must then refuse every type.
-        assert!(TYPES.iter().all(|&t| !supported(t)));
-        eprintln!("this CPU has no AVX-512 VNNI: only the dispatch was checked");
-        return;
+    let sets = available();
+    // Every x86-64 CPU this binary starts on has AVX2 + FMA (checked at start-up), so at
+    // least that set runs here; off x86-64 there is none and the dispatch must refuse.
+    if cfg!(target_arch = "x86_64") {
+        assert!(sets.contains(&Isa::Avx2), "an x86-64 CPU without AVX2 + FMA");
+    } else {
+        assert!(sets.is_empty() && TYPES.iter().all(|&t| !supported(t)));
     }
-    for dtype in TYPES {
-        assert!(supported(dtype));
-        // A row count that is not a multiple of the work item, one and several inputs.
-        check(dtype, 37, 512, 1);
-        check(dtype, 40, 1536, 3);
-        // Eight inputs at a time (the prefill kernels) and a remainder.
-        check(dtype, 21, 512, 11);
+    for &isa in &sets {
+        eprintln!("checking the {isa:?} kernels");
+        for dtype in TYPES {
+            // A row count that is not a multiple of the work item, one and several inputs.
+            check(isa, dtype, 37, 512, 1);
+            check(isa, dtype, 40, 1536, 3);
+            // Eight inputs at a time (the prefill kernels) and a remainder.
+            check(isa, dtype, 21, 512, 11);
+        }
+    }
+    if !sets.contains(&Isa::Avx512Vnni) {
+        eprintln!("this CPU has no AVX-512 VNNI: those kernels were not run");
     }
 }
 

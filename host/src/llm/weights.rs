@@ -1,6 +1,6 @@
 //! The weights of a GGUF file, mapped rather than read: a quantized matrix is a view into the
 //! mapped file in its on-disk block layout, multiplied there by our kernels
-//! ([`super::kernels`], AVX-512 VNNI) or, for types and CPUs they do not cover, candle's block
+//! ([`super::kernels`], AVX-512 VNNI or AVX2) or, for types and CPUs they do not cover, candle's block
 //! kernels (`k_quants::matmul`). One copy of the weights exists, in the page cache, shared by
 //! every process that maps the same file — which keeps a 1.5B model under 1.5 GB resident.
 //!
@@ -26,8 +26,8 @@ pub enum WeightLayout {
     /// resident for the 1.5B Q4_K_M) and the fastest decode. The default.
     #[default]
     Mapped,
-    /// candle's `QMatMul` with its repacked copies (AVX-512 VNNI tiles): faster prefill, ~2.8x
-    /// the memory.
+    /// candle's `QMatMul` with its repacked copies (AVX-512 VNNI tiles where the CPU has them):
+    /// faster prefill there, ~2.8x the memory.
     Repacked,
 }
 
