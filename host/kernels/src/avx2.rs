@@ -17,25 +17,9 @@
 // Parallel arrays (rows, inputs, accumulators) indexed together read clearer as index loops.
 #![allow(clippy::needless_range_loop)]
 
+use super::x86::{f16_at, legacy_kernels, nibbles32, q4k_scales_mins, reduce256};
 use super::{Act32, ActK};
-use half::f16;
 use std::arch::x86_64::*;
-
-#[inline(always)]
-unsafe fn f16_at(p: *const u8) -> f32 {
-    // SAFETY: the caller's block holds two bytes at `p`.
-    f16::from_bits(unsafe { p.cast::<u16>().read_unaligned() }).to_f32()
-}
-
-#[inline(always)]
-unsafe fn reduce256(v: __m256) -> f32 {
-    // SAFETY: callers run with AVX enabled (the module's contract).
-    unsafe {
-        let s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
-        let s = _mm_hadd_ps(s, s);
-        _mm_cvtss_f32(_mm_hadd_ps(s, s))
-    }
-}
 
 /// Unsigned bytes times signed bytes, summed in fours into i32 lanes (`vpdpbusd` without
 /// VNNI). Exact while each pair sum fits i16, as it does for quants below 128.
@@ -43,34 +27,6 @@ unsafe fn reduce256(v: __m256) -> f32 {
 unsafe fn dot_u8_i8(u: __m256i, s: __m256i) -> __m256i {
     // SAFETY: AVX2 enabled by the calling kernel.
     unsafe { _mm256_madd_epi16(_mm256_maddubs_epi16(u, s), _mm256_set1_epi16(1)) }
-}
-
-/// Q4_K's 12 bytes of 6-bit fields at `blk + 4`, unpacked: bytes 0-7 the 8 sub-block scales,
-/// bytes 8-15 the 8 mins.
-#[inline(always)]
-unsafe fn q4k_scales_mins(blk: *const u8) -> __m128i {
-    const KMASK1: u32 = 0x3f3f_3f3f;
-    const KMASK2: u32 = 0x0f0f_0f0f;
-    const KMASK3: u32 = 0x0303_0303;
-    // SAFETY: the caller's block holds the 12 bytes; SSE2 is baseline on x86-64.
-    unsafe {
-        let u0 = blk.add(4).cast::<u32>().read_unaligned();
-        let u1 = blk.add(8).cast::<u32>().read_unaligned();
-        let u2 = blk.add(12).cast::<u32>().read_unaligned();
-        _mm_set_epi32(
-            (((u2 >> 4) & KMASK2) | (((u1 >> 6) & KMASK3) << 4)) as i32,
-            (u1 & KMASK1) as i32,
-            ((u2 & KMASK2) | (((u0 >> 6) & KMASK3) << 4)) as i32,
-            (u0 & KMASK1) as i32,
-        )
-    }
-}
-
-/// Byte `k` of `bytes` (unsigned) spread over all 16 i16 lanes.
-#[inline(always)]
-unsafe fn broadcast_u8(bytes: __m128i, k: i8) -> __m256i {
-    // SAFETY: AVX2 enabled by the calling kernel.
-    unsafe { _mm256_cvtepu8_epi16(_mm_shuffle_epi8(bytes, _mm_set1_epi8(k))) }
 }
 
 /// Byte-shuffle indices spreading i16 lane `k` of each 128-bit lane over the whole lane.
@@ -257,8 +213,9 @@ pub unsafe fn dot_q4k_inputs<const C: usize>(w: *const u8, acts: [&[ActK]; C]) -
             for j in 0..4 {
                 (quants[2 * j], quants[2 * j + 1]) = q4k_quants(blk, j);
             }
+            let scales8 = _mm256_broadcastsi128_si256(_mm_cvtepu8_epi16(packed));
             for k in 0..8 {
-                scales[k] = broadcast_u8(packed, k as i8);
+                scales[k] = spread_i16(scales8, k);
             }
             for c in 0..C {
                 let act = &acts[c][b];
@@ -310,18 +267,6 @@ pub unsafe fn dot_q6k_inputs<const C: usize>(w: *const u8, acts: [&[ActK]; C]) -
     }
     // SAFETY: AVX enabled here.
     std::array::from_fn(|c| unsafe { reduce256(acc[c]) })
-}
-
-/// The 32 nibbles of a legacy block as bytes in value order: low nibbles are values 0-15,
-/// high nibbles 16-31.
-#[inline(always)]
-unsafe fn nibbles32(qs: *const u8) -> __m256i {
-    // SAFETY: the caller's block holds 16 bytes at `qs`; AVX2 enabled.
-    unsafe {
-        let q = _mm_loadu_si128(qs.cast());
-        let m = _mm_set1_epi8(0x0f);
-        _mm256_set_m128i(_mm_and_si128(_mm_srli_epi16(q, 4), m), _mm_and_si128(q, m))
-    }
 }
 
 /// The 32 bits at `p` as 32 bytes, 0xff where the bit is set (bit i of the word to byte i).
@@ -442,44 +387,5 @@ unsafe fn dot_legacy_inputs<const C: usize, T: LegacyBlock>(w: *const u8, acts: 
     }
 }
 
-/// Q5_0 · Q8 blocks of 32, `R` rows.
-#[target_feature(enable = "avx2,fma")]
-pub unsafe fn dot_q5_0<const R: usize>(w: *const u8, row_bytes: usize, acts: &[Act32]) -> [f32; R] {
-    // SAFETY: the module's contract.
-    unsafe { dot_legacy::<R, Q5_0>(w, row_bytes, acts) }
-}
-
-/// Q4_1 · Q8 blocks of 32, `R` rows.
-#[target_feature(enable = "avx2,fma")]
-pub unsafe fn dot_q4_1<const R: usize>(w: *const u8, row_bytes: usize, acts: &[Act32]) -> [f32; R] {
-    // SAFETY: the module's contract.
-    unsafe { dot_legacy::<R, Q4_1>(w, row_bytes, acts) }
-}
-
-/// Q8_0 · Q8 blocks of 32, `R` rows.
-#[target_feature(enable = "avx2,fma")]
-pub unsafe fn dot_q8_0<const R: usize>(w: *const u8, row_bytes: usize, acts: &[Act32]) -> [f32; R] {
-    // SAFETY: the module's contract.
-    unsafe { dot_legacy::<R, Q8_0>(w, row_bytes, acts) }
-}
-
-/// Q5_0 for one row against `C` inputs (prefill).
-#[target_feature(enable = "avx2,fma")]
-pub unsafe fn dot_q5_0_inputs<const C: usize>(w: *const u8, acts: [&[Act32]; C]) -> [f32; C] {
-    // SAFETY: the module's contract.
-    unsafe { dot_legacy_inputs::<C, Q5_0>(w, acts) }
-}
-
-/// Q4_1 for one row against `C` inputs (prefill).
-#[target_feature(enable = "avx2,fma")]
-pub unsafe fn dot_q4_1_inputs<const C: usize>(w: *const u8, acts: [&[Act32]; C]) -> [f32; C] {
-    // SAFETY: the module's contract.
-    unsafe { dot_legacy_inputs::<C, Q4_1>(w, acts) }
-}
-
-/// Q8_0 for one row against `C` inputs (prefill).
-#[target_feature(enable = "avx2,fma")]
-pub unsafe fn dot_q8_0_inputs<const C: usize>(w: *const u8, acts: [&[Act32]; C]) -> [f32; C] {
-    // SAFETY: the module's contract.
-    unsafe { dot_legacy_inputs::<C, Q8_0>(w, acts) }
-}
+// The entry points of the legacy types, compiled with this set's features.
+legacy_kernels!("avx2,fma");

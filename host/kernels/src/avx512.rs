@@ -14,36 +14,9 @@
 // Parallel arrays (rows, inputs, accumulators) indexed together read clearer as index loops.
 #![allow(clippy::needless_range_loop)]
 
+use super::x86::{f16_at, legacy_kernels, nibbles32, q4k_scales_mins, reduce256};
 use super::{Act32, ActK};
-use half::f16;
 use std::arch::x86_64::*;
-
-#[inline(always)]
-unsafe fn f16_at(p: *const u8) -> f32 {
-    // SAFETY: the caller's block holds two bytes at `p`.
-    f16::from_bits(unsafe { p.cast::<u16>().read_unaligned() }).to_f32()
-}
-
-/// Q4_K's 12 bytes of 6-bit fields at `blk + 4`, unpacked: bytes 0-7 the 8 sub-block scales,
-/// bytes 8-15 the 8 mins.
-#[inline(always)]
-unsafe fn q4k_scales_mins(blk: *const u8) -> __m128i {
-    const KMASK1: u32 = 0x3f3f_3f3f;
-    const KMASK2: u32 = 0x0f0f_0f0f;
-    const KMASK3: u32 = 0x0303_0303;
-    // SAFETY: the caller's block holds the 12 bytes; callers run with SSE4.1 enabled.
-    unsafe {
-        let u0 = blk.add(4).cast::<u32>().read_unaligned();
-        let u1 = blk.add(8).cast::<u32>().read_unaligned();
-        let u2 = blk.add(12).cast::<u32>().read_unaligned();
-        _mm_set_epi32(
-            (((u2 >> 4) & KMASK2) | (((u1 >> 6) & KMASK3) << 4)) as i32,
-            (u1 & KMASK1) as i32,
-            ((u2 & KMASK2) | (((u0 >> 6) & KMASK3) << 4)) as i32,
-            (u0 & KMASK1) as i32,
-        )
-    }
-}
 
 /// Permutation indices spreading 8 (Q4_K: lanes 0-15 scale 2j, 16-31 scale 2j+1) or 16 (Q6_K:
 /// scale 4j + lane/8) i16 scales over the 32 pair lanes of the j-th 64 values.
@@ -159,28 +132,6 @@ pub unsafe fn dot_q6k<const R: usize>(w: *const u8, row_bytes: usize, acts: &[Ac
     std::array::from_fn(|r| _mm512_reduce_add_ps(acc[r]))
 }
 
-#[inline(always)]
-unsafe fn reduce256(v: __m256) -> f32 {
-    // SAFETY: callers run with AVX enabled (the module's contract).
-    unsafe {
-        let s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
-        let s = _mm_hadd_ps(s, s);
-        _mm_cvtss_f32(_mm_hadd_ps(s, s))
-    }
-}
-
-/// The 32 nibbles of a legacy block as bytes in value order: low nibbles are values 0-15,
-/// high nibbles 16-31.
-#[inline(always)]
-unsafe fn nibbles32(qs: *const u8) -> __m256i {
-    // SAFETY: the caller's block holds 16 bytes at `qs`; callers run with AVX2 enabled.
-    unsafe {
-        let q = _mm_loadu_si128(qs.cast());
-        let m = _mm_set1_epi8(0x0f);
-        _mm256_set_m128i(_mm_and_si128(_mm_srli_epi16(q, 4), m), _mm_and_si128(q, m))
-    }
-}
-
 /// A legacy block unpacked: its 32 quants as unsigned bytes in value order, the factor `d` of
 /// their dot product with the activations, and the factor of the activation sum `d·Σq` that
 /// takes the quants' offset back (the block's value is `d·q·x + offset·Σx`).
@@ -278,47 +229,8 @@ unsafe fn dot_legacy_inputs<const C: usize, T: LegacyBlock>(w: *const u8, acts: 
     }
 }
 
-/// Q5_0 · Q8 blocks of 32, `R` rows.
-#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
-pub unsafe fn dot_q5_0<const R: usize>(w: *const u8, row_bytes: usize, acts: &[Act32]) -> [f32; R] {
-    // SAFETY: the module's contract.
-    unsafe { dot_legacy::<R, Q5_0>(w, row_bytes, acts) }
-}
-
-/// Q4_1 · Q8 blocks of 32, `R` rows.
-#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
-pub unsafe fn dot_q4_1<const R: usize>(w: *const u8, row_bytes: usize, acts: &[Act32]) -> [f32; R] {
-    // SAFETY: the module's contract.
-    unsafe { dot_legacy::<R, Q4_1>(w, row_bytes, acts) }
-}
-
-/// Q8_0 · Q8 blocks of 32, `R` rows.
-#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
-pub unsafe fn dot_q8_0<const R: usize>(w: *const u8, row_bytes: usize, acts: &[Act32]) -> [f32; R] {
-    // SAFETY: the module's contract.
-    unsafe { dot_legacy::<R, Q8_0>(w, row_bytes, acts) }
-}
-
-/// Q5_0 for one row against `C` inputs (prefill).
-#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
-pub unsafe fn dot_q5_0_inputs<const C: usize>(w: *const u8, acts: [&[Act32]; C]) -> [f32; C] {
-    // SAFETY: the module's contract.
-    unsafe { dot_legacy_inputs::<C, Q5_0>(w, acts) }
-}
-
-/// Q4_1 for one row against `C` inputs (prefill).
-#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
-pub unsafe fn dot_q4_1_inputs<const C: usize>(w: *const u8, acts: [&[Act32]; C]) -> [f32; C] {
-    // SAFETY: the module's contract.
-    unsafe { dot_legacy_inputs::<C, Q4_1>(w, acts) }
-}
-
-/// Q8_0 for one row against `C` inputs (prefill).
-#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
-pub unsafe fn dot_q8_0_inputs<const C: usize>(w: *const u8, acts: [&[Act32]; C]) -> [f32; C] {
-    // SAFETY: the module's contract.
-    unsafe { dot_legacy_inputs::<C, Q8_0>(w, acts) }
-}
+// The entry points of the legacy types, compiled with this set's features.
+legacy_kernels!("avx512f,avx512bw,avx512vl,avx512vnni");
 
 /// Q4_K · Q8_K for one weight row against `C` activation rows (prefill): the weight quants
 /// and scales are unpacked once and multiplied against every input.

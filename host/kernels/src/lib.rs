@@ -24,6 +24,8 @@
 mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
+#[cfg(target_arch = "x86_64")]
+mod x86;
 
 use candle_core::quantized::GgmlDType;
 use std::sync::OnceLock;
