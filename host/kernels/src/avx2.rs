@@ -1,15 +1,17 @@
 //! The same dot products as [`super::avx512`], in AVX2 + FMA: the kernel set of CPUs without
-//! AVX-512 VNNI (AMD Zen 2/3, Intel before Ice Lake), which every machine this binary starts
-//! on has. The driver and the block layouts are shared; what differs is the integer
+//! AVX-512 VNNI (AMD Zen 2/3, Intel before Ice Lake and its client cores since Alder Lake);
+//! every machine this binary starts on has AVX2 + FMA. The driver and the block layouts are shared; what differs is the integer
 //! multiply-add: without VNNI, `vpdpbusd` becomes `vpmaddubsw` then `vpmaddwd` against ones,
 //! and `vpdpwssd` becomes `vpmaddwd` then `vpaddd`.
 //!
 //! Q8_0's signed quants are multiplied as |w| by sign(w)·x (`vpsignb`): the +128 bias of the
 //! VNNI kernel would overflow `vpmaddubsw`'s i16 pairs (2·255·127 > 2¹⁵).
 //!
-//! Prefill kernels unpack a weight block once into a 256-byte stack buffer (quants in value
-//! order) with its scales as ready vectors, then walk the inputs with loads from L1: with 16
-//! ymm registers, keeping the unpacked block in registers for 8 inputs would spill anyway.
+//! Decode kernels take their rows one after another, each a single sequential stream: on the
+//! AMD cores measured that streams from memory 3x faster than the AVX-512 set's rows
+//! interleaved block by block (docs/kernels.md, attempts 7-8). Prefill kernels unpack a weight
+//! block once into 8 vectors (quants in value order) with its scales as ready vectors, then
+//! walk the inputs: with 16 ymm registers they live on the stack, read back from L1.
 //!
 //! Safety, for every function here: the caller guarantees the CPU has avx2 and fma and that
 //! `w` points at as many weight blocks as `acts` has blocks.
