@@ -121,7 +121,7 @@ pub enum Isa {
 pub fn isa() -> Isa {
     static ISA: OnceLock<Isa> = OnceLock::new();
     *ISA.get_or_init(|| {
-        let best = available().into_iter().next().unwrap_or(Isa::Candle);
+        let best = available().first().copied().unwrap_or(Isa::Candle);
         match std::env::var("LIGHTPLANNER_KERNELS").as_deref() {
             Ok("candle") => Isa::Candle,
             Ok("avx2") if available().contains(&Isa::Avx2) => Isa::Avx2,
@@ -130,25 +130,28 @@ pub fn isa() -> Isa {
     })
 }
 
-/// Our kernel sets this CPU can run, widest first.
-pub fn available() -> Vec<Isa> {
-    // Pushed to on x86-64 only.
-    #[allow(unused_mut)]
-    let mut sets = Vec::new();
-    #[cfg(target_arch = "x86_64")]
-    {
-        if is_x86_feature_detected!("avx512f")
-            && is_x86_feature_detected!("avx512bw")
-            && is_x86_feature_detected!("avx512vl")
-            && is_x86_feature_detected!("avx512vnni")
+/// Our kernel sets this CPU can run, widest first (detected once: every matmul checks it).
+pub fn available() -> &'static [Isa] {
+    static SETS: OnceLock<Vec<Isa>> = OnceLock::new();
+    SETS.get_or_init(|| {
+        // Pushed to on x86-64 only.
+        #[allow(unused_mut)]
+        let mut sets = Vec::new();
+        #[cfg(target_arch = "x86_64")]
         {
-            sets.push(Isa::Avx512Vnni);
+            if is_x86_feature_detected!("avx512f")
+                && is_x86_feature_detected!("avx512bw")
+                && is_x86_feature_detected!("avx512vl")
+                && is_x86_feature_detected!("avx512vnni")
+            {
+                sets.push(Isa::Avx512Vnni);
+            }
+            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+                sets.push(Isa::Avx2);
+            }
         }
-        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-            sets.push(Isa::Avx2);
-        }
-    }
-    sets
+        sets
+    })
 }
 
 /// The weight types our kernels multiply.

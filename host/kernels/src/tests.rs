@@ -101,7 +101,7 @@ fn kernels_match_candles_dequantization() {
     } else {
         assert!(sets.is_empty() && TYPES.iter().all(|&t| !supported(t)));
     }
-    for &isa in &sets {
+    for &isa in sets {
         eprintln!("checking the {isa:?} kernels");
         for dtype in TYPES {
             // A row count that is not a multiple of the work item, one and several inputs.
