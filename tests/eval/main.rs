@@ -202,10 +202,17 @@ fn an_interrupted_run_resumes_where_it_stopped() {
     assert_eq!(code, Some(0));
     // Lose one finished episode, as if the run had been stopped before it.
     std::fs::remove_file(dir.path().join("episodes/red-block-in-bowl.seed2.json")).unwrap();
+    // A kept episode's process peaked higher than this one will: the report must say so.
+    let kept = dir.path().join("episodes/pick-up-blue-block.seed1.json");
+    let mut episode: Value = serde_json::from_slice(&std::fs::read(&kept).unwrap()).unwrap();
+    assert!(episode["peak_rss_mib"].as_f64().is_some_and(|m| m > 0.0), "{episode}");
+    episode["peak_rss_mib"] = 123_456.0.into();
+    std::fs::write(&kept, serde_json::to_vec(&episode).unwrap()).unwrap();
     let (code, second, stderr) = eval(&args, dir.path());
     assert_eq!(code, Some(0));
     assert!(stderr.contains("(3 from an earlier run)"), "{stderr}");
     assert_eq!(first["report"]["overall"], second["report"]["overall"]);
+    assert_eq!(second["report"]["peak_rss_mib"], 123_456.0, "peak RSS of the resumed episodes");
     // Other options on the same folder are refused rather than mixed in.
     let (code, _, stderr) = eval(&["--model", "scripted", "--tasks", "pick-up-blue-block"], dir.path());
     assert_eq!(code, Some(2), "{stderr}");

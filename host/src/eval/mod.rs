@@ -170,6 +170,11 @@ pub struct Episode {
     pub times: PhaseTimes,
     /// Wall-clock milliseconds.
     pub wall_ms: f64,
+    /// Peak resident set of the process that ran it, in MiB, when it ended: a resumed run's
+    /// report takes the largest over its episodes, not only its own process's (which may have
+    /// run none). Absent in files from before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub peak_rss_mib: Option<f64>,
 }
 
 /// Peak resident set of this process in MiB (Linux `VmHWM`), for benchmarks.
@@ -289,6 +294,7 @@ impl Episode {
             step_costs: watched.costs.clone(),
             times: summary.times,
             wall_ms: summary.wall_ms,
+            peak_rss_mib: peak_rss_mib(),
         }
     }
 

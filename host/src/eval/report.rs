@@ -158,7 +158,7 @@ impl Report {
             mean_tokens_per_step: episodes.iter().map(|e| e.tokens).sum::<usize>() as f64 / steps.max(1) as f64,
             ms_per_step: mean_cost(0, &all_costs),
             by_step_index,
-            peak_rss_mib: super::peak_rss_mib(),
+            peak_rss_mib: episodes.iter().filter_map(|e| e.peak_rss_mib).chain(super::peak_rss_mib()).reduce(f64::max),
             episode_seconds: episodes.iter().map(|e| e.wall_ms).sum::<f64>() / 1e3,
         }
     }
