@@ -65,7 +65,12 @@ fn main() {
         if !embeddable(&rel) {
             continue;
         }
-        writeln!(generated, "    ({rel:?}, include_bytes!({:?})),", path.display().to_string()).unwrap();
+        // Resolved when the host compiles, against the checkout being compiled: this file may
+        // have been written by a build of another checkout sharing the target directory (the
+        // script reruns only when the files here are newer than its last run).
+        let from_manifest = format!("/../{rel}");
+        writeln!(generated, "    ({rel:?}, include_bytes!(concat!(env!(\"CARGO_MANIFEST_DIR\"), {from_manifest:?}))),")
+            .unwrap();
     }
     generated.push_str("];\n");
     fs::write(out_dir.join("builtin.rs"), generated).unwrap();
