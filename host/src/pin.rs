@@ -1,6 +1,6 @@
 //! `lightplanner pin`: write the sha256 of a pack's component and schema files into its
 //! `[pins]`, so that a later change to either refuses the load until someone re-pins it
-//! (RELIABILITY.md row 9: a changed tool description is a prompt-injection vector).
+//! (docs/reliability.md row 9: a changed tool description is a prompt-injection vector).
 
 use crate::catalog::Location;
 use crate::runtime::pack::{Problem, current_pins};

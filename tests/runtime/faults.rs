@@ -1,6 +1,6 @@
 //! Misbehaving skills and backends are contained: each fault is a failed outcome with its
 //! stable cause token, the arm is stopped where it must be, and the next call works
-//! (RELIABILITY.md rows 1-6 and 10).
+//! (docs/reliability.md rows 1-6 and 10).
 
 use crate::common::{FixtureRepo, MISBEHAVE_SKILLS, quick_limits};
 use lightplanner::capability::mock::{Fault, arm_moved};

@@ -1,5 +1,5 @@
 //! Deny by default: a pack importing a capability the profile does not grant does not load,
-//! and the message names the pack, the capability and the profile (RELIABILITY.md row 7).
+//! and the message names the pack, the capability and the profile (docs/reliability.md row 7).
 
 use crate::common::{FixtureRepo, MISBEHAVE_SKILLS, quick_limits};
 use lightplanner::Robot;

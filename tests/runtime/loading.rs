@@ -1,5 +1,5 @@
 //! Bad component files and inconsistent packs are errors with reasons, never panics
-//! (RELIABILITY.md row 13), and the compiled-code cache makes a second load fast.
+//! (docs/reliability.md row 13), and the compiled-code cache makes a second load fast.
 
 use crate::common::{FixtureRepo, MISBEHAVE_SKILLS, quick_limits};
 use lightplanner::Robot;
