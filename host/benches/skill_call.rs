@@ -9,12 +9,12 @@
 use criterion::{Criterion, criterion_group};
 use lightplanner::Robot;
 use lightplanner::capability::mock::MockBackend;
-use lightplanner::dispatch;
+use lightplanner::robot;
 use serde_json::json;
 use std::hint::black_box;
 
 fn skill_call(c: &mut Criterion) {
-    let location = dispatch::resolve_robot("ur3-tabletop").unwrap();
+    let location = robot::resolve_robot("ur3-tabletop").unwrap();
     let robot = Robot::load(&location, Box::new(MockBackend::new())).unwrap();
     let args = json!({"object": "red block"});
     c.bench_function("validated_skill_call", |b| {

@@ -1,6 +1,7 @@
 //! Where packs, profiles, schemas and tasks come from: the catalog embedded in the binary at
 //! build time, or files on disk. A name finds the built-in; a path always overrides.
 
+use crate::diagnostic::Diagnostic;
 use std::fmt;
 use std::path::{Component, Path, PathBuf};
 
@@ -46,6 +47,22 @@ impl Location {
     /// The file's text.
     pub fn read_text(&self) -> Result<String, std::io::Error> {
         String::from_utf8(self.read()?).map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))
+    }
+
+    /// The file parsed as TOML into `T` (strict types reject unknown fields); a fault names the
+    /// line and what serde says about it.
+    pub fn read_toml<T: serde::de::DeserializeOwned>(&self) -> Result<T, Diagnostic> {
+        let text = self.read_text().map_err(|e| Diagnostic::file(self, format!("cannot read: {e}")))?;
+        toml::from_str(&text).map_err(|e| {
+            let line = e.span().map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+            Diagnostic::new(self, line.map(|l| format!("line {l}")).unwrap_or_default(), e.message())
+        })
+    }
+
+    /// The file parsed as JSON.
+    pub fn read_json(&self) -> Result<serde_json::Value, Diagnostic> {
+        let text = self.read_text().map_err(|e| Diagnostic::file(self, format!("cannot read: {e}")))?;
+        serde_json::from_str(&text).map_err(|e| Diagnostic::file(self, format!("not valid JSON: {e}")))
     }
 
     /// The file name without folders, for messages.
@@ -196,6 +213,22 @@ pub fn pack(reference: &str, base: &Location) -> Option<Location> {
     }
     let path = format!("plugins/{reference}/pack.toml");
     builtin_file(&path).map(|_| Location::Builtin(path))
+}
+
+/// A scene by built-in name (`blocks-basic`, from `tasks/scenes/`) or by path.
+pub fn scene(reference: &str) -> Option<Location> {
+    if is_path(reference) {
+        return Some(Location::Disk(PathBuf::from(reference)));
+    }
+    let path = format!("tasks/scenes/{reference}.json");
+    builtin_file(&path).map(|_| Location::Builtin(path))
+}
+
+/// Names of the built-in scenes.
+pub fn builtin_scenes() -> Vec<String> {
+    builtin_files("tasks/scenes/")
+        .filter_map(|p| p.strip_prefix("tasks/scenes/")?.strip_suffix(".json").map(str::to_string))
+        .collect()
 }
 
 /// Names of the built-in robot profiles.

@@ -4,8 +4,10 @@
 
 use crate::capability::Capability;
 use crate::catalog::Location;
-use crate::dispatch::inspect_robot;
-use crate::runtime::pack::{self, Grant, Problem};
+use crate::diagnostic::Diagnostic;
+use crate::pack::{self, Grant};
+use crate::robot::inspect_robot;
+use crate::runtime::{linker, root_message};
 use crate::schema::{self, SkillSchema};
 use serde_json::Value;
 use std::collections::BTreeSet;
@@ -17,7 +19,7 @@ pub struct Report {
     /// Every file looked at.
     pub checked: Vec<String>,
     /// Everything wrong, as `file: field: reason`.
-    pub problems: Vec<Problem>,
+    pub problems: Vec<Diagnostic>,
     /// Schema files rewritten by `--bless`.
     pub blessed: Vec<String>,
 }
@@ -40,7 +42,7 @@ pub fn check(paths: &[PathBuf], bless: bool) -> Report {
         } else if path.is_file() {
             check_file(path, bless, &mut report);
         } else {
-            report.problems.push(Problem::new(path.display(), "-", "no such file or folder"));
+            report.problems.push(Diagnostic::new(path.display(), "-", "no such file or folder"));
         }
     }
     // A pack's problem is found again through each profile that uses it: report it once.
@@ -72,7 +74,7 @@ fn check_dir(dir: &Path, bless: bool, report: &mut Report) {
         if manifest.is_file() {
             check_file(&manifest, bless, report);
         } else {
-            report.problems.push(Problem::new(
+            report.problems.push(Diagnostic::new(
                 dir.display(),
                 "-",
                 "nothing to check here (no schemas/, plugins/, robots/ or pack.toml)",
@@ -93,7 +95,7 @@ fn check_file(path: &Path, bless: bool, report: &mut Report) {
     } else if name.ends_with(".json") {
         check_schema_file(path, report);
     } else {
-        report.problems.push(Problem::new(path.display(), "-", "not a pack.toml, robot profile or JSON schema"));
+        report.problems.push(Diagnostic::new(path.display(), "-", "not a pack.toml, robot profile or JSON schema"));
     }
 }
 
@@ -122,7 +124,7 @@ fn check_schema_file(path: &Path, report: &mut Report) {
     report.checked.push(location.to_string());
     let value = match schema::read_json(&location) {
         Ok(v) => v,
-        Err(e) => return report.problems.push(Problem::new(e.file, e.field, e.reason)),
+        Err(e) => return report.problems.push(e),
     };
     let result = if value.get("$schema").is_some() {
         schema::check_meta(&location, "", &value)
@@ -131,7 +133,7 @@ fn check_schema_file(path: &Path, report: &mut Report) {
         SkillSchema::from_value(&location, &name, value).map(|_| ())
     };
     if let Err(e) = result {
-        report.problems.push(Problem::new(e.file, e.field, e.reason));
+        report.problems.push(e);
     }
 }
 
@@ -143,14 +145,14 @@ fn check_against_schema(location: &Location, schema_name: &str, report: &mut Rep
     let text = match location.read_text() {
         Ok(t) => t,
         Err(e) => {
-            report.problems.push(Problem::new(location, "-", format!("cannot read: {e}")));
+            report.problems.push(Diagnostic::new(location, "-", format!("cannot read: {e}")));
             return false;
         }
     };
     let value: Value = match toml::from_str(&text) {
         Ok(v) => v,
         Err(e) => {
-            report.problems.push(Problem::new(location, "-", e.message().to_string()));
+            report.problems.push(Diagnostic::new(location, "-", e.message().to_string()));
             return false;
         }
     };
@@ -158,7 +160,7 @@ fn check_against_schema(location: &Location, schema_name: &str, report: &mut Rep
     let ok = violations.is_empty();
     for v in violations {
         let field = if v.pointer.is_empty() { "-".into() } else { v.pointer };
-        report.problems.push(Problem::new(location, field, v.reason));
+        report.problems.push(Diagnostic::new(location, field, v.reason));
     }
     ok
 }
@@ -174,9 +176,9 @@ fn check_pack(path: &Path, report: &mut Report) {
         return;
     }
     let granted = all_capabilities();
-    let linker = match pack::linker(&granted) {
+    let linker = match linker(&granted) {
         Ok(l) => l,
-        Err(e) => return report.problems.push(Problem::new(&location, "-", pack::root_message(&e))),
+        Err(e) => return report.problems.push(Diagnostic::new(&location, "-", root_message(&e))),
     };
     // Grants are a profile's business; here only the pack's own consistency is checked.
     let grant = Grant { granted: &granted, profile: "(all capabilities)", linker: &linker };
@@ -200,9 +202,9 @@ fn check_profile(path: &Path, report: &mut Report) {
 
 fn bless_pack(path: &Path, report: &mut Report) {
     let location = Location::Disk(path.to_path_buf());
-    let linker = match pack::linker(&all_capabilities()) {
+    let linker = match linker(&all_capabilities()) {
         Ok(l) => l,
-        Err(e) => return report.problems.push(Problem::new(&location, "-", pack::root_message(&e))),
+        Err(e) => return report.problems.push(Diagnostic::new(&location, "-", root_message(&e))),
     };
     let functions = match pack::derived_functions(&location, &linker) {
         Ok(f) => f,
@@ -221,15 +223,15 @@ fn bless_pack(path: &Path, report: &mut Report) {
                 rewrote = true;
                 report.blessed.push(file.to_string());
             }
-            Err(e) => report.problems.push(Problem::new(&file, "-", format!("cannot write: {e}"))),
+            Err(e) => report.problems.push(Diagnostic::new(&file, "-", format!("cannot write: {e}"))),
         }
     }
     // Blessing is a reviewed change of the schema files: re-pin them (the component's pin stays
     // as it was) so the check that follows sees the new files as the pinned ones.
     if rewrote
-        && let Ok(manifest) = crate::manifest::PackManifest::load(&location)
+        && let Ok(manifest) = crate::pack::manifest::PackManifest::load(&location)
         && let Some(pins) = manifest.pins
-        && let Err(p) = crate::pin::pin(path, crate::pin::Pin::Keep(pins.component))
+        && let Err(p) = crate::pack::pin::pin(path, crate::pack::pin::Pin::Keep(pins.component))
     {
         report.problems.push(p);
     }

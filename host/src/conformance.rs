@@ -15,19 +15,44 @@
 //!    finish, is stopped with cause `fuel`, and then succeeds on a normal budget: the host
 //!    lives on.
 
-use crate::Robot;
-use crate::capability::{Capability, create_backend};
+use crate::capability::Capability;
 use crate::catalog::Location;
-use crate::dispatch::inspect_robot;
-use crate::manifest::{PackManifest, RobotProfile};
-use crate::oracle::world_state;
+use crate::diagnostic::Diagnostic;
 use crate::outcome::{Cause, Status};
-use anyhow::{Context, Result, anyhow, bail};
+use crate::pack::manifest::PackManifest;
+use crate::robot::{Backing, Robot, inspect_robot};
+use crate::robot::{LoadError, UnknownSkill, WorldError};
 use indexmap::IndexMap;
 use serde::Deserialize;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+
+/// Why a check failed, or why the suite could not start, in words.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct ConformanceError(String);
+
+/// Every error a check meets becomes its reason.
+macro_rules! reason_of {
+    ($($error:ty),*) => {
+        $(impl From<$error> for ConformanceError {
+            fn from(e: $error) -> Self {
+                Self(e.to_string())
+            }
+        })*
+    };
+}
+reason_of!(Diagnostic, LoadError, UnknownSkill, WorldError, serde_json::Error, std::io::Error);
+
+/// Fail the check with a formatted reason.
+macro_rules! fail {
+    ($($arg:tt)*) => {
+        return Err(ConformanceError(format!($($arg)*)))
+    };
+}
+
+type Result<T, E = ConformanceError> = std::result::Result<T, E>;
 
 /// `conformance.json` of a pack.
 #[derive(Debug, Deserialize)]
@@ -92,7 +117,7 @@ impl Check {
     fn new(name: impl Into<String>, result: Result<String>) -> Self {
         match result {
             Ok(detail) => Check { name: name.into(), passed: true, detail },
-            Err(err) => Check { name: name.into(), passed: false, detail: format!("{err:#}") },
+            Err(err) => Check { name: name.into(), passed: false, detail: err.to_string() },
         }
     }
 }
@@ -120,10 +145,14 @@ impl Harness {
         let manifest = PackManifest::load(&Location::Disk(manifest_path.to_path_buf()))?;
         let pack_dir = std::path::absolute(manifest_path.parent().unwrap_or(Path::new(".")))?;
         let spec_path = pack_dir.join("conformance.json");
-        let text = std::fs::read_to_string(&spec_path).with_context(|| {
-            format!("{}: every pack has one (the cases of the conformance suite)", spec_path.display())
+        let text = std::fs::read_to_string(&spec_path).map_err(|e| {
+            ConformanceError(format!(
+                "{}: {e}: every pack has one (the cases of the conformance suite)",
+                spec_path.display()
+            ))
         })?;
-        let spec: Spec = serde_json::from_str(&text).with_context(|| format!("{}", spec_path.display()))?;
+        let spec: Spec =
+            serde_json::from_str(&text).map_err(|e| ConformanceError(format!("{}: {e}", spec_path.display())))?;
         static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
         let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let dir = std::env::temp_dir().join(format!("lightplanner-conformance-{}-{n}", std::process::id()));
@@ -155,9 +184,7 @@ impl Harness {
     /// A robot running only this pack, in a fresh world of the spec's scene, `fuel` per call.
     pub fn robot(&self, fuel: u64) -> Result<Robot> {
         let location = self.profile(fuel)?;
-        let profile = RobotProfile::load(&location)?;
-        let backend = create_backend(&profile, None, 0).map_err(anyhow::Error::msg)?;
-        Ok(Robot::load(&location, backend)?)
+        Ok(Robot::open(&location.to_string(), Backing::default())?)
     }
 }
 
@@ -172,7 +199,7 @@ impl Harness {
 /// suite cannot start (no manifest, no conformance.json); every failed check is a `Check`.
 pub fn run(manifest_path: &Path) -> Result<Vec<Check>> {
     let harness = Harness::new(manifest_path)?;
-    let default_fuel = crate::manifest::Limits::default().fuel;
+    let default_fuel = crate::runtime::Limits::default().fuel;
     let mut checks = Vec::new();
     let location = harness.profile(default_fuel)?;
     let (_, problems) = inspect_robot(&location);
@@ -182,7 +209,7 @@ pub fn run(manifest_path: &Path) -> Result<Vec<Check>> {
         if consistent {
             Ok(format!("{} skills", harness.manifest.skills.len()))
         } else {
-            Err(anyhow!("{}", problems.iter().map(ToString::to_string).collect::<Vec<_>>().join("\n")))
+            Err(ConformanceError(problems.iter().map(ToString::to_string).collect::<Vec<_>>().join("\n")))
         },
     ));
     if !consistent {
@@ -200,7 +227,9 @@ pub fn run(manifest_path: &Path) -> Result<Vec<Check>> {
         let Some(case) = valid.get(skill.as_str()) else {
             checks.push(Check::new(
                 format!("invalid: {skill}"),
-                Err(anyhow!("conformance.json has no successful case calling '{skill}' to derive invalid calls from")),
+                Err(ConformanceError(format!(
+                    "conformance.json has no successful case calling '{skill}' to derive invalid calls from"
+                ))),
             ));
             continue;
         };
@@ -221,42 +250,42 @@ fn run_case(harness: &Harness, case: &Case, fuel: u64) -> Result<String> {
     for (skill, args) in &case.setup {
         let outcome = robot.call(skill, args)?;
         if !outcome.is_success() {
-            bail!("setup call {skill} failed: {}", outcome.feedback.unwrap_or_default());
+            fail!("setup call {skill} failed: {}", outcome.feedback.unwrap_or_default());
         }
     }
-    let before = world_state(&robot)?;
+    let before = robot.world_state()?;
     let (skill, args) = &case.call;
     let outcome = robot.call(skill, args)?;
-    let after = world_state(&robot)?;
+    let after = robot.world_state()?;
     let expect = &case.expect;
     let shown = serde_json::to_string(&outcome)?;
     if outcome.status != expect.status {
-        bail!("expected status {:?}, got {shown}", expect.status);
+        fail!("expected status {:?}, got {shown}", expect.status);
     }
     if let Some(text) = &expect.feedback_contains
         && !outcome.feedback.as_deref().unwrap_or_default().contains(text.as_str())
     {
-        bail!("the feedback does not contain {text:?}: {shown}");
+        fail!("the feedback does not contain {text:?}: {shown}");
     }
     if let Some(want) = &expect.result_includes
         && !includes(outcome.result.as_ref().unwrap_or(&Value::Null), want)
     {
-        bail!("the result does not include {want}: {shown}");
+        fail!("the result does not include {want}: {shown}");
     }
     for (kind, count) in &expect.events {
         let got = after.count_events(kind).saturating_sub(before.count_events(kind));
         if got != *count {
-            bail!("expected {count} '{kind}' events, the call logged {got}: {shown}");
+            fail!("expected {count} '{kind}' events, the call logged {got}: {shown}");
         }
     }
     for (id, [least, most]) in &expect.moved {
         let position = |s: &lightplanner_sim::SceneState| {
-            s.object(id).map(|o| o.position).ok_or_else(|| anyhow!("the scene has no object '{id}'"))
+            s.object(id).map(|o| o.position).ok_or_else(|| ConformanceError(format!("the scene has no object '{id}'")))
         };
         let (a, b) = (position(&before)?, position(&after)?);
         let moved = (b[0] - a[0]).hypot(b[1] - a[1]);
         if moved < least - 1e-9 || moved > most + 1e-9 {
-            bail!("'{id}' moved {moved:.3} m, expected {least}..={most}: {shown}");
+            fail!("'{id}' moved {moved:.3} m, expected {least}..={most}: {shown}");
         }
     }
     Ok(outcome.feedback.unwrap_or_default())
@@ -324,14 +353,14 @@ fn invalid_variants(schema: &Value, valid: &Value) -> Vec<(String, Value)> {
 
 /// The call is refused as invalid arguments and the world did not change.
 fn refused_untouched(robot: &Robot, skill: &str, args: &Value) -> Result<String> {
-    let before = serde_json::to_value(world_state(robot)?)?;
+    let before = serde_json::to_value(robot.world_state()?)?;
     let outcome = robot.call(skill, args)?;
-    let after = serde_json::to_value(world_state(robot)?)?;
+    let after = serde_json::to_value(robot.world_state()?)?;
     if outcome.cause != Some(Cause::InvalidArgs) {
-        bail!("not refused as invalid-args: {}", serde_json::to_string(&outcome)?);
+        fail!("not refused as invalid-args: {}", serde_json::to_string(&outcome)?);
     }
     if before != after {
-        bail!("refused, but the world changed");
+        fail!("refused, but the world changed");
     }
     Ok(outcome.feedback.unwrap_or_default())
 }
@@ -341,7 +370,7 @@ fn starved(harness: &Harness, case: &Case) -> Result<String> {
     let robot = harness.robot(1_000)?;
     let outcome = robot.call(&case.call.0, &case.call.1)?;
     if outcome.cause != Some(Cause::Fuel) {
-        bail!("expected a contained fuel fault, got {}", serde_json::to_string(&outcome)?);
+        fail!("expected a contained fuel fault, got {}", serde_json::to_string(&outcome)?);
     }
     Ok(outcome.feedback.unwrap_or_default())
 }

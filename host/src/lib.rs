@@ -1,29 +1,37 @@
 //! lightplanner: a lightweight LLM plans robot tasks by calling sandboxed WASM skills.
 //!
-//! The data flows one way: task -> planner -> model -> parser -> validator ([`schema`]) ->
-//! dispatcher ([`dispatch`]) -> skill component ([`runtime`]) -> capability ([`capability`])
-//! -> backend -> [`outcome`] -> memory. This crate is the host runtime and the CLI's library.
+//! The data flows one way: task ([`task`]) -> planner ([`planner`]: prompt, grammar, loop) ->
+//! model ([`model`], local inference in [`llm`]) -> action parser ([`action`]) -> validator
+//! ([`schema`]) -> dispatcher ([`robot`]) -> skill component ([`runtime`], packs in [`pack`]) ->
+//! capability ([`capability`]) -> backend -> [`outcome`] -> [`memory`] -> next step, recorded
+//! in a [`trace`]. `docs/architecture.md` maps each arrow to its folder; a test keeps the
+//! modules in layers (a module uses only the layers below it).
+//!
+//! This crate is the host runtime and the CLI's library; the commands live in the binary.
 
+pub mod action;
+pub mod annotation;
 pub mod capability;
 pub mod catalog;
 pub mod check;
 pub mod conformance;
-pub mod dispatch;
+pub mod diagnostic;
 pub mod eval;
 pub mod goal;
 pub mod llm;
-pub mod manifest;
+pub mod memory;
 pub mod model;
 pub mod oracle;
 pub mod outcome;
-pub mod pack_build;
-pub mod pin;
+pub mod pack;
 pub mod planner;
+pub mod robot;
 pub mod runtime;
-pub mod scaffold;
 pub mod schema;
 pub mod serve;
+pub mod shared;
 pub mod task;
+pub mod trace;
 
-pub use dispatch::Robot;
 pub use outcome::{Cause, Outcome, Status};
+pub use robot::Robot;

@@ -1,16 +1,6 @@
 //! The `lightplanner` command line.
 
-mod bench_cmd;
-mod bench_constrain;
-mod bench_packs;
-mod bench_reload;
-mod bench_speculative;
-mod cli;
-mod eval_cmd;
-mod model_cmd;
-mod pack_cmd;
-mod run_cmd;
-mod serve_cmd;
+mod commands;
 
 use clap::Parser;
 use std::process::ExitCode;
@@ -20,9 +10,9 @@ fn main() -> ExitCode {
         eprintln!("error: this CPU lacks {missing}; lightplanner is built for x86-64 CPUs with AVX2, FMA and F16C");
         return ExitCode::from(2);
     }
-    let args = cli::Cli::parse();
-    cli::init_tracing(args.verbose);
-    match cli::run(args) {
+    let args = commands::Cli::parse();
+    commands::init_tracing(args.verbose);
+    match commands::run(args) {
         Ok(code) => code,
         Err(err) => {
             eprintln!("error: {err:#}");

@@ -8,14 +8,13 @@
 //! must infer that from labels and geometry). When the latest detection missed the target —
 //! perception noise under seeds other than 0 — it detects again, a bounded number of times.
 
-use crate::capability::backend::WorkerError;
+use crate::annotation::Role;
 use crate::capability::sim::SimBackend;
-use crate::dispatch::{self, LoadError, Robot, UnknownSkill};
 use crate::goal::{self, GoalReport};
-use crate::manifest::RobotProfile;
-use crate::outcome::Outcome;
-use crate::task::{DETECT, PUT, Task, call_sees};
-use lightplanner_sim::{Category, ObjectState, SceneState, Shape, World};
+use crate::memory::{StepRecord, executed};
+use crate::robot::{LoadError, Robot, UnknownSkill, WorldError};
+use crate::task::{PUT, Task, call_sees};
+use lightplanner_sim::{Category, ObjectState, Shape, World};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
@@ -28,17 +27,6 @@ pub const MAX_REDETECTIONS: usize = 3;
 const OWNER_TOLERANCE: f64 = 0.004;
 /// How far a drawer's handle sticks out of its tray front (mirrors the simulator's body model).
 const HANDLE_DEPTH: f64 = 0.025;
-
-/// One call and what came back: the unit of the oracle's (and a planner's) memory.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Turn {
-    /// The skill called.
-    pub skill: String,
-    /// The arguments sent.
-    pub args: Value,
-    /// What came back.
-    pub outcome: Outcome,
-}
 
 /// A call the oracle decided on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -145,20 +133,21 @@ struct Progress<'h> {
     /// Calls spent on that step so far.
     tries: usize,
     /// The step's own call, if it failed (the oracle does not repair physical failures).
-    failed: Option<&'h Turn>,
+    failed: Option<&'h StepRecord>,
 }
 
-fn query_of(turn: &Turn) -> Option<&str> {
-    turn.args.get("object").and_then(Value::as_str)
+fn query_of(turn: &StepRecord) -> Option<&str> {
+    turn.arguments().get("object").and_then(Value::as_str)
 }
 
-fn progress<'h>(task: &Task, history: &'h [Turn]) -> Progress<'h> {
+fn progress<'h>(task: &Task, history: &'h [StepRecord]) -> Progress<'h> {
     let plan = &task.spec.plan;
     let mut p = Progress { cursor: 0, tries: 0, failed: None };
-    for turn in history {
+    for turn in executed(history) {
         let Some(step) = plan.get(p.cursor) else { break };
         p.tries += 1;
-        let own = turn.skill == step.skill && (!step.is_detection() || query_of(turn) == step.object.as_deref());
+        let own = turn.skill() == Some(step.skill.as_str())
+            && (!step.is_detection() || query_of(turn) == step.object.as_deref());
         if own && turn.outcome.is_success() {
             p = Progress { cursor: p.cursor + 1, tries: 0, failed: None };
         } else if own && !step.is_detection() {
@@ -169,7 +158,7 @@ fn progress<'h>(task: &Task, history: &'h [Turn]) -> Progress<'h> {
 }
 
 /// The next call for `task` given everything called so far. `Err` when the plan cannot go on.
-pub fn next_action(task: &Task, history: &[Turn], truth: &dyn GroundTruth) -> Result<Decision, Stuck> {
+pub fn next_action(task: &Task, history: &[StepRecord], truth: &dyn GroundTruth) -> Result<Decision, Stuck> {
     let p = progress(task, history);
     let Some(step) = task.spec.plan.get(p.cursor) else { return Ok(Decision::Done) };
     let stuck = |reason: String| Stuck { step: p.cursor, skill: step.skill.clone(), reason };
@@ -198,16 +187,22 @@ pub fn next_action(task: &Task, history: &[Turn], truth: &dyn GroundTruth) -> Re
         _ => return Err(stuck(format!("'{target}' is not an object of the scene"))),
     };
     let handle = !label.eq_ignore_ascii_case(&object.name);
-    let latest = history.iter().rev().find(|t| {
-        let face = t.args.get("id").and_then(Value::as_str);
-        call_sees(&t.skill, query_of(t), face, object, handle)
+    let latest = executed(history).rev().find(|t| {
+        let face = t.arguments().get("id").and_then(Value::as_str);
+        let skill = t.skill().unwrap_or_default();
+        call_sees(skill, task.skills.role(skill), query_of(t), face, object, handle)
     });
     let detect_again = |query: Option<&str>| {
         if p.tries >= MAX_REDETECTIONS {
             let reason = format!("no detection found '{label}' ({target}) after {} re-detections", p.tries);
             return Err(stuck(reason));
         }
-        act(DETECT, json!({ "object": query.unwrap_or(&label) }), true)
+        // The detection skill the plan used last before this step, else the robot's first.
+        let earlier = task.spec.plan[..p.cursor].iter().rev().find(|s| s.is_detection()).map(|s| s.skill.as_str());
+        let Some(detect) = earlier.or_else(|| task.skills.with_role(Role::Detection).next()) else {
+            return Err(stuck(format!("no detection has found '{label}' and the robot has no detection skill")));
+        };
+        act(detect, json!({ "object": query.unwrap_or(&label) }), true)
     };
     let Some(detection) = latest else { return detect_again(None) };
     let redetect = || detect_again(query_of(detection));
@@ -242,18 +237,15 @@ fn pixel_box(detection: &Value) -> Option<[f64; 4]> {
 /// Why an oracle run could not even start or read its world.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    /// The robot (profile or packs) did not load.
+    /// The robot (profile, scene or packs) did not load.
     #[error(transparent)]
     Robot(#[from] LoadError),
-    /// The robot does not run in the simulator, or the world could not be built.
-    #[error("{0}")]
-    Setup(String),
     /// The plan names a skill the robot lacks.
     #[error(transparent)]
     Skill(#[from] UnknownSkill),
-    /// The simulator thread did not answer.
-    #[error("reading the world: {0}")]
-    Backend(#[from] WorkerError),
+    /// The simulated world could not be read.
+    #[error(transparent)]
+    World(#[from] WorldError),
 }
 
 /// One task executed by the oracle.
@@ -264,7 +256,7 @@ pub struct Run {
     /// Trial seed.
     pub seed: u64,
     /// Every call, in order.
-    pub turns: Vec<Turn>,
+    pub steps: Vec<StepRecord>,
     /// How many of those calls were detections repeated after a miss.
     pub redetections: usize,
     /// Whether the whole plan was executed.
@@ -283,41 +275,19 @@ impl Run {
 
     /// The calls made, as (skill, args) pairs: the concrete plan a scripted model replays.
     pub fn decisions(&self) -> Vec<(String, Value)> {
-        self.turns.iter().map(|t| (t.skill.clone(), t.args.clone())).collect()
+        self.steps.iter().filter_map(|t| Some((t.skill()?.to_string(), t.arguments().clone()))).collect()
     }
-}
-
-/// A fresh robot (profile `robot`: a built-in name or a path) in the task's scene at `seed`.
-pub fn sim_robot(task: &Task, seed: u64, robot: &str) -> Result<Robot, RunError> {
-    let location = dispatch::resolve_robot(robot)?;
-    let profile = RobotProfile::load(&location).map_err(|e| RunError::Setup(e.to_string()))?;
-    if profile.backend != "sim" {
-        return Err(RunError::Setup(format!(
-            "robot '{}' uses backend '{}'; tasks run in the simulator (backend \"sim\")",
-            profile.name, profile.backend
-        )));
-    }
-    let backend =
-        SimBackend::new(&task.scene, seed).map_err(|e| RunError::Setup(format!("{}: {e}", task.scene_location)))?;
-    Ok(Robot::load(&location, Box::new(backend))?)
-}
-
-/// The simulator's current state behind `robot`.
-pub fn world_state(robot: &Robot) -> Result<SceneState, RunError> {
-    robot
-        .with_backend(|b| b.as_any_mut().downcast_mut::<SimBackend>().map(|s| s.world.state()))?
-        .ok_or_else(|| RunError::Setup("the robot's backend is not the simulator".into()))
 }
 
 /// Execute `task` on `robot` (fresh, in the task's scene) and judge the final state.
 pub fn run(robot: &Robot, task: &Task) -> Result<Run, RunError> {
     let truth = SimTruth(robot);
-    let mut turns: Vec<Turn> = Vec::new();
+    let mut steps: Vec<StepRecord> = Vec::new();
     let mut stuck = None;
     let mut completed = false;
     let mut redetections = 0;
     for _ in 0..=task.spec.plan.len() * (MAX_REDETECTIONS + 1) {
-        match next_action(task, &turns, &truth) {
+        match next_action(task, &steps, &truth) {
             Ok(Decision::Done) => {
                 completed = true;
                 break;
@@ -326,7 +296,7 @@ pub fn run(robot: &Robot, task: &Task) -> Result<Run, RunError> {
                 let _span = tracing::info_span!("oracle_step", step = action.step, skill = %action.skill).entered();
                 redetections += usize::from(action.redetect);
                 let outcome = robot.call(&action.skill, &action.args)?;
-                turns.push(Turn { skill: action.skill, args: action.args, outcome });
+                steps.push(StepRecord::call(steps.len() + 1, &action.skill, action.args, outcome));
             }
             Err(why) => {
                 stuck = Some(why);
@@ -334,11 +304,11 @@ pub fn run(robot: &Robot, task: &Task) -> Result<Run, RunError> {
             }
         }
     }
-    let state = world_state(robot)?;
+    let state = robot.world_state()?;
     Ok(Run {
         task: task.name().to_string(),
         seed: state.seed,
-        turns,
+        steps,
         redetections,
         completed,
         stuck,
@@ -348,5 +318,5 @@ pub fn run(robot: &Robot, task: &Task) -> Result<Run, RunError> {
 
 /// Load a robot for `task` at `seed` and run the oracle on it.
 pub fn solve(task: &Task, seed: u64, robot: &str) -> Result<Run, RunError> {
-    run(&sim_robot(task, seed, robot)?, task)
+    run(&task.sim_robot(robot, seed)?, task)
 }

@@ -3,24 +3,13 @@
 //! schema kept in `schemas/`; `parameters` becomes the validator every call passes first.
 
 use crate::catalog::{self, Location};
+use crate::diagnostic::Diagnostic;
 use crate::outcome::Violation;
 use jsonschema::Validator;
 use serde_json::Value;
 
 /// The schema every skill schema file must satisfy.
 pub const FUNCTION_SCHEMA_PATH: &str = "schemas/function.schema.json";
-
-/// A schema file that is missing, malformed or not a valid function object.
-#[derive(Debug, thiserror::Error)]
-#[error("{file}: {field}: {reason}")]
-pub struct SchemaError {
-    /// The offending file.
-    pub file: String,
-    /// JSON pointer of the offending field, or `-` for the whole file.
-    pub field: String,
-    /// What is wrong.
-    pub reason: String,
-}
 
 /// One skill's LLM signature, loaded and compiled.
 pub struct SkillSchema {
@@ -56,23 +45,19 @@ impl std::fmt::Debug for SkillSchema {
     }
 }
 
-fn error(location: &Location, field: &str, reason: impl Into<String>) -> SchemaError {
-    SchemaError {
-        file: location.to_string(),
-        field: if field.is_empty() { "-".into() } else { field.into() },
-        reason: reason.into(),
-    }
+fn error(location: &Location, field: &str, reason: impl Into<String>) -> Diagnostic {
+    Diagnostic::new(location, field, reason)
 }
 
 /// Read a JSON file.
-pub fn read_json(location: &Location) -> Result<Value, SchemaError> {
+pub fn read_json(location: &Location) -> Result<Value, Diagnostic> {
     let text = location.read_text().map_err(|e| error(location, "", format!("cannot read: {e}")))?;
     serde_json::from_str(&text).map_err(|e| error(location, "", format!("not valid JSON: {e}")))
 }
 
 /// Compile a JSON Schema as 2020-12, with no remote or file `$ref` resolution.
-pub fn compile(schema: &Value) -> Result<Validator, String> {
-    jsonschema::options().with_draft(jsonschema::Draft::Draft202012).build(schema).map_err(|e| e.to_string())
+pub fn compile(schema: &Value) -> Result<Validator, jsonschema::ValidationError<'static>> {
+    jsonschema::options().with_draft(jsonschema::Draft::Draft202012).build(schema)
 }
 
 /// Every violation of `instance` against `validator`, as JSON pointer + reason.
@@ -94,7 +79,7 @@ fn function_validator() -> &'static Validator {
 }
 
 /// Check that `schema` is itself a valid JSON Schema 2020-12 (against the meta-schema).
-pub fn check_meta(location: &Location, field: &str, schema: &Value) -> Result<(), SchemaError> {
+pub fn check_meta(location: &Location, field: &str, schema: &Value) -> Result<(), Diagnostic> {
     if let Err(err) = jsonschema::meta::validate(schema) {
         return Err(error(location, &format!("{field}{}", err.instance_path()), err.to_string()));
     }
@@ -104,13 +89,13 @@ pub fn check_meta(location: &Location, field: &str, schema: &Value) -> Result<()
 impl SkillSchema {
     /// Load a skill schema file, check it is a function object named `expected_name` with a
     /// valid 2020-12 `parameters` schema, and compile it.
-    pub fn load(location: &Location, expected_name: &str) -> Result<Self, SchemaError> {
+    pub fn load(location: &Location, expected_name: &str) -> Result<Self, Diagnostic> {
         let function = read_json(location)?;
         Self::from_value(location, expected_name, function)
     }
 
     /// As [`SkillSchema::load`], from an already-parsed document.
-    pub fn from_value(location: &Location, expected_name: &str, function: Value) -> Result<Self, SchemaError> {
+    pub fn from_value(location: &Location, expected_name: &str, function: Value) -> Result<Self, Diagnostic> {
         if let Some(v) = violations(function_validator(), &function).into_iter().next() {
             return Err(error(location, &v.pointer, v.reason));
         }
@@ -120,7 +105,7 @@ impl SkillSchema {
         }
         let parameters = &function["parameters"];
         check_meta(location, "/parameters", parameters)?;
-        let validator = compile(parameters).map_err(|e| error(location, "/parameters", e))?;
+        let validator = compile(parameters).map_err(|e| error(location, "/parameters", e.to_string()))?;
         let sources = detection_sources(location, parameters)?;
         Ok(Self { location: location.clone(), function, validator, sources })
     }
@@ -156,7 +141,7 @@ impl SkillSchema {
 
 /// The detection-sourced arguments of a `parameters` schema, checked: the source must be
 /// `detection` and the label argument a string property of the same schema.
-fn detection_sources(location: &Location, parameters: &Value) -> Result<Vec<DetectionSource>, SchemaError> {
+fn detection_sources(location: &Location, parameters: &Value) -> Result<Vec<DetectionSource>, Diagnostic> {
     let mut sources = Vec::new();
     let Some(properties) = parameters.get("properties").and_then(Value::as_object) else { return Ok(sources) };
     for (field, schema) in properties {

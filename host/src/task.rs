@@ -3,40 +3,26 @@
 //! written against scene object ids. Shipped tasks are embedded in the binary and found by
 //! name from any directory; a path always overrides.
 
+use crate::annotation::{Annotated, Role};
 use crate::capability::sim;
 use crate::catalog::{self, Location};
+use crate::diagnostic::Diagnostic;
 use crate::goal::Predicate;
+use crate::robot::profile::RobotProfile;
+use crate::robot::{Backing, LoadError, Robot};
 use lightplanner_sim::perception;
 use lightplanner_sim::{Category, Scene};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
-/// The detection skill: plan steps naming it carry a query instead of a target.
-pub const DETECT: &str = "2dDetection";
 /// The robot a task runs on unless it names another.
 pub const DEFAULT_ROBOT: &str = "ur3-tabletop";
-/// The skill that ends a task.
-pub const FINISH: &str = "taskFinish";
-/// The skill that puts the held object somewhere (its arguments differ from the others').
+/// The skill that puts the held object somewhere (its plan steps also name what is `holding`).
 pub const PUT: &str = "put";
-/// The mobile skill that drives from site to site until a query is seen: a detection too.
-pub const SEARCH: &str = "search";
 /// The mobile skill that drives to a named site (plan steps name the `site`).
 pub const NAVIGATE: &str = "navigation";
 /// The face skill (plan steps name the face `id`); it returns the person's box.
 pub const FACES: &str = "faceRecognition";
-
-/// A task file that cannot be used, naming the file and the field at fault.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("{file}: {field}: {reason}")]
-pub struct TaskError {
-    /// The task file.
-    pub file: String,
-    /// Where in it (`plan[2].target`), or `-` for the whole file.
-    pub field: String,
-    /// What is wrong.
-    pub reason: String,
-}
 
 /// How much reasoning a task asks of the planner (the paper's two task subsets).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -99,22 +85,25 @@ pub struct PlanStep {
     /// `faceRecognition` only: the face id to find.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub id: Option<String>,
+    /// The role the skill declares in the robot's packs (filled in when the task is loaded).
+    #[serde(skip)]
+    pub role: Role,
 }
 
 impl PlanStep {
-    /// Whether this step is a detection (2dDetection, or search, which also returns boxes).
+    /// Whether this step is a detection (its skill declares the role: 2dDetection, search).
     pub fn is_detection(&self) -> bool {
-        is_detection_skill(&self.skill)
+        self.role == Role::Detection
     }
 
     /// Whether this step returns boxes that show `object` (`handle`: its drawer handle).
     pub fn sees(&self, object: &lightplanner_sim::ObjectSpec, handle: bool) -> bool {
-        call_sees(&self.skill, self.object.as_deref(), self.id.as_deref(), object, handle)
+        call_sees(&self.skill, self.role, self.object.as_deref(), self.id.as_deref(), object, handle)
     }
 
-    /// Whether this step counts toward the action-chain length (everything but `taskFinish`).
+    /// Whether this step counts toward the action-chain length (everything but the finish).
     pub fn counts(&self) -> bool {
-        self.skill != FINISH
+        self.role.counts()
     }
 }
 
@@ -159,6 +148,9 @@ pub struct Task {
     pub scene: Scene,
     /// Where the scene came from.
     pub scene_location: Location,
+    /// The annotations of the skills of the robot the task is written for (what its plan's
+    /// roles come from).
+    pub skills: Annotated,
 }
 
 impl Task {
@@ -170,6 +162,12 @@ impl Task {
     /// The robot profile the task is written for.
     pub fn robot(&self) -> &str {
         self.spec.robot.as_deref().unwrap_or(DEFAULT_ROBOT)
+    }
+
+    /// The robot `reference` (a built-in profile name or a path) in this task's simulated scene
+    /// at trial seed `seed`: what a planner or the oracle runs the task on.
+    pub fn sim_robot(&self, reference: &str, seed: u64) -> Result<Robot, LoadError> {
+        Robot::open(reference, Backing::Scene { scene: &self.scene, origin: &self.scene_location, seed })
     }
 
     /// Action-chain length of the reference plan: detections included, `taskFinish` not (the
@@ -220,8 +218,8 @@ impl Task {
     }
 
     /// Load a task by built-in name or path, with its scene, and check it.
-    pub fn load(reference: &str) -> Result<Task, TaskError> {
-        let location = location(reference).ok_or_else(|| TaskError {
+    pub fn load(reference: &str) -> Result<Task, Diagnostic> {
+        let location = location(reference).ok_or_else(|| Diagnostic {
             file: reference.to_string(),
             field: "-".into(),
             reason: format!("not a built-in task ({}) and not a file", builtin_tasks().join(", ")),
@@ -231,17 +229,11 @@ impl Task {
 
     /// A task from a bare instruction in a scene (`run --task TEXT --scene S`): no goal
     /// predicates and no reference plan, so success is the model calling `taskFinish`.
-    pub fn adhoc(instruction: &str, scene_location: Location) -> Result<Task, TaskError> {
-        let err =
-            |field: &str, reason: String| TaskError { file: scene_location.to_string(), field: field.into(), reason };
+    pub fn adhoc(instruction: &str, scene_location: Location) -> Result<Task, Diagnostic> {
         if instruction.trim().is_empty() {
-            return Err(TaskError {
-                file: "--task".into(),
-                field: "-".into(),
-                reason: "the instruction is empty".into(),
-            });
+            return Err(Diagnostic::file("--task", "the instruction is empty"));
         }
-        let scene = sim::load_scene(&scene_location).map_err(|e| err("-", e))?;
+        let scene = sim::load_scene(&scene_location)?;
         let spec = TaskSpec {
             schema: None,
             name: "adhoc".into(),
@@ -254,23 +246,36 @@ impl Task {
             goal: Vec::new(),
             plan: Vec::new(),
         };
-        Ok(Task { spec, location: Location::Disk("adhoc".into()), scene, scene_location })
+        Ok(Task { spec, location: Location::Disk("adhoc".into()), scene, scene_location, skills: Annotated::default() })
     }
 
     /// Load the task file at `location`, with its scene, and check it.
-    pub fn load_from(location: &Location) -> Result<Task, TaskError> {
-        let err = |field: &str, reason: String| TaskError { file: location.to_string(), field: field.into(), reason };
+    pub fn load_from(location: &Location) -> Result<Task, Diagnostic> {
+        let err = |field: &str, reason: String| Diagnostic { file: location.to_string(), field: field.into(), reason };
         let text = location.read_text().map_err(|e| err("-", format!("cannot read: {e}")))?;
         let spec = parse(&text).map_err(|(field, reason)| err(&field, reason))?;
         let scene_location = if catalog::is_path(&spec.scene) {
             location.sibling(&spec.scene)
         } else {
-            sim::scene_location(&spec.scene).ok_or_else(|| {
-                err("scene", format!("'{}' is not a built-in scene ({})", spec.scene, sim::builtin_scenes().join(", ")))
+            catalog::scene(&spec.scene).ok_or_else(|| {
+                err(
+                    "scene",
+                    format!("'{}' is not a built-in scene ({})", spec.scene, catalog::builtin_scenes().join(", ")),
+                )
             })?
         };
-        let scene = sim::load_scene(&scene_location).map_err(|e| err("scene", e))?;
-        let task = Task { spec, location: location.clone(), scene, scene_location };
+        let scene = sim::load_scene(&scene_location).map_err(|e| err("scene", format!("{}: {}", e.file, e.reason)))?;
+        let skills = robot_skills(spec.robot.as_deref().unwrap_or(DEFAULT_ROBOT)).map_err(|why| err("robot", why))?;
+        let mut task = Task { spec, location: location.clone(), scene, scene_location, skills };
+        let robot = task.robot().to_string();
+        for (i, step) in task.spec.plan.iter_mut().enumerate() {
+            if !task.skills.contains(&step.skill) {
+                let known: Vec<&str> = task.skills.0.keys().map(String::as_str).collect();
+                let why = format!("robot '{robot}' has no skill '{}' ({})", step.skill, known.join(", "));
+                return Err(err(&format!("plan[{i}].skill"), why));
+            }
+            step.role = task.skills.role(&step.skill);
+        }
         task.validate().map_err(|(field, reason)| err(&field, reason))?;
         Ok(task)
     }
@@ -340,7 +345,7 @@ impl Task {
                         }
                     }
                 }
-                DETECT | SEARCH => {
+                _ if step.is_detection() => {
                     forbid("target", step.target.is_some())?;
                     forbid("holding", step.holding.is_some())?;
                     forbid("label", step.label.is_some())?;
@@ -353,7 +358,7 @@ impl Task {
                         return Err((at("object"), format!("the query '{query}' matches no object of the scene")));
                     }
                 }
-                FINISH => {
+                _ if step.role == Role::Finish => {
                     forbid("object", step.object.is_some())?;
                     forbid("target", step.target.is_some())?;
                     forbid("holding", step.holding.is_some())?;
@@ -385,13 +390,15 @@ impl Task {
                 "no earlier detection step finds this object: a planner would have no box for it".into(),
             ));
         }
-        if spec.plan.last().is_none_or(|s| s.skill != FINISH) {
-            return Err(("plan".into(), format!("must end with {FINISH}")));
+        let finish: Vec<&str> = self.skills.with_role(Role::Finish).collect();
+        let finish = finish.join(" or ");
+        if spec.plan.last().is_none_or(|s| s.role != Role::Finish) {
+            return Err(("plan".into(), format!("must end with the finishing skill ({finish})")));
         }
-        if let Some(i) = spec.plan.iter().position(|s| s.skill == FINISH)
+        if let Some(i) = spec.plan.iter().position(|s| s.role == Role::Finish)
             && i + 1 != spec.plan.len()
         {
-            return Err((format!("plan[{i}]"), format!("{FINISH} may only be the last step")));
+            return Err((format!("plan[{i}]"), format!("the finishing skill ({finish}) may only be the last step")));
         }
         if spec.horizon < spec.plan.len() {
             return Err((
@@ -417,10 +424,12 @@ impl Task {
     }
 }
 
-/// Whether a call of `skill` with detection query `query` or face id `face` returns boxes
-/// that show `object` (`handle`: its drawer handle): the one rule for plan checks and oracle.
+/// Whether a call of `skill` (of `role`) with detection query `query` or face id `face` returns
+/// boxes that show `object` (`handle`: its drawer handle): the one rule for plan checks and
+/// the oracle.
 pub fn call_sees(
     skill: &str,
+    role: Role,
     query: Option<&str>,
     face: Option<&str>,
     object: &lightplanner_sim::ObjectSpec,
@@ -429,12 +438,19 @@ pub fn call_sees(
     if skill == FACES {
         return !handle && face.is_some() && face == object.face_id.as_deref();
     }
-    is_detection_skill(skill) && query.is_some_and(|q| perception::matches(q, &object.name, object.category, handle))
+    role == Role::Detection && query.is_some_and(|q| perception::matches(q, &object.name, object.category, handle))
 }
 
-/// Whether `skill` is a detection: its argument is a query and its result a list of boxes.
-pub fn is_detection_skill(skill: &str) -> bool {
-    skill == DETECT || skill == SEARCH
+/// The annotations of the skills of robot `reference`, from its profile and pack manifests.
+fn robot_skills(reference: &str) -> Result<Annotated, String> {
+    let location = catalog::robot(reference).ok_or_else(|| {
+        format!(
+            "unknown robot '{reference}': not a built-in profile ({}) and not a file",
+            catalog::builtin_robots().join(", ")
+        )
+    })?;
+    let profile = RobotProfile::load(&location).map_err(|e| e.to_string())?;
+    profile.annotated(&location).map_err(|e| e.to_string())
 }
 
 /// Parse a task file's text; errors carry the JSON path of the offending field.
@@ -476,6 +492,6 @@ pub fn builtin_tasks() -> Vec<String> {
 }
 
 /// Every shipped task, loaded; the first broken one is an error (a build shipped it).
-pub fn builtin() -> Result<Vec<Task>, TaskError> {
+pub fn builtin() -> Result<Vec<Task>, Diagnostic> {
     builtin_tasks().iter().map(|name| Task::load(name)).collect()
 }

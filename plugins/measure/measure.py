@@ -1,7 +1,7 @@
 """measure: an object's metric footprint and height from the depth map. A lightplanner skill
 in Python.
 
-componentize-py builds it against the `perception-pack` world of wit/skill.wit (the pack can
+componentize-py builds it against the `perception-pack` world of wit/since_v0.2.0/skill.wit (the pack can
 look, not move) with WASI stubbed out: `lightplanner build plugins/measure`. The host has
 validated the arguments against schemas/skills/measure.json before `invoke` runs; PARAMETERS
 must stay equal to that file's "parameters" (`lightplanner check` compares them).

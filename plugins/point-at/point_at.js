@@ -1,7 +1,7 @@
 // pointAt: hover the tool 10 cm above an object without grasping it, so a person watching
 // sees which object is meant. A lightplanner skill in JavaScript.
 //
-// jco componentize builds it against the `motion-pack` world of wit/skill.wit with every WASI
+// jco componentize builds it against the `motion-pack` world of wit/since_v0.2.0/skill.wit with every WASI
 // feature disabled: `lightplanner build plugins/point-at`. The host has validated the
 // arguments against schemas/skills/pointAt.json before `invoke` runs; PARAMETERS must stay
 // equal to that file's "parameters". Reach is the host's to enforce: a target outside the

@@ -103,11 +103,11 @@ pub mod __private {
     }
 }
 
-/// The bindings generated from `wit/`; the host-capability wrappers sit on top of them.
+/// The bindings generated from the newest WIT version (`wit/since_v0.2.0/`); the host-capability wrappers sit on top of them.
 #[doc(hidden)]
 pub mod bindings {
     wit_bindgen::generate!({
-        path: "../wit",
+        path: "../wit/since_v0.2.0",
         world: "skill-pack",
         pub_export_macro: true,
         default_bindings_module: "lightplanner_sdk::bindings",

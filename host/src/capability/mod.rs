@@ -62,30 +62,3 @@ impl std::fmt::Display for Capability {
         f.write_str(self.interface())
     }
 }
-
-/// The backend a robot profile asks for: the simulator on `scene` (or the profile's default
-/// scene) at trial seed `seed`, or the mock. `Err` explains what is missing.
-pub fn create_backend(
-    profile: &crate::manifest::RobotProfile,
-    scene: Option<&str>,
-    seed: u64,
-) -> Result<Box<dyn backend::Backend>, String> {
-    match profile.backend.as_str() {
-        "mock" => Ok(Box::new(mock::MockBackend::new())),
-        "sim" => {
-            let reference = scene.or(profile.scene.as_deref()).ok_or_else(|| {
-                format!("robot '{}' runs in the simulator and needs a scene (--scene NAME|PATH)", profile.name)
-            })?;
-            let location = sim::scene_location(reference).ok_or_else(|| {
-                format!(
-                    "unknown scene '{reference}': not built in ({}) and not a file",
-                    sim::builtin_scenes().join(", ")
-                )
-            })?;
-            let scene = sim::load_scene(&location)?;
-            let backend = sim::SimBackend::new(&scene, seed).map_err(|e| format!("{location}: {e}"))?;
-            Ok(Box::new(backend))
-        }
-        other => Err(format!("robot '{}': unknown backend '{other}'", profile.name)),
-    }
-}

@@ -3,7 +3,23 @@
 //! gets the same limits as the simulator because the check is here, not there.
 
 use super::backend::Pose;
-use crate::manifest::SafetyEnvelope;
+use serde::Deserialize;
+
+/// Where the tool may go and how fast, in the robot frame (metres, m/s).
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SafetyEnvelope {
+    /// Largest horizontal distance of the tool from the base.
+    pub reach: f64,
+    /// Workspace box, x range.
+    pub x: [f64; 2],
+    /// Workspace box, y range.
+    pub y: [f64; 2],
+    /// Workspace box, z range; the lower bound is the table plane.
+    pub z: [f64; 2],
+    /// Largest tool speed.
+    pub max_speed: f64,
+}
 
 /// Check a linear move against the envelope; `Err` carries the reason for the planner.
 pub fn check_move(envelope: &SafetyEnvelope, target: &Pose, speed: f64) -> Result<(), String> {

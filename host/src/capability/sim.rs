@@ -1,10 +1,10 @@
 //! The built-in simulator (`lightplanner-sim`) as a backend: the product's default world.
 
 use super::backend::{Backend, BackendError, CameraInfo, Detection, Face, GripperState, Pose, Site, Vec3, Verdict};
-use crate::catalog::{self, Location};
+use crate::catalog::Location;
+use crate::diagnostic::Diagnostic;
 use lightplanner_sim::{Scene, SimError, World};
 use std::any::Any;
-use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -16,26 +16,10 @@ pub struct SimBackend {
     pub stops: Arc<AtomicUsize>,
 }
 
-/// A scene by built-in name (`blocks-basic`, from `tasks/scenes/`) or by path.
-pub fn scene_location(reference: &str) -> Option<Location> {
-    if catalog::is_path(reference) {
-        return Some(Location::Disk(PathBuf::from(reference)));
-    }
-    let path = format!("tasks/scenes/{reference}.json");
-    catalog::builtin_file(&path).map(|_| Location::Builtin(path))
-}
-
-/// Names of the built-in scenes.
-pub fn builtin_scenes() -> Vec<String> {
-    catalog::builtin_files("tasks/scenes/")
-        .filter_map(|p| p.strip_prefix("tasks/scenes/")?.strip_suffix(".json").map(str::to_string))
-        .collect()
-}
-
 /// Read a scene file.
-pub fn load_scene(location: &Location) -> Result<Scene, String> {
-    let text = location.read_text().map_err(|e| format!("{location}: cannot read: {e}"))?;
-    Scene::from_json_str(&text).map_err(|e| format!("{location}: {e}"))
+pub fn load_scene(location: &Location) -> Result<Scene, Diagnostic> {
+    let text = location.read_text().map_err(|e| Diagnostic::file(location, format!("cannot read: {e}")))?;
+    Scene::from_json_str(&text).map_err(|e| Diagnostic::file(location, e.to_string()))
 }
 
 impl SimBackend {

@@ -3,7 +3,7 @@
 //! task's reference plan — never from what the planner claims.
 //!
 //! The rules (also in `docs/results.md`):
-//! - The chain is the reference plan without `taskFinish`; its steps are the subgoals, in order.
+//! - The chain is the reference plan without its finishing step (`taskFinish`); its steps are the subgoals, in order.
 //!   A detection subgoal is reached by a detection whose query names the same thing, or
 //!   implicitly when the action after it is reached (the planner may reuse earlier boxes). An
 //!   action subgoal is reached by the simulator event that proves it: `Picked` the target,
@@ -20,8 +20,9 @@
 //! - SR: no failure and the goal holds after `taskFinish`. CR: 1 for a success, else the
 //!   number of subgoals reached in order before the first failure over the chain length.
 
+use crate::annotation::Role;
 use crate::goal::GoalReport;
-use crate::planner::{EndReason, moves_arm};
+use crate::planner::EndReason;
 use crate::task::{PlanStep, Task};
 use lightplanner_sim::EventKind;
 use serde::{Deserialize, Serialize};
@@ -33,6 +34,8 @@ pub struct ExecutedStep {
     pub step: usize,
     /// Skill called.
     pub skill: String,
+    /// The role its pack declares for it.
+    pub role: Role,
     /// The detection query, for detections.
     pub query: Option<String>,
     /// Whether the skill reported success.
@@ -90,7 +93,9 @@ fn same_query(a: &str, b: &str) -> bool {
 fn reaches(step: &PlanStep, achievement: &Achievement) -> bool {
     let target = step.target.as_deref();
     match (step.skill.as_str(), achievement) {
-        ("2dDetection", Achievement::Detected(q)) => step.object.as_deref().is_some_and(|o| same_query(o, q)),
+        (_, Achievement::Detected(q)) if step.is_detection() => {
+            step.object.as_deref().is_some_and(|o| same_query(o, q))
+        }
         ("pick", Achievement::Picked(o)) => target == Some(o.as_str()),
         ("put", Achievement::Placed { object, on, inside }) => {
             step.holding.as_deref() == Some(object.as_str()) && (on.as_deref() == target || inside.as_deref() == target)
@@ -117,15 +122,15 @@ fn assess(task: &Task, s: &ExecutedStep) -> (Vec<Achievement>, Option<(String, S
     let mut fail = |kind: &str, detail: String| {
         failure.get_or_insert((kind.to_string(), detail));
     };
-    if s.skill.to_ascii_lowercase().contains("detection") {
+    if s.role == Role::Detection {
         if s.success
             && let Some(q) = &s.query
         {
             out.push(Achievement::Detected(q.clone()));
         }
-    } else if s.skill != "taskFinish" && moves_arm(&s.skill) && !s.success {
+    } else if s.role.moves() && !s.success {
         fail("failed-action", format!("{} reported failure", s.skill));
-    } else if s.success && !logged(&s.skill) && s.skill != "taskFinish" {
+    } else if s.success && !logged(&s.skill) && s.role.counts() {
         out.push(Achievement::Called(s.skill.clone()));
     }
     for event in &s.events {
@@ -168,15 +173,15 @@ fn assess(task: &Task, s: &ExecutedStep) -> (Vec<Achievement>, Option<(String, S
 
 /// Judge an episode of `task`: its executed steps in order, why it ended, and the goal report.
 pub fn judge(task: &Task, steps: &[ExecutedStep], end: EndReason, goal: Option<&GoalReport>) -> Verdict {
-    let chain: Vec<&PlanStep> = task.spec.plan.iter().filter(|p| p.skill != "taskFinish").collect();
+    let chain: Vec<&PlanStep> = task.spec.plan.iter().filter(|p| p.counts()).collect();
     let goal_met = goal.is_none_or(GoalReport::achieved);
     let mut reached = 0;
     let mut failure = None;
     for s in steps {
         let (achievements, failed) = assess(task, s);
         let failed = failed.or_else(|| {
-            (s.skill == "taskFinish" && s.success && !goal_met)
-                .then(|| ("early-finish".to_string(), "taskFinish was called before the goal held".to_string()))
+            (s.role == Role::Finish && s.success && !goal_met)
+                .then(|| ("early-finish".to_string(), format!("{} was called before the goal held", s.skill)))
         });
         if let Some((kind, detail)) = failed {
             failure = Some(Failure { step: s.step, kind, detail });

@@ -9,10 +9,11 @@ pub mod plot;
 pub mod report;
 
 use crate::catalog::{self, Location};
-use crate::dispatch::Robot;
-use crate::planner::trace::{Event, PhaseTimes};
+use crate::diagnostic::Diagnostic;
 use crate::planner::{EndReason, Observer, Summary};
-use crate::task::{HorizonClass, Task, TaskCategory, TaskError};
+use crate::robot::Robot;
+use crate::task::{HorizonClass, Task, TaskCategory};
+use crate::trace::{Event, PhaseTimes};
 use judge::{ExecutedStep, Failure};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -38,7 +39,7 @@ pub enum SuiteError {
     Io(String, std::io::Error),
     /// A task in it is broken.
     #[error(transparent)]
-    Task(#[from] TaskError),
+    Task(#[from] Diagnostic),
     /// No task files.
     #[error("suite '{0}' has no task files")]
     Empty(String),
@@ -106,7 +107,7 @@ impl Ablation {
         match self {
             Ablation::DynamicSkills => options.static_skills = true,
             Ablation::Reasoning => options.reasoning = false,
-            Ablation::Memory => options.memory = crate::planner::memory::MemoryMode::Full,
+            Ablation::Memory => options.memory = crate::memory::MemoryMode::Full,
             Ablation::Derived => options.derived = false,
         }
     }
@@ -205,7 +206,7 @@ pub struct EpisodeObserver<'a> {
 impl<'a> EpisodeObserver<'a> {
     /// Watch a run on `robot`, passing everything on to `inner`.
     pub fn new(robot: &'a Robot, inner: &'a mut dyn Observer) -> Self {
-        let events_seen = crate::oracle::world_state(robot).map(|s| s.events.len()).unwrap_or(0);
+        let events_seen = robot.world_state().map(|s| s.events.len()).unwrap_or(0);
         Self {
             robot,
             events_seen,
@@ -248,16 +249,17 @@ impl Observer for EpisodeObserver<'_> {
                 });
                 let pending = self.pending.take();
                 if *executed && let Some((skill, query)) = pending {
-                    let log = crate::oracle::world_state(self.robot).map(|s| s.events).unwrap_or_default();
+                    let log = self.robot.world_state().map(|s| s.events).unwrap_or_default();
                     let events = log.iter().skip(self.events_seen).map(|e| e.kind.clone()).collect();
                     self.events_seen = log.len();
-                    let detection = skill.to_ascii_lowercase().contains("detection");
+                    let role = self.robot.role(&skill);
+                    let detection = role == crate::annotation::Role::Detection;
                     let found = outcome.result.as_ref().and_then(Value::as_array).map_or(0, Vec::len);
                     if detection && found == 0 {
                         self.empty_detections += 1;
                     }
                     let success = outcome.is_success() && !(detection && found == 0);
-                    self.steps.push(ExecutedStep { step: *step, skill, query, success, events });
+                    self.steps.push(ExecutedStep { step: *step, skill, role, query, success, events });
                 }
             }
             _ => {}
@@ -314,18 +316,24 @@ pub struct OutDir {
 impl OutDir {
     /// Create (or reopen) `root`; a different configuration already there is an error, so a
     /// resumed run never mixes two settings.
-    pub fn open(root: &Path, config: &Value) -> Result<Self, String> {
+    pub fn open(root: &Path, config: &Value) -> Result<Self, Diagnostic> {
         for sub in ["episodes", "traces"] {
-            std::fs::create_dir_all(root.join(sub)).map_err(|e| format!("{}: {e}", root.join(sub).display()))?;
+            let dir = root.join(sub);
+            std::fs::create_dir_all(&dir)
+                .map_err(|e| Diagnostic::file(dir.display(), format!("cannot create: {e}")))?;
         }
         let path = root.join("config.json");
         match std::fs::read_to_string(&path) {
             Ok(text) => {
-                let old: Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+                let old: Value = serde_json::from_str(&text)
+                    .map_err(|e| Diagnostic::file(path.display(), format!("not valid JSON: {e}")))?;
                 if &old != config {
-                    return Err(format!(
-                        "{} holds a run with another configuration ({old}); resume it with the same options or use another --out",
-                        root.display()
+                    return Err(Diagnostic::file(
+                        path.display(),
+                        format!(
+                            "{} holds a run with another configuration ({old}); resume it with the same options or use another --out",
+                            root.display()
+                        ),
                     ));
                 }
             }
@@ -341,7 +349,7 @@ impl OutDir {
     }
 
     /// Store a finished episode (atomically: a crash leaves either nothing or the whole file).
-    pub fn save(&self, episode: &Episode) -> Result<(), String> {
+    pub fn save(&self, episode: &Episode) -> Result<(), Diagnostic> {
         let path = self.root.join("episodes").join(Episode::file_name(&episode.task, episode.seed));
         write_atomic(&path, &serde_json::to_vec_pretty(episode).expect("episode serializes"))
     }
@@ -353,9 +361,9 @@ impl OutDir {
 }
 
 /// Write `bytes` to `path` through a temporary file and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), Diagnostic> {
     let tmp = path.with_extension(format!("tmp{}", std::process::id()));
     std::fs::write(&tmp, bytes)
         .and_then(|()| std::fs::rename(&tmp, path))
-        .map_err(|e| format!("{}: {e}", path.display()))
+        .map_err(|e| Diagnostic::file(path.display(), format!("cannot write: {e}")))
 }

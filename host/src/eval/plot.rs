@@ -2,6 +2,7 @@
 //! step against the step index (the paper's per-round latency figure).
 
 use super::report::Report;
+use crate::diagnostic::Diagnostic;
 use crate::task::{HorizonClass, TaskCategory};
 use plotters::prelude::*;
 use std::path::Path;
@@ -16,14 +17,15 @@ const GROUPS: [(TaskCategory, Option<HorizonClass>, &str); 7] = [
     (TaskCategory::Simple, None, "all"),
 ];
 
-fn failed(e: impl std::fmt::Display) -> String {
-    format!("plotting: {e}")
+/// A plotting error as a diagnostic of the file being drawn.
+fn failed<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> Diagnostic + '_ {
+    move |e| Diagnostic::file(path.display(), format!("plotting: {e}"))
 }
 
 /// SR and CR bars, one pair per (category, horizon) cell and one for the whole suite.
-pub fn sr_cr_bars(report: &Report, path: &Path) -> Result<(), String> {
+pub fn sr_cr_bars(report: &Report, path: &Path) -> Result<(), Diagnostic> {
     let root = SVGBackend::new(path, (900, 420)).into_drawing_area();
-    root.fill(&WHITE).map_err(failed)?;
+    root.fill(&WHITE).map_err(failed(path))?;
     let title = format!("{} on {}: SR and CR (%)", report.model, report.suite);
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 18))
@@ -31,7 +33,7 @@ pub fn sr_cr_bars(report: &Report, path: &Path) -> Result<(), String> {
         .x_label_area_size(36)
         .y_label_area_size(44)
         .build_cartesian_2d(0f64..GROUPS.len() as f64, 0f64..105f64)
-        .map_err(failed)?;
+        .map_err(failed(path))?;
     chart
         .configure_mesh()
         .disable_x_mesh()
@@ -42,7 +44,7 @@ pub fn sr_cr_bars(report: &Report, path: &Path) -> Result<(), String> {
         })
         .y_desc("percent")
         .draw()
-        .map_err(failed)?;
+        .map_err(failed(path))?;
     let values: Vec<(f64, f64)> = GROUPS
         .iter()
         .map(|(c, h, _)| {
@@ -62,18 +64,23 @@ pub fn sr_cr_bars(report: &Report, path: &Path) -> Result<(), String> {
         });
         chart
             .draw_series(bars)
-            .map_err(failed)?
+            .map_err(failed(path))?
             .label(name)
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], style));
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.9)).border_style(BLACK).draw().map_err(failed)?;
-    root.present().map_err(failed)
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .draw()
+        .map_err(failed(path))?;
+    root.present().map_err(failed(path))
 }
 
 /// Mean time per step (total, prefill, decode) against the step index.
-pub fn step_time(report: &Report, path: &Path) -> Result<(), String> {
+pub fn step_time(report: &Report, path: &Path) -> Result<(), Diagnostic> {
     let root = SVGBackend::new(path, (900, 420)).into_drawing_area();
-    root.fill(&WHITE).map_err(failed)?;
+    root.fill(&WHITE).map_err(failed(path))?;
     let points = &report.by_step_index;
     let last = points.len().max(1) as f64 + 0.5;
     let top = points.iter().map(|p| p.total_ms / 1e3).fold(0.0, f64::max).max(1e-3) * 1.15;
@@ -84,8 +91,8 @@ pub fn step_time(report: &Report, path: &Path) -> Result<(), String> {
         .x_label_area_size(36)
         .y_label_area_size(54)
         .build_cartesian_2d(0.5f64..last, 0f64..top)
-        .map_err(failed)?;
-    chart.configure_mesh().x_desc("step").y_desc("seconds (mean over episodes)").draw().map_err(failed)?;
+        .map_err(failed(path))?;
+    chart.configure_mesh().x_desc("step").y_desc("seconds (mean over episodes)").draw().map_err(failed(path))?;
     type Phase = fn(&super::report::StepIndexCost) -> f64;
     let series: [(&str, RGBColor, Phase); 3] =
         [("total", BLACK, |p| p.total_ms), ("prefill", BLUE, |p| p.prefill_ms), ("decode", RED, |p| p.decode_ms)];
@@ -93,11 +100,16 @@ pub fn step_time(report: &Report, path: &Path) -> Result<(), String> {
         let line: Vec<(f64, f64)> = points.iter().map(|p| (p.step as f64, value(p) / 1e3)).collect();
         chart
             .draw_series(LineSeries::new(line.clone(), color.stroke_width(2)))
-            .map_err(failed)?
+            .map_err(failed(path))?
             .label(name)
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color.stroke_width(2)));
-        chart.draw_series(line.iter().map(|&p| Circle::new(p, 3, color.filled()))).map_err(failed)?;
+        chart.draw_series(line.iter().map(|&p| Circle::new(p, 3, color.filled()))).map_err(failed(path))?;
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.9)).border_style(BLACK).draw().map_err(failed)?;
-    root.present().map_err(failed)
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .draw()
+        .map_err(failed(path))?;
+    root.present().map_err(failed(path))
 }

@@ -14,7 +14,6 @@ pub mod speculative;
 pub mod tokenizer;
 pub mod weights;
 
-use crate::model::{Model, ModelError, Reply, Request};
 use candle_core::{Device, Tensor};
 use candle_transformers::generation::{LogitsProcessor, Sampling};
 use constrain::{ConstrainError, Constrainer, StepConstraint};
@@ -24,6 +23,22 @@ use std::sync::Arc;
 use std::time::Instant;
 use tokenizer::Tokenizer;
 use weights::{Gguf, WeightLayout};
+
+/// What one generation produced: the text, its token count, where the time went and how the
+/// grammar constrained it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Completion {
+    /// The generated text.
+    pub text: String,
+    /// Tokens generated (sampled and forced).
+    pub tokens: usize,
+    /// Milliseconds spent on the prompt.
+    pub prefill_ms: f64,
+    /// Milliseconds spent generating.
+    pub decode_ms: f64,
+    /// How constrained decoding went (with a grammar).
+    pub constraint: Option<constrain::ConstraintStats>,
+}
 
 /// How replies are generated.
 #[derive(Debug, Clone)]
@@ -116,6 +131,11 @@ impl LocalModel {
             reference_dialect: false,
             constrainer: None,
         })
+    }
+
+    /// The spec it was opened by (a registry name or `gguf:PATH`), for traces.
+    pub fn spec(&self) -> &str {
+        &self.spec
     }
 
     /// The model file.
@@ -220,14 +240,14 @@ impl LocalModel {
     }
 
     /// Generate a reply to the rendered prompt `text`, streaming it through `on_token`; with
-    /// `grammar` (a Lark grammar, see `planner::grammar`) every token is masked by it and the
+    /// `grammar` (a Lark grammar: the planner's step grammar) every token is masked by it and the
     /// tokens it forces are fed in one batch without sampling.
     pub fn complete(
         &mut self,
         text: &str,
         grammar: Option<&str>,
         on_token: &mut dyn FnMut(&str),
-    ) -> Result<Reply, LlmError> {
+    ) -> Result<Completion, LlmError> {
         let started = Instant::now();
         let tokens = self.tokenizer.encode(text).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
         let mut constraint = grammar.map(|g| self.constraint(g)).transpose()?;
@@ -318,10 +338,10 @@ impl ReplyText {
     }
 
     /// The finished reply, with its timings and grammar statistics.
-    fn finish(self, prefill_ms: f64, decode_start: Instant, constraint: Option<StepConstraint>) -> Reply {
-        Reply {
+    fn finish(self, prefill_ms: f64, decode_start: Instant, constraint: Option<StepConstraint>) -> Completion {
+        Completion {
             text: self.text,
-            tokens: Some(self.ids.len()),
+            tokens: self.ids.len(),
             prefill_ms,
             decode_ms: decode_start.elapsed().as_secs_f64() * 1e3,
             constraint: constraint.map(|c| c.stats),
@@ -331,23 +351,5 @@ impl ReplyText {
     /// Whether a stop text has appeared.
     fn stopped(&self, stop: &[String]) -> bool {
         stop.iter().any(|s| self.text.contains(s.as_str()))
-    }
-}
-
-impl Model for LocalModel {
-    fn spec(&self) -> String {
-        self.spec.clone()
-    }
-
-    fn generate(&mut self, request: &Request<'_>, on_token: &mut dyn FnMut(&str)) -> Result<Reply, ModelError> {
-        self.complete(request.rendered, request.grammar, on_token).map_err(|e| ModelError::Failed(e.to_string()))
-    }
-
-    fn constrains(&self) -> bool {
-        true
-    }
-
-    fn reference_dialect(&self) -> bool {
-        self.reference_dialect
     }
 }

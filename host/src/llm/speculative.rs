@@ -9,8 +9,7 @@
 
 use super::constrain::StepConstraint;
 use super::forward::argmax;
-use super::{Forced, LlmError, LocalModel, ReplyText, masked};
-use crate::model::{Model, ModelError, Reply, Request};
+use super::{Completion, Forced, LlmError, LocalModel, ReplyText, masked};
 use candle_core::{IndexOp, Tensor};
 use serde::Serialize;
 use std::time::Instant;
@@ -76,7 +75,7 @@ impl Speculative {
         text: &str,
         grammar: Option<&str>,
         on_token: &mut dyn FnMut(&str),
-    ) -> Result<Reply, LlmError> {
+    ) -> Result<Completion, LlmError> {
         if self.target.options.temperature > 0.0 {
             return self.target.complete(text, grammar, on_token);
         }
@@ -186,23 +185,5 @@ impl Speculative {
             logits = rows.i(kept)?;
         }
         Ok(reply.finish(prefill_ms, decode_start, constraint))
-    }
-}
-
-impl Model for Speculative {
-    fn spec(&self) -> String {
-        format!("{}+draft:{}", self.target.spec(), self.draft.spec())
-    }
-
-    fn generate(&mut self, request: &Request<'_>, on_token: &mut dyn FnMut(&str)) -> Result<Reply, ModelError> {
-        self.complete(request.rendered, request.grammar, on_token).map_err(|e| ModelError::Failed(e.to_string()))
-    }
-
-    fn constrains(&self) -> bool {
-        true
-    }
-
-    fn reference_dialect(&self) -> bool {
-        self.target.reference_dialect
     }
 }

@@ -1,14 +1,26 @@
 //! Models behind one trait, so the planner does not care where the next reply comes from:
 //! `scripted` (the simulator's oracle), `replay:PATH` (a recorded trace's replies, for
 //! byte-identical reruns), `openai:URL[#model]` (any OpenAI-compatible chat endpoint), and the
-//! local candle models (`gguf:PATH` or a registry name, see [`crate::llm`]).
+//! local candle models (`gguf:PATH` or a registry name, see [`crate::llm`]). [`open`] is the
+//! one place a `--model` spec becomes a model, for every command.
 
+pub mod chat;
+pub mod local;
 pub mod openai;
 pub mod replay;
 pub mod scripted;
 
-use crate::planner::prompt::Message;
+pub use crate::llm::constrain::ConstraintStats;
+use crate::llm::registry::{self, Dialect, Progress};
+use crate::llm::weights::WeightLayout;
+use crate::llm::{GenerateOptions, LocalModel};
+use crate::memory::StepRecord;
+use crate::oracle::SimTruth;
+use crate::robot::Robot;
+use crate::task::Task;
+use chat::{ChatTemplate, Message};
 use serde_json::Value;
+use std::path::PathBuf;
 
 /// What a model is asked at one step.
 pub struct Request<'a> {
@@ -21,7 +33,7 @@ pub struct Request<'a> {
     /// The chat rendered through the chat template (what a local model tokenizes).
     pub rendered: &'a str,
     /// Every step so far, for models that read structure rather than text (`scripted`).
-    pub history: &'a [crate::oracle::Turn],
+    pub history: &'a [StepRecord],
     /// The step grammar (Lark, `planner::grammar`) the reply must follow, for models that
     /// [`Model::constrains`]; `None`: unconstrained.
     pub grammar: Option<&'a str>,
@@ -39,7 +51,7 @@ pub struct Reply {
     /// Milliseconds spent generating.
     pub decode_ms: f64,
     /// How constrained decoding went (local models given a grammar).
-    pub constraint: Option<crate::llm::constrain::ConstraintStats>,
+    pub constraint: Option<ConstraintStats>,
 }
 
 /// Why a model gave no reply.
@@ -76,6 +88,23 @@ pub trait Model {
     /// grammar follows that instead of our reasoning headers.
     fn reference_dialect(&self) -> bool {
         false
+    }
+}
+
+/// A borrowed model is a model: the planner takes `&mut dyn Model` whether the model lives for
+/// one task or for the process.
+impl<M: Model + ?Sized> Model for &mut M {
+    fn spec(&self) -> String {
+        (**self).spec()
+    }
+    fn generate(&mut self, request: &Request<'_>, on_token: &mut dyn FnMut(&str)) -> Result<Reply, ModelError> {
+        (**self).generate(request, on_token)
+    }
+    fn constrains(&self) -> bool {
+        (**self).constrains()
+    }
+    fn reference_dialect(&self) -> bool {
+        (**self).reference_dialect()
     }
 }
 
@@ -118,7 +147,7 @@ impl std::str::FromStr for ModelSpec {
             }
             return Ok(ModelSpec::Gguf(path.into()));
         }
-        if crate::llm::registry::entries().contains_key(spec) {
+        if registry::entries().contains_key(spec) {
             return Ok(ModelSpec::Registry(spec.to_string()));
         }
         if let Some(rest) = spec.strip_prefix("openai:") {
@@ -131,10 +160,161 @@ impl std::str::FromStr for ModelSpec {
             }
             return Ok(ModelSpec::OpenAi { url: url.trim_end_matches('/').to_string(), model });
         }
-        let names: Vec<String> = crate::llm::registry::entries().into_keys().collect();
+        let names: Vec<String> = registry::entries().into_keys().collect();
         Err(bad(&format!(
             "expected scripted, replay:PATH, gguf:PATH, openai:URL[#model] or a registry name ({})",
             names.join(", ")
         )))
     }
+}
+
+/// How a local model runs and generates (`--threads`, `--context`, `--weights`, `--draft`...).
+#[derive(Debug, Clone)]
+pub struct LocalOptions {
+    /// Threads for inference (`None`: all cores). The first load in a process fixes it.
+    pub threads: Option<usize>,
+    /// Context-size limit in tokens.
+    pub context: usize,
+    /// How the weights are held.
+    pub weights: WeightLayout,
+    /// A smaller model with the same tokenizer that drafts tokens (speculative decoding).
+    pub draft: Option<String>,
+    /// Tokens the draft proposes per round.
+    pub lookahead: usize,
+    /// Generation settings (reply budget, temperature, seed).
+    pub generate: GenerateOptions,
+}
+
+impl Default for LocalOptions {
+    fn default() -> Self {
+        Self {
+            threads: None,
+            context: 4096,
+            weights: WeightLayout::Mapped,
+            draft: None,
+            lookahead: 4,
+            generate: GenerateOptions::default(),
+        }
+    }
+}
+
+/// Everything [`open`] may need besides the spec.
+#[derive(Debug, Clone, Default)]
+pub struct OpenOptions {
+    /// For local models.
+    pub local: LocalOptions,
+    /// For `openai:` endpoints.
+    pub openai: openai::OpenAiOptions,
+    /// A chat template file overriding the model's own (a `tokenizer_config.json` or Jinja).
+    pub chat_template: Option<PathBuf>,
+}
+
+/// A `--model` spec opened once, for as many tasks as a command runs: a model that lives for
+/// the process (local, remote), or the oracle, which is made per task because it reads that
+/// task's plan and world.
+pub struct Source {
+    kind: SourceKind,
+    template: ChatTemplate,
+}
+
+enum SourceKind {
+    Shared(Box<dyn Model>),
+    Scripted,
+    Replay(Option<replay::ReplayModel>),
+}
+
+impl Source {
+    /// The chat template prompts are rendered with: the model's own (GGUF metadata) unless
+    /// [`OpenOptions::chat_template`] names one, else the built-in ChatML.
+    pub fn template(&self) -> &ChatTemplate {
+        &self.template
+    }
+
+    /// Whether this is the scripted oracle (it needs a task with a reference plan).
+    pub fn is_scripted(&self) -> bool {
+        matches!(self.kind, SourceKind::Scripted)
+    }
+
+    /// The model that plans `task` on `robot`: the shared one, a fresh oracle for this task, or
+    /// the trace's replies (one run only).
+    pub fn for_task<'s>(&'s mut self, task: &'s Task, robot: &'s Robot) -> Result<Box<dyn Model + 's>, ModelError> {
+        match &mut self.kind {
+            SourceKind::Shared(model) => Ok(Box::new(model.as_mut())),
+            SourceKind::Scripted => {
+                if task.spec.plan.is_empty() {
+                    return Err(ModelError::Failed(
+                        "the scripted model needs a task with a reference plan (a task file or a built-in task)".into(),
+                    ));
+                }
+                Ok(Box::new(scripted::ScriptedModel::new(task, Box::new(SimTruth(robot)))))
+            }
+            SourceKind::Replay(replay) => replay
+                .take()
+                .map(|m| Box::new(m) as Box<dyn Model + 's>)
+                .ok_or_else(|| ModelError::Failed("a replay: trace holds the replies of one run".into())),
+        }
+    }
+}
+
+/// Open `spec` as `options` say, pulling a registry model into the cache on first use (with
+/// `progress`). Every command that plans goes through here.
+pub fn open(spec: &ModelSpec, options: &OpenOptions, progress: &mut dyn Progress) -> Result<Source, ModelError> {
+    let fail = |e: &dyn std::fmt::Display| ModelError::Failed(e.to_string());
+    let given = options.chat_template.as_deref().map(ChatTemplate::from_file).transpose().map_err(|e| fail(&e))?;
+    let (kind, own) = match spec {
+        ModelSpec::Scripted => (SourceKind::Scripted, None),
+        ModelSpec::Replay(path) => (SourceKind::Replay(Some(replay::ReplayModel::open(path)?)), None),
+        ModelSpec::OpenAi { url, model } => {
+            let model = openai::OpenAiModel::new(url, model.clone(), options.openai.clone());
+            (SourceKind::Shared(Box::new(model)), None)
+        }
+        ModelSpec::Gguf(_) | ModelSpec::Registry(_) => {
+            let main = open_local(spec, &options.local, progress)?;
+            let own = Some(local::template_of(&main).map_err(|e| fail(&e))?);
+            let model: Box<dyn Model> = match &options.local.draft {
+                None => Box::new(main),
+                Some(draft) => {
+                    let draft_spec: ModelSpec = draft.parse()?;
+                    let draft = open_local(&draft_spec, &options.local, progress)?;
+                    let pair = crate::llm::speculative::Speculative::new(main, draft, options.local.lookahead);
+                    Box::new(pair.map_err(|e| ModelError::Failed(format!("--draft: {e}")))?)
+                }
+            };
+            (SourceKind::Shared(model), own)
+        }
+    };
+    Ok(Source { kind, template: given.or(own).unwrap_or_else(ChatTemplate::chatml) })
+}
+
+/// Load a local model (`gguf:PATH` or a registry name, pulled when missing).
+pub fn open_local(
+    spec: &ModelSpec,
+    options: &LocalOptions,
+    progress: &mut dyn Progress,
+) -> Result<LocalModel, ModelError> {
+    let fail = |e: &dyn std::fmt::Display| ModelError::Failed(e.to_string());
+    if let Some(threads) = options.threads {
+        if threads == 0 {
+            return Err(ModelError::Spec { spec: format!("{spec:?}"), reason: "--threads must be at least 1".into() });
+        }
+        // candle's matmul pool reads these once, when first used (which is after this point).
+        // SAFETY: no other thread of this process reads or writes the environment while the
+        // model is being set up.
+        unsafe {
+            std::env::set_var("RAYON_NUM_THREADS", threads.to_string());
+            std::env::set_var("CANDLE_NUM_THREADS", threads.to_string());
+        }
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
+    }
+    let (path, name) = match spec {
+        ModelSpec::Gguf(path) => (path.clone(), format!("gguf:{}", path.display())),
+        ModelSpec::Registry(name) => (registry::pull(name, progress).map_err(|e| fail(&e))?, name.clone()),
+        other => return Err(ModelError::Spec { spec: format!("{other:?}"), reason: "not a local model".into() }),
+    };
+    progress.note(&format!("loading {} ...", path.display()));
+    let mut model = LocalModel::load(&path, &name, options.context, options.weights)
+        .map_err(|e| ModelError::Failed(format!("cannot load model '{name}': {e}")))?;
+    model.reference_dialect = registry::entries().get(&name).is_some_and(|e| e.dialect == Dialect::Reference);
+    model.options = options.generate.clone();
+    Ok(model)
 }

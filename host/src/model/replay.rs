@@ -2,7 +2,7 @@
 //! seed is then byte-identical to the recording — what CI uses for planner regression.
 
 use super::{Model, ModelError, Reply, Request};
-use crate::planner::trace::{self, Event};
+use crate::trace::{self, Event};
 use std::path::{Path, PathBuf};
 
 /// Replies read from a trace.

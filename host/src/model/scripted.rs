@@ -34,10 +34,10 @@ impl Model for ScriptedModel<'_> {
         };
         let feedback = match request.history.last() {
             None => "nothing has been done yet.".to_string(),
-            Some(turn) if turn.outcome.is_success() => format!("{} succeeded.", turn.skill),
+            Some(turn) if turn.outcome.is_success() => format!("{} succeeded.", turn.skill().unwrap_or("the step")),
             Some(turn) => format!(
                 "{} failed ({}); try again.",
-                turn.skill,
+                turn.skill().unwrap_or("the step"),
                 turn.outcome.feedback.as_deref().unwrap_or("no feedback")
             ),
         };
@@ -53,7 +53,7 @@ impl Model for ScriptedModel<'_> {
             .filter_map(|t| t.get("function"))
             .find(|f| f.get("name").and_then(|n| n.as_str()) == Some(action.skill.as_str()))
             .and_then(|f| f.get("parameters"));
-        let call = crate::planner::grammar::write_call(&action.skill, &action.args, schema);
+        let call = crate::action::write_call(&action.skill, &action.args, schema);
         let text = format!("Feedback: {feedback}\nGoal: {goal}\nParameters: {parameters}\n[action]{call}[/action]");
         on_token(&text);
         Ok(Reply { text, decode_ms: started.elapsed().as_secs_f64() * 1e3, ..Default::default() })

@@ -17,7 +17,7 @@
 //! text before `[action]` free; the reference dialect (`lightplanner-1.5b`) reasons inside
 //! `<think>...</think>` instead of our headers.
 
-use super::memory::{Candidate, names_for};
+use crate::memory::{Candidate, names_for};
 use crate::schema::DetectionSource;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -180,36 +180,4 @@ fn argument_branches(parameters: &Value, sources: &[DetectionSource], candidates
         }
     }
     branches
-}
-
-/// A call written the way the grammar spells it: `{"name": N, "arguments": {...}}` with `": "`
-/// and `", "` between items, the arguments in their schema's property order, whole numbers
-/// without a fraction. What the scripted oracle writes, so its replies are grammatical too.
-pub fn write_call(name: &str, arguments: &Value, parameters: Option<&Value>) -> String {
-    let order: Vec<&str> = parameters
-        .and_then(|p| p.get("properties"))
-        .and_then(Value::as_object)
-        .map(|props| props.keys().map(String::as_str).collect())
-        .unwrap_or_default();
-    let mut keys: Vec<&String> = arguments.as_object().map(|o| o.keys().collect()).unwrap_or_default();
-    keys.sort_by_key(|k| order.iter().position(|o| o == k).unwrap_or(usize::MAX));
-    let items: Vec<String> =
-        keys.iter().map(|k| format!("{}: {}", Value::from(k.as_str()), write_value(&arguments[k.as_str()]))).collect();
-    format!("{{\"name\": {}, \"arguments\": {{{}}}}}", Value::from(name), items.join(", "))
-}
-
-fn write_value(value: &Value) -> String {
-    match value {
-        Value::Array(items) => format!("[{}]", items.iter().map(write_value).collect::<Vec<_>>().join(", ")),
-        Value::Object(map) => {
-            let items: Vec<String> =
-                map.iter().map(|(k, v)| format!("{}: {}", Value::from(k.as_str()), write_value(v))).collect();
-            format!("{{{}}}", items.join(", "))
-        }
-        Value::Number(n) => match n.as_f64() {
-            Some(x) if n.is_f64() && x.fract() == 0.0 && x.abs() < 1e15 => format!("{}", x as i64),
-            _ => n.to_string(),
-        },
-        other => other.to_string(),
-    }
 }

@@ -1,31 +1,29 @@
-//! The LightPlanner loop. Each step: build the prompt (system + tools + `Task goal` + memory),
-//! ask the model, parse one action, validate it against its skill's schema, dispatch it,
-//! remember the outcome, until `taskFinish` succeeds or the step limit is reached. A reply
-//! that does not parse, names an unknown skill or violates the schema moves nothing: it
+//! The LightPlanner loop. Each step ([`Planner::step`]): build the prompt (system + tools +
+//! `Task goal` + memory), ask the model, parse one action, validate it against its skill's
+//! schema, dispatch it, and return the step's one record, which memory keeps; the loop
+//! ([`Planner::run`]) repeats until the finishing skill succeeds or the step limit is reached.
+//! A reply that does not parse, names an unknown skill or violates the schema moves nothing: it
 //! becomes the step's execution feedback so the model can correct itself (bounded by
 //! [`RunOptions::max_invalid`] in a row, counted as retries).
 
 pub mod grammar;
-pub mod memory;
-pub mod parse;
 pub mod prompt;
 pub mod references;
 pub mod rerun;
 pub mod templates;
-pub mod trace;
 
-use crate::dispatch::Robot;
+use crate::action::{self, ParsedAction};
+use crate::annotation::Role;
 use crate::goal::{self, GoalReport};
+use crate::memory::{self, Memory, MemoryMode, StepRecord};
+use crate::model::chat::{ChatTemplate, Message, TemplateError};
 use crate::model::{Model, ModelError, Request};
-use crate::oracle::{self, Turn};
 use crate::outcome::{Cause, Outcome};
+use crate::robot::{Robot, WorldError};
 use crate::task::Task;
-use memory::{Memory, MemoryMode, StepRecord};
-use parse::ParsedAction;
-use prompt::{ChatTemplate, Message};
+use crate::trace::{self, Event, PhaseTimes, TraceWriter};
 use serde::Serialize;
 use std::time::Instant;
-use trace::{Event, PhaseTimes, TraceWriter};
 
 /// How a run is planned.
 pub struct RunOptions {
@@ -178,16 +176,29 @@ pub enum PlanError {
     Trace(#[from] trace::TraceError),
     /// The chat template failed to render.
     #[error(transparent)]
-    Template(#[from] prompt::TemplateError),
+    Template(#[from] TemplateError),
     /// The simulator could not be read.
     #[error(transparent)]
-    World(#[from] oracle::RunError),
+    World(#[from] WorldError),
 }
 
-/// Whether a skill moves the arm (and so needs approval under `--approve`): everything but
-/// perception and `taskFinish`.
-pub fn moves_arm(skill: &str) -> bool {
-    skill != "taskFinish" && !skill.to_ascii_lowercase().contains("detection")
+/// How one step ended.
+#[derive(Debug, Clone)]
+pub enum Step {
+    /// The step is done: its record (what memory keeps) and where its time went.
+    Done {
+        /// The step's one record.
+        record: Box<StepRecord>,
+        /// Milliseconds per phase.
+        times: PhaseTimes,
+    },
+    /// The run ends here without a record: the model gave no reply, or the operator stopped it.
+    Ended {
+        /// Why.
+        end: EndReason,
+        /// In words.
+        detail: String,
+    },
 }
 
 /// One planner run of `task` on `robot` with `model`.
@@ -276,168 +287,74 @@ impl<'a> Planner<'a> {
         };
         self.emit(observer, start)?;
         let mut memory = Memory::new(self.options.memory, self.options.derived);
-        let mut history: Vec<Turn> = Vec::new();
         let mut totals = PhaseTimes::default();
-        let (mut retries, mut invalid_in_row, mut repairs, mut failed_actions) = (0, 0, 0, 0);
-        let mut first_failure: Option<usize> = None;
-        let mut end = EndReason::StepLimit;
-        let mut detail = Some(format!("the step limit ({}) was reached", self.options.max_steps));
+        let mut end = (EndReason::StepLimit, Some(format!("the step limit ({}) was reached", self.options.max_steps)));
         let mut steps = 0;
         for step in 1..=self.options.max_steps {
             if observer.should_stop() {
-                (end, detail) = (EndReason::Stopped, Some("stopped by the user".into()));
+                end = (EndReason::Stopped, Some("stopped by the user".into()));
                 break;
             }
-            observer.before_step(self.robot);
-            self.refresh_tools();
             steps = step;
-            let (messages, memory_text) = self.messages(&memory);
-            let rendered = self.options.template.render(&messages, &self.tools)?;
-            self.emit(
-                observer,
-                Event::Prompt {
-                    step,
-                    sha256: crate::runtime::sha256_hex(rendered.as_bytes()),
-                    chars: rendered.chars().count(),
-                    text: self.options.trace_prompts.then(|| rendered.clone()),
-                    memory_chars: memory_text.chars().count(),
-                    memory: memory_text,
-                },
-            )?;
-            let grammar = self.grammar(&*model, &memory);
-            let request = Request {
-                step,
-                messages: &messages,
-                tools: &self.tools,
-                rendered: &rendered,
-                history: &history,
-                grammar: grammar.as_deref(),
-            };
-            let reply = match model.generate(&request, &mut |t| observer.token(t)) {
-                Ok(reply) => reply,
-                Err(err) => {
-                    let gave_up = matches!(err, ModelError::GaveUp(_));
-                    (end, detail) = (EndReason::ModelError, Some(err.to_string()));
-                    tracing::warn!(gave_up, error = %err, "the model gave no reply");
+            match self.step(step, &memory, model, observer)? {
+                Step::Ended { end: reason, detail } => {
+                    end = (reason, Some(detail));
                     break;
                 }
-            };
-            self.emit(
-                observer,
-                Event::ModelOutput {
-                    step,
-                    text: reply.text.clone(),
-                    tokens: reply.tokens,
-                    prefill_ms: reply.prefill_ms,
-                    decode_ms: reply.decode_ms,
-                    constraint: reply.constraint.as_ref().map(trace::ConstraintRecord::from_stats),
-                },
-            )?;
-            let mut times =
-                PhaseTimes { prefill_ms: reply.prefill_ms, decode_ms: reply.decode_ms, ..Default::default() };
-            let t = Instant::now();
-            let parsed = parse::parse(&reply.text);
-            times.parse_ms = ms(t);
-            let (outcome, executed, action) = match parsed {
-                Err(err) => {
-                    self.emit(
-                        observer,
-                        Event::Action {
-                            step,
-                            action: None,
-                            parse_error: Some(err.clone()),
-                            violations: vec![],
-                            valid: false,
-                            pack: None,
-                        },
-                    )?;
-                    (Some(Outcome::host_failure("(none)", Cause::InvalidArgs, err.to_string())), false, None)
-                }
-                Ok(mut action) => {
-                    repairs += action.repairs.len();
-                    if self.options.static_skills {
-                        templates::fill_box(&mut action, &self.all_tools, &memory);
+                Step::Done { record, times } => {
+                    totals.add(&times);
+                    let finished = record.executed
+                        && record.outcome.is_success()
+                        && record.skill().is_some_and(|s| self.robot.role(s) == Role::Finish);
+                    memory.record(*record);
+                    if finished {
+                        end = (EndReason::Finished, None);
+                        break;
                     }
-                    let t = Instant::now();
-                    let check = self.robot.validate(&action.name, &action.arguments);
-                    let mut violations = check.clone().unwrap_or_default();
-                    // What the schema cannot say: boxes must come from a detection.
-                    let mut unsourced = Vec::new();
-                    if check.as_ref().is_some_and(Vec::is_empty) {
-                        let sources = self.robot.detection_sources(&action.name);
-                        unsourced = references::check(&action, &sources, &memory.candidates());
-                        violations.extend(unsourced.iter().cloned());
+                    let invalid_in_row = memory.records().iter().rev().take_while(|r| is_retry(r)).count();
+                    if invalid_in_row >= self.options.max_invalid {
+                        end = (EndReason::InvalidReplies, Some(format!("{invalid_in_row} invalid replies in a row")));
+                        break;
                     }
-                    times.validate_ms = ms(t);
-                    let valid = check.is_some() && violations.is_empty();
-                    self.emit(
-                        observer,
-                        Event::Action {
-                            step,
-                            action: Some(action.clone()),
-                            parse_error: None,
-                            violations: violations.clone(),
-                            valid,
-                            pack: trace::PackProvenance::of(self.robot, &action.name),
-                        },
-                    )?;
-                    let (outcome, executed) = if unsourced.is_empty() {
-                        self.execute(&action, valid, observer, &mut times)
-                    } else {
-                        (Some(Outcome::invalid_args(&action.name, unsourced)), false)
-                    };
-                    (outcome, executed, Some(action))
                 }
-            };
-            let Some(outcome) = outcome else {
-                (end, detail) = (EndReason::Stopped, Some("stopped by the operator".into()));
-                break;
-            };
-            totals.add(&times);
-            self.emit(observer, Event::Outcome { step, outcome: outcome.clone(), executed, times })?;
-            if executed {
-                invalid_in_row = 0;
-                if !outcome.is_success() {
-                    failed_actions += 1;
-                    first_failure.get_or_insert(history.iter().filter(|t| counts(&t.skill)).count());
-                }
-                let action = action.as_ref().expect("executed actions parsed");
-                history.push(Turn {
-                    skill: action.name.clone(),
-                    args: action.arguments.clone(),
-                    outcome: outcome.clone(),
-                });
-            } else if outcome.cause == Some(Cause::InvalidArgs) {
-                retries += 1;
-                invalid_in_row += 1;
-            }
-            let finished = executed && outcome.is_success() && action.as_ref().is_some_and(|a| a.name == "taskFinish");
-            memory.record(StepRecord { step, reply: reply.text, action, outcome });
-            if finished {
-                (end, detail) = (EndReason::Finished, None);
-                break;
-            }
-            if invalid_in_row >= self.options.max_invalid {
-                let why = format!("{invalid_in_row} invalid replies in a row");
-                (end, detail) = (EndReason::InvalidReplies, Some(why));
-                break;
             }
         }
+        let (end, detail) = end;
         if end == EndReason::Stopped {
             let _ = self.robot.with_backend(|b| b.home());
         }
+        let summary = self.summary(model, &memory, steps, end, detail, totals, started)?;
+        self.emit(observer, Event::End { summary: serde_json::to_value(&summary).expect("summary serializes") })?;
+        Ok(summary)
+    }
+
+    /// The run's summary from its records: every count is derived from what memory kept.
+    #[allow(clippy::too_many_arguments)]
+    fn summary(
+        &self,
+        model: &dyn Model,
+        memory: &Memory,
+        steps: usize,
+        end: EndReason,
+        detail: Option<String>,
+        times: PhaseTimes,
+        started: Instant,
+    ) -> Result<Summary, PlanError> {
+        let records = memory.records();
         let goal = if self.task.spec.goal.is_empty() {
             None
         } else {
-            Some(goal::evaluate(&self.task.spec.goal, &oracle::world_state(self.robot)?))
+            Some(goal::evaluate(&self.task.spec.goal, &self.robot.world_state()?))
         };
-        let finished = end == EndReason::Finished;
-        let success = finished && goal.as_ref().is_none_or(GoalReport::achieved);
+        let success = end == EndReason::Finished && goal.as_ref().is_none_or(GoalReport::achieved);
+        // The paper's CR: the chain actions that succeeded before the first failed call.
+        let done = memory::executed(records)
+            .take_while(|r| r.outcome.is_success())
+            .filter(|r| r.skill().is_some_and(|s| self.robot.role(s).counts()))
+            .count();
         let length = self.task.length().max(1);
-        let done = first_failure
-            .unwrap_or_else(|| history.iter().filter(|t| counts(&t.skill) && t.outcome.is_success()).count());
         let completion_rate = if success { 1.0 } else { (done as f64 / length as f64).min(1.0) };
-        let summary = Summary {
+        Ok(Summary {
             task: self.task.name().to_string(),
             seed: self.options.seed,
             model: model.spec(),
@@ -445,17 +362,128 @@ impl<'a> Planner<'a> {
             end,
             detail,
             steps,
-            actions: history.len(),
+            actions: memory::executed(records).count(),
             completion_rate,
-            retries,
-            failed_actions,
-            repairs,
+            retries: records.iter().filter(|r| is_retry(r)).count(),
+            failed_actions: memory::executed(records).filter(|r| !r.outcome.is_success()).count(),
+            repairs: records.iter().filter_map(|r| r.action.as_ref()).map(|a| a.repairs.len()).sum(),
             goal,
-            times: totals,
+            times,
             wall_ms: ms(started),
+        })
+    }
+
+    /// One step: prompt, reply, parse, validate, dispatch. Returns the step's record, or why
+    /// the run ends here.
+    pub fn step(
+        &mut self,
+        step: usize,
+        memory: &Memory,
+        model: &mut dyn Model,
+        observer: &mut dyn Observer,
+    ) -> Result<Step, PlanError> {
+        observer.before_step(self.robot);
+        self.refresh_tools();
+        let (messages, memory_text) = self.messages(memory);
+        let rendered = self.options.template.render(&messages, &self.tools)?;
+        self.emit(
+            observer,
+            Event::Prompt {
+                step,
+                sha256: crate::shared::sha256_hex(rendered.as_bytes()),
+                chars: rendered.chars().count(),
+                text: self.options.trace_prompts.then(|| rendered.clone()),
+                memory_chars: memory_text.chars().count(),
+                memory: memory_text,
+            },
+        )?;
+        let grammar = self.grammar(&*model, memory);
+        let request = Request {
+            step,
+            messages: &messages,
+            tools: &self.tools,
+            rendered: &rendered,
+            history: memory.records(),
+            grammar: grammar.as_deref(),
         };
-        self.emit(observer, Event::End { summary: serde_json::to_value(&summary).expect("summary serializes") })?;
-        Ok(summary)
+        let reply = match model.generate(&request, &mut |t| observer.token(t)) {
+            Ok(reply) => reply,
+            Err(err) => {
+                tracing::warn!(gave_up = matches!(err, ModelError::GaveUp(_)), error = %err, "the model gave no reply");
+                return Ok(Step::Ended { end: EndReason::ModelError, detail: err.to_string() });
+            }
+        };
+        self.emit(
+            observer,
+            Event::ModelOutput {
+                step,
+                text: reply.text.clone(),
+                tokens: reply.tokens,
+                prefill_ms: reply.prefill_ms,
+                decode_ms: reply.decode_ms,
+                constraint: reply.constraint.as_ref().map(trace::ConstraintRecord::from_stats),
+            },
+        )?;
+        let mut times = PhaseTimes { prefill_ms: reply.prefill_ms, decode_ms: reply.decode_ms, ..Default::default() };
+        let t = Instant::now();
+        let parsed = action::parse(&reply.text);
+        times.parse_ms = ms(t);
+        let (outcome, executed, action) = match parsed {
+            Err(err) => {
+                self.emit(
+                    observer,
+                    Event::Action {
+                        step,
+                        action: None,
+                        parse_error: Some(err.clone()),
+                        violations: vec![],
+                        valid: false,
+                        pack: None,
+                    },
+                )?;
+                (Some(Outcome::host_failure("(none)", Cause::InvalidArgs, err.to_string())), false, None)
+            }
+            Ok(mut action) => {
+                if self.options.static_skills {
+                    templates::fill_box(&mut action, &self.all_tools, memory);
+                }
+                let t = Instant::now();
+                let check = self.robot.validate(&action.name, &action.arguments);
+                let mut violations = check.clone().unwrap_or_default();
+                // What the schema cannot say: boxes must come from a detection.
+                let mut unsourced = Vec::new();
+                if check.as_ref().is_some_and(Vec::is_empty) {
+                    let sources = self.robot.detection_sources(&action.name);
+                    unsourced = references::check(&action, &sources, &memory.candidates());
+                    violations.extend(unsourced.iter().cloned());
+                }
+                times.validate_ms = ms(t);
+                let valid = check.is_some() && violations.is_empty();
+                self.emit(
+                    observer,
+                    Event::Action {
+                        step,
+                        action: Some(action.clone()),
+                        parse_error: None,
+                        violations: violations.clone(),
+                        valid,
+                        pack: trace::PackProvenance::of(self.robot, &action.name),
+                    },
+                )?;
+                let (outcome, executed) = if unsourced.is_empty() {
+                    self.execute(&action, valid, observer, &mut times)
+                } else {
+                    (Some(Outcome::invalid_args(&action.name, unsourced)), false)
+                };
+                (outcome, executed, Some(action))
+            }
+        };
+        let Some(outcome) = outcome else {
+            return Ok(Step::Ended { end: EndReason::Stopped, detail: "stopped by the operator".into() });
+        };
+        self.emit(observer, Event::Outcome { step, outcome: outcome.clone(), executed, times })?;
+        let record = Box::new(StepRecord { step, reply: reply.text, action, outcome, executed });
+        Ok(Step::Done { record, times })
     }
 
     /// Dispatch a parsed action; `None` when the operator stopped the run.
@@ -471,7 +499,7 @@ impl<'a> Planner<'a> {
             let why = format!("There is no function '{}'. The functions are: {known}.", action.name);
             return (Some(Outcome::host_failure(&action.name, Cause::InvalidArgs, why)), false);
         }
-        if valid && self.options_approve() && moves_arm(&action.name) {
+        if valid && self.options.approve && self.robot.role(&action.name).moves() {
             match observer.approve(action) {
                 Approval::Yes => {}
                 Approval::No => {
@@ -489,10 +517,6 @@ impl<'a> Planner<'a> {
             times.skill_ms = ms(t);
         }
         (Some(outcome), valid)
-    }
-
-    fn options_approve(&self) -> bool {
-        self.options.approve
     }
 
     /// The grammar of the next reply, for a model that decodes under one.
@@ -518,9 +542,10 @@ impl<'a> Planner<'a> {
     }
 }
 
-/// Whether a skill counts toward the chain length (the paper's count: `taskFinish` does not).
-fn counts(skill: &str) -> bool {
-    skill != "taskFinish"
+/// A reply that moved nothing because it was malformed or invalid (a retry); an operator's
+/// refusal is not one.
+fn is_retry(record: &StepRecord) -> bool {
+    !record.executed && record.outcome.cause == Some(Cause::InvalidArgs)
 }
 
 fn ms(t: Instant) -> f64 {

@@ -5,8 +5,8 @@
 //! model is told which boxes it may copy. The step grammar (`planner::grammar`) makes the same
 //! rule impossible to break; this check holds for every model, constrained or not.
 
-use super::memory::{Candidate, box_text, label_matches};
-use super::parse::ParsedAction;
+use crate::action::ParsedAction;
+use crate::memory::{Candidate, box_text, label_matches};
 use crate::outcome::Violation;
 use crate::schema::DetectionSource;
 use serde_json::Value;
@@ -85,7 +85,7 @@ fn same_box(a: &[f64; 4], b: &[f64; 4]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::planner::parse::Dialect;
+    use crate::action::Dialect;
     use serde_json::json;
 
     fn candidate(label: &str, bbox: [f64; 4], latest: bool) -> Candidate {
@@ -170,7 +170,7 @@ mod tests {
 
     #[test]
     fn the_names_a_label_allows_are_the_ones_the_check_accepts() {
-        let names = crate::planner::memory::names_for("drawer handle");
+        let names = crate::memory::names_for("drawer handle");
         assert_eq!(names, ["drawer handle", "drawer", "handle"]);
         assert!(names.iter().all(|n| label_matches(n, "drawer handle")));
         assert!(!label_matches("drawer knob", "drawer handle"));

@@ -2,12 +2,13 @@
 //! its `start` event, and say whether every outcome — and the goal verdict — came out the same.
 //! The model is not involved: this checks the world and the skills, not the planner.
 
-use super::trace::{self, Event, PackProvenance, TraceError};
 use crate::catalog::Location;
+use crate::diagnostic::Diagnostic;
 use crate::goal;
-use crate::oracle::{self, RunError};
 use crate::outcome::Outcome;
-use crate::task::{Task, TaskError};
+use crate::robot::{LoadError, WorldError};
+use crate::task::Task;
+use crate::trace::{self, Event, PackProvenance, TraceError};
 use serde::Serialize;
 use std::path::Path;
 
@@ -62,10 +63,13 @@ pub enum RerunError {
     Trace(#[from] TraceError),
     /// Its task is unreadable.
     #[error(transparent)]
-    Task(#[from] TaskError),
-    /// Its world could not be built.
+    Task(#[from] Diagnostic),
+    /// Its robot could not be loaded in its world.
     #[error(transparent)]
-    World(#[from] RunError),
+    Robot(#[from] LoadError),
+    /// Its world could not be read.
+    #[error(transparent)]
+    World(#[from] WorldError),
 }
 
 /// Replay the trace at `path`.
@@ -78,7 +82,7 @@ pub fn rerun(path: &Path) -> Result<RerunReport, RerunError> {
         Some(reference) => Task::load_from(&Location::from_display(reference))?,
         None => Task::adhoc(instruction, Location::from_display(scene))?,
     };
-    let robot = oracle::sim_robot(&task, *seed, robot)?;
+    let robot = task.sim_robot(robot, *seed)?;
     let mut pending = None;
     let mut report = RerunReport {
         trace: path.display().to_string(),
@@ -121,7 +125,7 @@ pub fn rerun(path: &Path) -> Result<RerunReport, RerunError> {
         }
     }
     if !task.spec.goal.is_empty() {
-        let met = goal::evaluate(&task.spec.goal, &oracle::world_state(&robot)?).achieved();
+        let met = goal::evaluate(&task.spec.goal, &robot.world_state()?).achieved();
         report.goal_met = Some(met);
         // A recorded success needs the goal now; a recorded failure may still have met it
         // (a run that stopped before taskFinish), so only compare when it succeeded.

@@ -4,8 +4,8 @@
 //! dynamic parameterized calls are the opposite: perception returns every box and the model
 //! computes which one the task means.
 
-use super::memory::Memory;
-use super::parse::ParsedAction;
+use crate::action::ParsedAction;
+use crate::memory::Memory;
 use serde_json::Value;
 
 /// The parameter the host fills.
@@ -63,9 +63,9 @@ pub fn fill_box(action: &mut ParsedAction, tools: &[Value], memory: &Memory) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::action::Dialect;
+    use crate::memory::{MemoryMode, StepRecord};
     use crate::outcome::Outcome;
-    use crate::planner::memory::{MemoryMode, StepRecord};
-    use crate::planner::parse::Dialect;
     use serde_json::json;
 
     fn tools() -> Vec<Value> {
@@ -92,7 +92,7 @@ mod tests {
             "result": [{"label": "red block", "box": [1, 2, 3, 4]}, {"label": "red block", "box": [5, 6, 7, 8]}]
         }))
         .unwrap();
-        memory.record(StepRecord { step: 1, reply: String::new(), action: None, outcome: detection });
+        memory.record(StepRecord { step: 1, reply: String::new(), action: None, outcome: detection, executed: true });
         let mut action = call(json!({"object": "Red block", "box": [9, 9, 9, 9]}));
         fill_box(&mut action, &tools(), &memory);
         assert_eq!(action.arguments["box"], json!([1, 2, 3, 4]), "the first detection of the label wins");

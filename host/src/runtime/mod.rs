@@ -3,31 +3,67 @@
 
 pub mod guest;
 pub mod host;
-pub mod pack;
 
-use sha2::{Digest, Sha256};
+pub use host::linker;
+
+use crate::shared::{cache_dir, sha256_hex};
 use std::hash::{Hash, Hasher};
-use std::path::PathBuf;
 use std::sync::OnceLock;
 use std::time::Duration;
 use wasmtime::component::Component;
 use wasmtime::{Config, Engine};
 
+/// The WIT package and the version range this host serves.
+pub const WIT_PACKAGE: &str = "lightplanner:skill";
+/// The WIT version this host implements.
+pub const WIT_VERSION: semver::Version = semver::Version::new(0, 2, 0);
+/// Every WIT `major.minor` this host serves: components built against any of them load
+/// unchanged (0.1: perception, arm, evaluator, log; 0.2 adds base and faces).
+pub const SERVED_VERSIONS: &[(u64, u64)] = &[(0, 1), (0, 2)];
+
 /// How often the epoch advances; deadlines are whole ticks, so a timeout fires within one tick.
 pub const EPOCH_TICK: Duration = Duration::from_millis(5);
 
 wasmtime::component::bindgen!({
-    path: "../wit",
+    path: "../wit/since_v0.2.0",
     world: "skill-pack",
 });
 
-/// The previous WIT version (`wit/v0.1.0/skill.wit`), served beside the current one so packs
+/// The previous WIT version (`wit/since_v0.1.0/skill.wit`), served beside the current one so packs
 /// built against it load unchanged: the same host code implements both ([`host`]).
 pub mod v0_1 {
     wasmtime::component::bindgen!({
-        path: "../wit/v0.1.0",
+        path: "../wit/since_v0.1.0",
         world: "skill-pack",
     });
+}
+
+/// Sandbox limits of one skill call.
+#[derive(Debug, Clone, Copy, serde::Deserialize, serde::Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Limits {
+    /// Fuel (roughly, WebAssembly instructions) one call may spend: deterministic.
+    pub fuel: u64,
+    /// Wall-clock deadline of one call, host calls included (milliseconds).
+    pub timeout_ms: u64,
+    /// Linear memory a call may grow to (MiB).
+    pub memory_mib: u64,
+    /// How long one capability call may take before the host gives up on the backend (ms).
+    pub backend_timeout_ms: u64,
+    /// Largest result or feedback a skill may return (bytes).
+    pub max_output_bytes: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            fuel: 2_000_000_000,
+            timeout_ms: 10_000,
+            memory_mib: 64,
+            backend_timeout_ms: 2_000,
+            max_output_bytes: 1 << 20,
+        }
+    }
 }
 
 /// The process-wide engine, with its epoch ticker started.
@@ -88,23 +124,6 @@ fn pooling() -> wasmtime::InstanceAllocationStrategy {
     wasmtime::InstanceAllocationStrategy::Pooling(pool)
 }
 
-/// The folder for compiled components: `$LIGHTPLANNER_CACHE_DIR`, else the user cache folder.
-pub fn cache_dir() -> PathBuf {
-    if let Some(dir) = std::env::var_os("LIGHTPLANNER_CACHE_DIR") {
-        return PathBuf::from(dir);
-    }
-    let base = std::env::var_os("XDG_CACHE_HOME")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
-        .unwrap_or_else(std::env::temp_dir);
-    base.join("lightplanner")
-}
-
-/// The sha256 of `bytes`, hex.
-pub fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
-}
-
 /// Compile `wasm`, or load it from the compiled-code cache when this engine compiled it before.
 /// A cache that cannot be read or written only costs a compile.
 pub fn compile_cached(wasm: &[u8]) -> wasmtime::Result<Component> {
@@ -134,6 +153,11 @@ pub fn compile_cached(wasm: &[u8]) -> wasmtime::Result<Component> {
         }
     }
     Ok(component)
+}
+
+/// The innermost message of a wasmtime error chain (the useful part).
+pub fn root_message(err: &wasmtime::Error) -> String {
+    format!("{err:#}")
 }
 
 /// Epoch ticks for a deadline of `ms` milliseconds (at least one).

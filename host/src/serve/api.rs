@@ -110,7 +110,7 @@ async fn use_version(State(s): State<AppState>, body: Body<PackChoice>) -> Respo
     let Some(version) = choice.version else { return error(StatusCode::BAD_REQUEST, "give the version to use") };
     match s.shared.packs.select(&choice.name, &version) {
         Ok(v) => Json(v).into_response(),
-        Err(e) => error(StatusCode::NOT_FOUND, e),
+        Err(e) => error(StatusCode::NOT_FOUND, e.to_string()),
     }
 }
 
@@ -118,7 +118,7 @@ async fn rollback(State(s): State<AppState>, body: Body<PackChoice>) -> Response
     let Ok(Json(choice)) = body else { return error(StatusCode::BAD_REQUEST, "body: {\"name\": N}") };
     match s.shared.packs.rollback(&choice.name) {
         Ok(v) => Json(v).into_response(),
-        Err(e) => error(StatusCode::CONFLICT, e),
+        Err(e) => error(StatusCode::CONFLICT, e.to_string()),
     }
 }
 
@@ -146,7 +146,7 @@ async fn submit(
     };
     match s.shared.submit(&body.task, body.seed) {
         Ok(id) => (StatusCode::ACCEPTED, Json(json!({"id": id}))).into_response(),
-        Err(e) => error(StatusCode::BAD_REQUEST, e),
+        Err(e) => error(StatusCode::BAD_REQUEST, e.to_string()),
     }
 }
 

@@ -10,38 +10,52 @@
 pub mod api;
 pub mod packs;
 
-use crate::Robot;
-use crate::model::Model;
-use crate::model::scripted::ScriptedModel;
-use crate::oracle::SimTruth;
+use crate::model::{ModelError, Source};
 use crate::planner::grammar::Constrain;
-use crate::planner::prompt::ChatTemplate;
-use crate::planner::trace::Event;
 use crate::planner::{Observer, Planner, RunOptions};
+use crate::robot::Robot;
 use crate::task::Task;
+use crate::trace::Event;
 use serde::Serialize;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, mpsc};
 
-/// The model the server plans with.
-pub enum ServeModel {
-    /// The scripted oracle, built per task from its reference plan.
-    Scripted,
-    /// A model kept for the server's life (a local GGUF model, an endpoint).
-    Persistent {
-        /// The model.
-        model: Box<dyn Model>,
-        /// Its chat template.
-        template: Box<ChatTemplate>,
-        /// How much of each reply its decoder constrains.
-        constrain: Constrain,
-    },
+/// Why the server refused a request or could not run a task.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    /// A request the API answers with a client error: an unknown task or pack, nothing to roll
+    /// back to.
+    #[error("{0}")]
+    Refused(String),
+    /// The robot, a task's scene or a pack did not load.
+    #[error(transparent)]
+    Robot(#[from] crate::robot::LoadError),
+    /// A task file is wrong.
+    #[error(transparent)]
+    Task(#[from] crate::diagnostic::Diagnostic),
+    /// The model did not load or answer.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// A run could not go on (its trace, its template, its world).
+    #[error(transparent)]
+    Plan(#[from] crate::planner::PlanError),
+    /// The worker thread could not start.
+    #[error("the serve worker: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// The model the server plans with, with how much of each reply its decoder constrains.
+pub struct ServeModel {
+    /// The opened `--model` (the oracle is made per task from it, a local model kept warm).
+    pub source: Source,
+    /// `--constrain`.
+    pub constrain: Constrain,
 }
 
 /// Builds the model on the worker thread (a model need not be `Send`).
-pub type ModelFactory = Box<dyn FnOnce() -> anyhow::Result<ServeModel> + Send>;
+pub type ModelFactory = Box<dyn FnOnce() -> Result<ServeModel, ModelError> + Send>;
 
 /// Where a task is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -150,8 +164,8 @@ impl Shared {
     }
 
     /// Queue `task` (checked to load) at `seed`; returns its id.
-    pub fn submit(&self, task: &str, seed: u64) -> Result<u64, String> {
-        Task::load(task).map_err(|e| format!("task '{task}': {e}"))?;
+    pub fn submit(&self, task: &str, seed: u64) -> Result<u64, ServeError> {
+        Task::load(task).map_err(|e| ServeError::Refused(format!("task '{task}': {e}")))?;
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);
         let record = TaskRecord {
             id,
@@ -163,7 +177,7 @@ impl Shared {
             stream: Vec::new(),
         };
         self.tasks.lock().unwrap().insert(id, record);
-        self.jobs.lock().unwrap().send(id).map_err(|_| "the worker has stopped".to_string())?;
+        self.jobs.lock().unwrap().send(id).map_err(|_| ServeError::Refused("the worker has stopped".into()))?;
         self.bump();
         Ok(id)
     }
@@ -265,8 +279,8 @@ impl Observer for Recorder<'_> {
 }
 
 /// Start the worker for `robot`; the model is built on its thread by `factory`.
-pub fn start(robot: &str, factory: ModelFactory) -> anyhow::Result<Arc<Shared>> {
-    let location = crate::dispatch::resolve_robot(robot)?;
+pub fn start(robot: &str, factory: ModelFactory) -> Result<Arc<Shared>, ServeError> {
+    let location = crate::robot::resolve_robot(robot)?;
     let registry = Arc::new(packs::PackRegistry::load(&location)?);
     registry.watch(std::time::Duration::from_millis(250));
     let (jobs, queue) = mpsc::channel();
@@ -290,7 +304,7 @@ fn work(shared: &Shared, factory: ModelFactory, queue: &mpsc::Receiver<u64>) {
         let Some(record) = shared.try_start(id) else { continue };
         let result = match &mut model {
             Ok(model) => run_one(shared, model, &record),
-            Err(e) => Err(anyhow::anyhow!("the model did not load: {e:#}")),
+            Err(e) => Err(ServeError::Refused(format!("the model did not load: {e}"))),
         };
         match result {
             Ok(summary) => {
@@ -301,7 +315,7 @@ fn work(shared: &Shared, factory: ModelFactory, queue: &mpsc::Receiver<u64>) {
                 });
             }
             Err(e) => {
-                let error = format!("{e:#}");
+                let error = e.to_string();
                 shared.push(id, json!({"type": "end", "error": error}));
                 shared.update(id, |t| {
                     t.error = Some(error);
@@ -312,25 +326,17 @@ fn work(shared: &Shared, factory: ModelFactory, queue: &mpsc::Receiver<u64>) {
     }
 }
 
-fn run_one(shared: &Shared, model: &mut ServeModel, record: &TaskRecord) -> anyhow::Result<Value> {
+fn run_one(shared: &Shared, model: &mut ServeModel, record: &TaskRecord) -> Result<Value, ServeError> {
     let task = Task::load(&record.task)?;
     let registry = &shared.packs;
     let backend = crate::capability::sim::SimBackend::new(&task.scene, record.seed)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", task.scene_location))?;
+        .map_err(|e| crate::diagnostic::Diagnostic::file(&task.scene_location, e.to_string()))?;
     let (generation, packs) = registry.current();
     let robot = Robot::with_packs(registry.profile(), registry.location.clone(), packs, Box::new(backend));
     let mut recorder = Recorder { shared, id: record.id, generation };
-    let summary = match model {
-        ServeModel::Scripted => {
-            let options = RunOptions::defaults(&task, ChatTemplate::chatml(), record.seed, &shared.robot);
-            let mut scripted = ScriptedModel::new(&task, Box::new(SimTruth(&robot)));
-            Planner::new(&robot, &task, options, None).run(&mut scripted, &mut recorder)?
-        }
-        ServeModel::Persistent { model, template, constrain } => {
-            let mut options = RunOptions::defaults(&task, (**template).clone(), record.seed, &shared.robot);
-            options.constrain = *constrain;
-            Planner::new(&robot, &task, options, None).run(model.as_mut(), &mut recorder)?
-        }
-    };
-    Ok(serde_json::to_value(summary)?)
+    let mut options = RunOptions::defaults(&task, model.source.template().clone(), record.seed, &shared.robot);
+    options.constrain = model.constrain;
+    let mut planner_model = model.source.for_task(&task, &robot)?;
+    let summary = Planner::new(&robot, &task, options, None).run(planner_model.as_mut(), &mut recorder)?;
+    Ok(serde_json::to_value(summary).expect("a summary serializes"))
 }

@@ -10,8 +10,9 @@
 
 use crate::capability::Capability;
 use crate::catalog::{self, Location};
-use crate::manifest::{PackManifest, RobotProfile};
-use crate::runtime::pack::{self, Grant, LoadedPack};
+use crate::pack::manifest::PackManifest;
+use crate::pack::{self, Grant, LoadedPack};
+use crate::robot::profile::RobotProfile;
 use serde_json::{Value, json};
 use std::collections::BTreeSet;
 use std::path::PathBuf;
@@ -69,11 +70,11 @@ impl State {
     }
 
     /// The slot of pack `name`.
-    fn slot(&mut self, name: &str) -> Result<&mut Slot, String> {
+    fn slot(&mut self, name: &str) -> Result<&mut Slot, super::ServeError> {
         self.slots
             .iter_mut()
             .find(|s| s.versions[0].manifest.name == name)
-            .ok_or_else(|| format!("the robot has no pack '{name}'"))
+            .ok_or_else(|| super::ServeError::Refused(format!("the robot has no pack '{name}'")))
     }
 }
 
@@ -101,7 +102,7 @@ fn fingerprint(location: &Location) -> Fingerprint {
     let mut files = vec![location.clone()];
     if let Ok(m) = PackManifest::load(location) {
         files.extend(m.component.path.iter().map(|p| location.sibling(p)));
-        files.extend(m.skills.values().map(|f| location.sibling(f)));
+        files.extend(m.skills.values().map(|e| location.sibling(&e.schema)));
     }
     files.iter().flat_map(file_fingerprint).collect()
 }
@@ -123,8 +124,8 @@ fn describe(pack: &LoadedPack) -> Value {
 
 impl PackRegistry {
     /// Load the robot at `location` (every pack must pass its check).
-    pub fn load(location: &Location) -> anyhow::Result<Self> {
-        let (profile, packs) = Self::inspect(location).map_err(|p| anyhow::anyhow!("{}", p.join("\n")))?;
+    pub fn load(location: &Location) -> Result<Self, super::ServeError> {
+        let (profile, packs) = Self::inspect(location).map_err(|p| super::ServeError::Refused(p.join("\n")))?;
         let granted = profile.grants.iter().copied().collect();
         let profile_fingerprint = file_fingerprint(location);
         let mut state =
@@ -135,7 +136,7 @@ impl PackRegistry {
 
     /// The profile at `location` with its packs, checked as `check` would.
     fn inspect(location: &Location) -> Result<(RobotProfile, Vec<LoadedPack>), Vec<String>> {
-        match crate::dispatch::inspect_robot(location) {
+        match crate::robot::inspect_robot(location) {
             (Some(loaded), _) => Ok(loaded),
             (None, problems) => Err(problems.iter().map(ToString::to_string).collect()),
         }
@@ -261,13 +262,15 @@ impl PackRegistry {
                 let state = self.state();
                 (state.granted.clone(), state.profile.name.clone())
             };
-            let loaded = pack::linker(&granted).map_err(|e| vec![pack::root_message(&e)]).and_then(|linker| {
-                let grant = Grant { granted: &granted, profile: &profile_name, linker: &linker };
-                match pack::inspect(&location, &grant) {
-                    (Some(pack), _) => Ok(pack),
-                    (None, problems) => Err(problems.iter().map(ToString::to_string).collect()),
-                }
-            });
+            let loaded = crate::runtime::linker(&granted).map_err(|e| vec![crate::runtime::root_message(&e)]).and_then(
+                |linker| {
+                    let grant = Grant { granted: &granted, profile: &profile_name, linker: &linker };
+                    match pack::inspect(&location, &grant) {
+                        (Some(pack), _) => Ok(pack),
+                        (None, problems) => Err(problems.iter().map(ToString::to_string).collect()),
+                    }
+                },
+            );
             let ms = started.elapsed().as_secs_f64() * 1e3;
             let mut state = self.state();
             if state.slots.get(i).is_none_or(|slot| slot.location != location) {
@@ -304,7 +307,7 @@ impl PackRegistry {
 
     /// The current packs into `robot` when they changed since `generation` (which is updated);
     /// returns the new set's `name@version (sha)` list. What a run calls between steps.
-    pub fn refresh(&self, robot: &crate::Robot, generation: &mut u64) -> Option<Vec<String>> {
+    pub fn refresh(&self, robot: &crate::robot::Robot, generation: &mut u64) -> Option<Vec<String>> {
         let (now, packs) = self.current();
         if now == *generation {
             return None;
@@ -320,7 +323,7 @@ impl PackRegistry {
 
     /// Select version `version` (a semantic version, or a component sha256 prefix) of pack
     /// `name`, among the versions kept.
-    pub fn select(&self, name: &str, version: &str) -> Result<Value, String> {
+    pub fn select(&self, name: &str, version: &str) -> Result<Value, super::ServeError> {
         let mut state = self.state();
         let slot = state.slot(name)?;
         let matches: Vec<usize> = (0..slot.versions.len())
@@ -332,7 +335,9 @@ impl PackRegistry {
             .collect();
         // A version loaded twice (the same number, other bytes) means its latest load.
         let found = *matches.last().ok_or_else(|| {
-            format!("no kept version '{version}' of '{name}' (a version, or 7+ characters of a component sha256; see GET /packs)")
+            super::ServeError::Refused(format!(
+                "no kept version '{version}' of '{name}' (a version, or 7+ characters of a component sha256; see GET /packs)"
+            ))
         })?;
         if found != slot.selected {
             slot.before.push(slot.selected);
@@ -345,10 +350,13 @@ impl PackRegistry {
     }
 
     /// Go back to the version of pack `name` in use before the last swap or selection.
-    pub fn rollback(&self, name: &str) -> Result<Value, String> {
+    pub fn rollback(&self, name: &str) -> Result<Value, super::ServeError> {
         let mut state = self.state();
         let slot = state.slot(name)?;
-        let previous = slot.before.pop().ok_or_else(|| format!("'{name}' has no earlier version to roll back to"))?;
+        let previous = slot
+            .before
+            .pop()
+            .ok_or_else(|| super::ServeError::Refused(format!("'{name}' has no earlier version to roll back to")))?;
         slot.selected = previous;
         let chosen = describe(&slot.versions[previous]);
         state.generation += 1;

@@ -1,7 +1,7 @@
 // @NAME@: count the visible objects matching a name. A lightplanner skill in C.
 //
 // `lightplanner build .` generates the bindings (build/bindings/perception_pack.h, from
-// wit-bindgen's C generator for the `perception-pack` world of wit/skill.wit: the pack can
+// wit-bindgen's C generator for the `perception-pack` world of wit/since_v0.2.0/skill.wit: the pack can
 // look, not move), compiles this file with clang against wasi-libc and makes the module a
 // component: build/@PACK@.wasm. The host has validated the arguments against @NAME@.json
 // before `invoke` runs; PARAMETERS must stay equal to that file's "parameters"

@@ -1,6 +1,6 @@
 // @NAME@: count the visible objects matching a name. A lightplanner skill in JavaScript.
 //
-// jco componentize builds it against the `perception-pack` world of wit/skill.wit (the pack
+// jco componentize builds it against the `perception-pack` world of wit/since_v0.2.0/skill.wit (the pack
 // can look, not move) with every WASI feature disabled: `lightplanner build .` writes
 // build/@PACK@.wasm. The host has validated the arguments against @NAME@.json before
 // `invoke` runs; PARAMETERS must stay equal to that file's "parameters".

@@ -1,6 +1,6 @@
 """@NAME@: count the visible objects matching a name. A lightplanner skill in Python.
 
-componentize-py builds it against the `perception-pack` world of wit/skill.wit (the pack can
+componentize-py builds it against the `perception-pack` world of wit/since_v0.2.0/skill.wit (the pack can
 look, not move): `lightplanner build .` writes build/@PACK@.wasm. The host has validated the
 arguments against @NAME@.json before `invoke` runs; PARAMETERS below must stay equal to that
 file's "parameters" (`lightplanner check` compares them).

@@ -1,0 +1,231 @@
+//! `lightplanner run` and `lightplanner replay`: wire the planner to the terminal — streamed
+//! reasoning, each action and its outcome as they happen, operator approval, Ctrl-C — and
+//! print the summary (`--json`: only JSON on stdout, the human stream on stderr).
+
+use super::terminal::{Terminal, stop_on_ctrl_c};
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use lightplanner::catalog::{self, Location};
+use lightplanner::memory::MemoryMode;
+use lightplanner::model::openai::OpenAiOptions;
+use lightplanner::model::{ModelSpec, OpenOptions};
+use lightplanner::planner::{self, Planner, RunOptions};
+use lightplanner::task::Task;
+use lightplanner::trace::TraceWriter;
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Arguments of `run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Robot profile: a built-in name or a path to a profile .toml (default: the task's
+    /// `robot`, else ur3-tabletop).
+    #[arg(long)]
+    robot: Option<String>,
+    /// The instruction, in words (with --scene); or a built-in task name.
+    #[arg(long, conflicts_with = "task_file")]
+    task: Option<String>,
+    /// A task file (instruction, scene, goal predicates): the goal checker decides success.
+    #[arg(long)]
+    task_file: Option<PathBuf>,
+    /// Scene for --task TEXT: a built-in name (blocks-basic) or a path.
+    #[arg(long)]
+    scene: Option<String>,
+    /// World seed: placement jitter and perception noise (0: none).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Where replies come from: a registry name (qwen2.5-coder-1.5b-instruct, pulled on first
+    /// use), gguf:PATH, scripted, replay:TRACE or openai:URL[#model].
+    #[arg(long, default_value = "qwen2.5-coder-1.5b-instruct")]
+    model: String,
+    /// Compact bounded memory, or the whole chat history (the paper's ablation).
+    #[arg(long, value_enum, default_value_t = MemoryMode::Compact)]
+    memory: MemoryMode,
+    /// Box centres and areas in memory (off: the paper-faithful setting).
+    #[arg(long, value_parser = ["on", "off"], default_value = "on")]
+    derived: String,
+    /// Include the one-shot worked example in the system prompt.
+    #[arg(long, value_parser = ["on", "off"], default_value = "on")]
+    example: String,
+    /// The model's chat template: a tokenizer_config.json or a Jinja file (default: built-in
+    /// ChatML with Qwen2.5-style tools).
+    #[arg(long)]
+    chat_template: Option<PathBuf>,
+    /// Most model calls (default: the task's horizon, else 20).
+    #[arg(long)]
+    max_steps: Option<usize>,
+    /// Write the run's JSONL trace here.
+    #[arg(long)]
+    trace: Option<PathBuf>,
+    /// Record every rendered prompt in full in the trace.
+    #[arg(long)]
+    trace_prompts: bool,
+    /// Ask before each arm action: yes / no / stop.
+    #[arg(long)]
+    approve: bool,
+    #[command(flatten)]
+    local: super::model::LocalArgs,
+    /// Sampling temperature (0: greedy).
+    #[arg(long, default_value_t = 0.0)]
+    temperature: f64,
+    /// Nucleus sampling mass, with a temperature.
+    #[arg(long)]
+    top_p: Option<f64>,
+    /// Sampling seed (the world's seed is --seed).
+    #[arg(long, default_value_t = 0)]
+    model_seed: u64,
+    /// Most tokens per reply.
+    #[arg(long, default_value_t = 384)]
+    max_tokens: usize,
+    /// Request non-streaming answers from an openai: model.
+    #[arg(long)]
+    no_stream: bool,
+    /// Model request timeout in seconds (openai:).
+    #[arg(long, default_value_t = 120)]
+    timeout: u64,
+    /// Only the summary JSON on stdout; the human stream goes to stderr.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Arguments of `replay`.
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The trace to re-execute.
+    trace: PathBuf,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Refuse (exit 1) when a step's skill is now served by another pack version or component
+    /// than the trace recorded; without it such steps are only warned about.
+    #[arg(long)]
+    strict: bool,
+}
+
+fn load_task(args: &RunArgs) -> Result<Task> {
+    if let Some(path) = &args.task_file {
+        return Ok(Task::load_from(&Location::Disk(path.clone()))?);
+    }
+    let Some(text) = args.task.as_deref() else { bail!("give --task-file FILE, or --task \"TEXT\" with --scene S") };
+    match &args.scene {
+        Some(scene) => {
+            let location = catalog::scene(scene).with_context(|| {
+                format!(
+                    "--scene: '{scene}' is not a built-in scene ({}) or a file",
+                    catalog::builtin_scenes().join(", ")
+                )
+            })?;
+            Ok(Task::adhoc(text, location)?)
+        }
+        None => Task::load(text).with_context(|| "--task without --scene must name a built-in task"),
+    }
+}
+
+/// `lightplanner run`.
+pub fn run(args: RunArgs) -> Result<ExitCode> {
+    let task = load_task(&args)?;
+    let spec: ModelSpec = args.model.parse()?;
+    let robot_name = args.robot.clone().unwrap_or_else(|| task.robot().to_string());
+    let robot = task.sim_robot(&robot_name, args.seed)?;
+    let stop = stop_on_ctrl_c("stopping after this step (Ctrl-C again to quit now)");
+    let mut local = args.local.options();
+    local.generate.temperature = args.temperature;
+    local.generate.top_p = args.top_p;
+    local.generate.seed = args.model_seed;
+    local.generate.max_tokens = args.max_tokens;
+    let openai = OpenAiOptions {
+        stream: !args.no_stream,
+        timeout: std::time::Duration::from_secs(args.timeout),
+        ..OpenAiOptions::default()
+    };
+    let options = OpenOptions { local, openai, chat_template: args.chat_template.clone() };
+    let mut source = super::model::open(&spec, &options)?;
+    let template = source.template().clone();
+    let mut model = source.for_task(&task, &robot)?;
+    let defaults = RunOptions::defaults(&task, template, args.seed, &robot_name);
+    let options = RunOptions {
+        max_steps: args.max_steps.unwrap_or(defaults.max_steps),
+        memory: args.memory,
+        derived: args.derived == "on",
+        example: args.example == "on",
+        approve: args.approve,
+        trace_prompts: args.trace_prompts,
+        constrain: args.local.constrain,
+        ..defaults
+    };
+    let trace = args.trace.as_deref().map(TraceWriter::create).transpose()?;
+    let out: Box<dyn Write> = if args.json { Box::new(std::io::stderr()) } else { Box::new(std::io::stdout()) };
+    let mut terminal = Terminal { out, stop };
+    let summary = Planner::new(&robot, &task, options, trace).run(model.as_mut(), &mut terminal)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        let verdict = if summary.success { "SUCCESS" } else { "FAILED" };
+        println!(
+            "\n{verdict}: {} in {} steps ({} actions, {} retries, completion {:.0}%), {:?}{}",
+            summary.task,
+            summary.steps,
+            summary.actions,
+            summary.retries,
+            summary.completion_rate * 100.0,
+            summary.end,
+            summary.detail.as_deref().map(|d| format!(": {d}")).unwrap_or_default()
+        );
+        if let Some(goal) = &summary.goal {
+            for check in goal.failed() {
+                println!("  not {}: {}", check.predicate, check.reason);
+            }
+        }
+    }
+    Ok(if summary.success { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}
+
+/// `lightplanner replay`.
+pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
+    let report = planner::rerun::rerun(&args.trace)?;
+    for change in &report.provenance {
+        let now = change.now.as_ref().map_or("no pack".to_string(), |p| {
+            format!("{} {} (component {:.12})", p.name, p.version, p.component_sha256)
+        });
+        eprintln!(
+            "{}: step {} ({}): the trace ran {} {} (component {:.12}), now it is {now}",
+            if args.strict { "error" } else { "warning" },
+            change.step,
+            change.skill,
+            change.recorded.name,
+            change.recorded.version,
+            change.recorded.component_sha256
+        );
+    }
+    if args.strict && !report.provenance.is_empty() {
+        if args.json {
+            println!("{}", serde_json::to_string(&report)?);
+        }
+        return Ok(ExitCode::from(1));
+    }
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        for m in &report.mismatches {
+            println!(
+                "step {}: recorded {}\n         replayed {}",
+                m.step,
+                serde_json::to_string(&m.recorded)?,
+                serde_json::to_string(&m.replayed)?
+            );
+        }
+        println!(
+            "{}: {} actions re-executed, {} differ; goal {}",
+            if report.same { "same" } else { "DIFFERENT" },
+            report.actions,
+            report.mismatches.len(),
+            match report.goal_met {
+                Some(true) => "met",
+                Some(false) => "not met",
+                None => "not checked",
+            }
+        );
+    }
+    Ok(if report.same { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}

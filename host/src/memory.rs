@@ -1,0 +1,395 @@
+//! The memory module: what the model is told about the steps already taken.
+//!
+//! `compact` (default) keeps a bounded record so the prompt stops growing with the step count:
+//! the step count and what already succeeded (counts per skill), what the gripper holds, the
+//! last [`RECENT`] steps as one line each, and the latest detection's boxes stated as facts.
+//! With derived attributes on, each box also carries its centre and area in pixels: a
+//! lightweight model compares numbers far better than it multiplies them (measured on stock
+//! Qwen2.5-Coder-1.5B: "largest/smallest" right 3/10 without areas). `full` keeps the whole
+//! chat history instead (the paper's "without memory" ablation): it grows every step.
+
+use crate::action::{Dialect, ParsedAction};
+use crate::outcome::Outcome;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::fmt::Write;
+
+/// Steps shown one line each in compact memory.
+pub const RECENT: usize = 1;
+/// Longest feedback text kept per step (characters).
+const FEEDBACK_CHARS: usize = 160;
+
+/// How the past is given to the model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum MemoryMode {
+    /// A bounded summary in the user turn.
+    Compact,
+    /// The whole chat history.
+    Full,
+}
+
+/// What one step left behind: the one record memory renders, the planner counts its history
+/// from, and the oracle and the scripted model read as the calls made so far.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    /// 1-based step number.
+    pub step: usize,
+    /// The model's raw reply (only the full history shows it back; empty for the oracle's).
+    pub reply: String,
+    /// The action, when one was parsed.
+    pub action: Option<ParsedAction>,
+    /// What happened: the skill's outcome, or the parse/validation feedback.
+    pub outcome: Outcome,
+    /// Whether the call ran (a skill was invoked); `false`: refused before anything moved.
+    pub executed: bool,
+}
+
+impl StepRecord {
+    /// A call that ran, with no model text around it (the oracle's steps).
+    pub fn call(step: usize, skill: &str, arguments: Value, outcome: Outcome) -> Self {
+        let action = ParsedAction { name: skill.to_string(), arguments, dialect: Dialect::Native, repairs: Vec::new() };
+        Self { step, reply: String::new(), action: Some(action), outcome, executed: true }
+    }
+
+    /// The skill called, when an action was parsed.
+    pub fn skill(&self) -> Option<&str> {
+        self.action.as_ref().map(|a| a.name.as_str())
+    }
+
+    /// The action's arguments (`null` when none was parsed).
+    pub fn arguments(&self) -> &Value {
+        self.action.as_ref().map_or(&Value::Null, |a| &a.arguments)
+    }
+}
+
+/// The steps whose call ran, in order: the history of calls.
+pub fn executed(records: &[StepRecord]) -> impl DoubleEndedIterator<Item = &StepRecord> {
+    records.iter().filter(|r| r.executed)
+}
+
+/// One detection in a result, as memory states it.
+#[derive(Debug, Clone, PartialEq)]
+struct Seen {
+    label: String,
+    bbox: [f64; 4],
+}
+
+/// The planner's memory of one run.
+#[derive(Debug, Clone)]
+pub struct Memory {
+    mode: MemoryMode,
+    derived: bool,
+    records: Vec<StepRecord>,
+}
+
+impl Memory {
+    /// An empty memory.
+    pub fn new(mode: MemoryMode, derived: bool) -> Self {
+        Self { mode, derived, records: Vec::new() }
+    }
+
+    /// Which mode.
+    pub fn mode(&self) -> MemoryMode {
+        self.mode
+    }
+
+    /// Remember a step.
+    pub fn record(&mut self, record: StepRecord) {
+        self.records.push(record);
+    }
+
+    /// Every step so far.
+    pub fn records(&self) -> &[StepRecord] {
+        &self.records
+    }
+
+    /// The compact memory text for the user turn (`Memories: ...`). What changes least comes
+    /// first (the latest detection's listing, stable until the next detection) and the step
+    /// counter last, so consecutive prompts share a long token prefix and the KV cache reuses it.
+    pub fn compact_text(&self, max_steps: usize) -> String {
+        let mut out = String::new();
+        let next = self.records.len() + 1;
+        if self.records.is_empty() {
+            let _ = write!(out, "None yet: nothing has been detected. This is step 1 of at most {max_steps}.");
+            return out;
+        }
+        if let Some((record, seen)) = self.latest_detection() {
+            let query = record.action.as_ref().and_then(|a| a.arguments.get("object")).and_then(Value::as_str);
+            let _ = writeln!(
+                out,
+                "Latest detection (step {}, \"{}\"), {} found; copy a box from here:",
+                record.step,
+                query.unwrap_or("?"),
+                seen.len()
+            );
+            for s in &seen {
+                let _ = writeln!(out, "- {}", describe(s, self.derived));
+            }
+        }
+        let mut done: BTreeMap<&str, usize> = BTreeMap::new();
+        for r in &self.records {
+            if let Some(a) = r.action.as_ref().filter(|_| r.outcome.is_success()) {
+                *done.entry(a.name.as_str()).or_default() += 1;
+            }
+        }
+        let done: Vec<String> = done.iter().map(|(name, n)| format!("{name} x{n}")).collect();
+        let _ =
+            writeln!(out, "Succeeded so far: {}.", if done.is_empty() { "nothing".into() } else { done.join(", ") });
+        let _ = writeln!(out, "Holding: {}.", self.holding().unwrap_or("nothing"));
+        let _ = writeln!(out, "Last step:");
+        for r in &self.records[self.records.len().saturating_sub(RECENT)..] {
+            let _ = writeln!(out, "- step {}: {}", r.step, step_line(r));
+        }
+        let failed = self.records.iter().filter(|r| !r.outcome.is_success()).count();
+        let _ = write!(
+            out,
+            "This is step {next} of at most {max_steps}. {} steps taken: {} succeeded, {failed} failed.",
+            self.records.len(),
+            self.records.len() - failed
+        );
+        out
+    }
+
+    /// The box of the first object labelled `name` in the most recent detection that saw one
+    /// (how static skill templates get their parameter).
+    pub fn first_box_for(&self, name: &str) -> Option<[f64; 4]> {
+        let name = name.trim().to_ascii_lowercase();
+        self.records
+            .iter()
+            .rev()
+            .filter_map(|r| detections(&r.outcome))
+            .find_map(|seen| seen.iter().find(|s| s.label.to_ascii_lowercase() == name).map(|s| s.bbox))
+    }
+
+    /// Every box this run's detections returned that an action may still use: for each label,
+    /// the boxes of the most recent detection that saw it. The latest detection's come first,
+    /// in its order (what the step grammar offers and the reference check accepts).
+    pub fn candidates(&self) -> Vec<Candidate> {
+        let mut out: Vec<Candidate> = Vec::new();
+        let mut labels_done: Vec<String> = Vec::new();
+        let detections_newest_first = self.records.iter().rev().filter_map(|r| detections(&r.outcome).map(|s| (r, s)));
+        for (index, (record, seen)) in detections_newest_first.enumerate() {
+            let mut labels_here = Vec::new();
+            for s in seen {
+                let key = label_key(&s.label);
+                if labels_done.contains(&key) {
+                    continue;
+                }
+                if !labels_here.contains(&key) {
+                    labels_here.push(key);
+                }
+                let candidate = Candidate { label: s.label, bbox: s.bbox, step: record.step, latest: index == 0 };
+                if !out.contains(&candidate) {
+                    out.push(candidate);
+                }
+            }
+            labels_done.extend(labels_here);
+        }
+        out
+    }
+
+    /// The latest detection's objects as one line of facts (`candidates: red block: box [..],
+    /// centre (..), area .. px2; ...`), what `--constrain facts` writes for the model at the
+    /// start of its parameter line; `None` before any detection.
+    pub fn latest_facts(&self) -> Option<String> {
+        let (_, seen) = self.latest_detection()?;
+        let listed: Vec<String> = seen.iter().map(|s| describe(s, self.derived)).collect();
+        Some(format!("candidates: {}. Choice:", listed.join("; ")))
+    }
+
+    /// The reply and feedback pairs of the full history, oldest first (for `--memory full`).
+    pub fn history(&self) -> Vec<(String, String)> {
+        self.records.iter().map(|r| (r.reply.clone(), result_text(&r.outcome, self.derived))).collect()
+    }
+
+    /// What the gripper holds, from the actions that succeeded: pick takes, put releases.
+    fn holding(&self) -> Option<&str> {
+        let mut held = None;
+        for r in self.records.iter().filter(|r| r.outcome.is_success()) {
+            let Some(a) = &r.action else { continue };
+            match a.name.as_str() {
+                "pick" => held = a.arguments.get("object").and_then(Value::as_str),
+                "put" => held = None,
+                _ => {}
+            }
+        }
+        held
+    }
+
+    fn latest_detection(&self) -> Option<(&StepRecord, Vec<Seen>)> {
+        self.records.iter().rev().find_map(|r| detections(&r.outcome).map(|seen| (r, seen)))
+    }
+}
+
+/// A box a detection returned, with the label it came with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    /// The detected object's label, e.g. `red block`.
+    pub label: String,
+    /// Its box `[x0, y0, x1, y1]` in pixels.
+    pub bbox: [f64; 4],
+    /// The step of the detection that returned it.
+    pub step: usize,
+    /// Whether that detection is the latest (the one compact memory lists).
+    pub latest: bool,
+}
+
+impl Candidate {
+    /// The box as JSON, written the way memory shows it (`[12, 420, 52, 460]`, integers
+    /// without a fraction), so a copied box and a forced one are the same text.
+    pub fn box_json(&self) -> Value {
+        Value::Array(self.bbox.iter().map(|&x| pixel_json(x)).collect())
+    }
+}
+
+/// How labels are compared: case and a leading article do not matter.
+pub fn label_key(label: &str) -> String {
+    let lower = label.trim().to_lowercase();
+    let stripped = ["the ", "a ", "an "].iter().find_map(|a| lower.strip_prefix(a)).unwrap_or(&lower);
+    stripped.trim().to_string()
+}
+
+/// Whether a call naming `object` may mean the detection labelled `label`: every word of the
+/// name is a word of the label ("block" and "red block" mean a "red block"; "drawer" its
+/// "drawer handle"), case and a leading article aside.
+pub fn label_matches(object: &str, label: &str) -> bool {
+    let label = label_key(label);
+    let words: Vec<&str> = label.split_whitespace().collect();
+    let object = label_key(object);
+    let mut wanted = object.split_whitespace().peekable();
+    wanted.peek().is_some() && wanted.all(|w| words.contains(&w))
+}
+
+/// The names a call may give the object labelled `label` (those [`label_matches`] accepts,
+/// without articles): the label itself first, then every shorter in-order choice of its words
+/// ("drawer handle": "drawer handle", "drawer", "handle"); a label of more than four words
+/// only as itself.
+pub fn names_for(label: &str) -> Vec<String> {
+    let words: Vec<&str> = label.split_whitespace().collect();
+    if words.len() > 4 {
+        return vec![label.to_string()];
+    }
+    let mut names: Vec<String> = (1u32..1 << words.len())
+        .map(|mask| words.iter().enumerate().filter(|(i, _)| mask & (1 << i) != 0).map(|(_, w)| *w).collect::<Vec<_>>())
+        .map(|chosen| chosen.join(" "))
+        .collect();
+    names.sort_by_key(|n| std::cmp::Reverse(n.split_whitespace().count()));
+    names.dedup();
+    names
+}
+
+/// A pixel value as a JSON number: an integer when it has no fraction.
+fn pixel_json(x: f64) -> Value {
+    if (x - x.round()).abs() < 1e-9 && x.abs() < 1e15 {
+        Value::from(x.round() as i64)
+    } else {
+        serde_json::Number::from_f64((x * 10.0).round() / 10.0).map_or(Value::Null, Value::Number)
+    }
+}
+
+/// One detection as memory states it: label and box, with centre and area when `derived`.
+fn describe(s: &Seen, derived: bool) -> String {
+    let b = s.bbox;
+    let boxed = box_text(&b);
+    if !derived {
+        return format!("{}: box {boxed}", s.label);
+    }
+    let (cx, cy) = ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
+    let area = (b[2] - b[0]).max(0.0) * (b[3] - b[1]).max(0.0);
+    format!("{}: box {boxed}, centre ({}, {}), area {} px2", s.label, num(cx), num(cy), num(area.round()))
+}
+
+/// The detections in a successful detection outcome.
+fn detections(outcome: &Outcome) -> Option<Vec<Seen>> {
+    if !outcome.is_success() {
+        return None;
+    }
+    let list = outcome.result.as_ref()?.as_array()?;
+    let seen: Vec<Seen> = list
+        .iter()
+        .filter_map(|d| {
+            let label = d.get("label")?.as_str()?.to_string();
+            let b = d.get("box")?.as_array()?;
+            let mut bbox = [0.0; 4];
+            for (slot, v) in bbox.iter_mut().zip(b) {
+                *slot = v.as_f64()?;
+            }
+            (b.len() == 4).then_some(Seen { label, bbox })
+        })
+        .collect();
+    (!seen.is_empty()).then_some(seen)
+}
+
+/// `name("value", ...) -> success|failed: feedback`, boxes left out, the feedback shortened.
+fn step_line(r: &StepRecord) -> String {
+    let call = match &r.action {
+        Some(a) => {
+            let args: Vec<String> = a
+                .arguments
+                .as_object()
+                // The box of a step already taken is no longer needed; the names say what it did.
+                .map(|o| o.iter().filter(|(k, _)| *k != "box").map(|(_, v)| compact_json(v)).collect())
+                .unwrap_or_default();
+            format!("{}({})", a.name, args.join(", "))
+        }
+        None => "(no valid action)".to_string(),
+    };
+    let status = if r.outcome.is_success() { "success" } else { "FAILED" };
+    let note = match (detections(&r.outcome), &r.outcome.feedback) {
+        (Some(seen), _) => format!("{} found (above)", seen.len()),
+        (None, Some(text)) => shorten(text),
+        (None, None) => String::new(),
+    };
+    if note.is_empty() { format!("{call} -> {status}") } else { format!("{call} -> {status}: {note}") }
+}
+
+/// The result as the full history shows it (and as a tool message would carry it).
+pub fn result_text(outcome: &Outcome, derived: bool) -> String {
+    let status = if outcome.is_success() { "success" } else { "failed" };
+    let mut out = format!("[results]{status}");
+    if let Some(feedback) = &outcome.feedback {
+        let _ = write!(out, ": {feedback}");
+    }
+    if let Some(seen) = detections(outcome) {
+        for s in &seen {
+            let _ = write!(out, "\n- {}", describe(s, derived));
+        }
+    } else if let Some(result) = &outcome.result {
+        let _ = write!(out, " {}", compact_json(result));
+    }
+    out.push_str("[/results]");
+    out
+}
+
+fn compact_json(v: &Value) -> String {
+    match v {
+        Value::String(s) => format!("\"{s}\""),
+        Value::Array(items) => {
+            let parts: Vec<String> = items.iter().map(compact_json).collect();
+            format!("[{}]", parts.join(", "))
+        }
+        Value::Number(n) => n.as_f64().map_or_else(|| n.to_string(), num),
+        other => other.to_string(),
+    }
+}
+
+fn shorten(text: &str) -> String {
+    let text = text.trim();
+    if text.chars().count() <= FEEDBACK_CHARS {
+        return text.to_string();
+    }
+    let cut: String = text.chars().take(FEEDBACK_CHARS).collect();
+    format!("{cut}...")
+}
+
+/// A box as memory writes it: `[12, 420, 52, 460]` (what feedback quotes, too).
+pub fn box_text(b: &[f64; 4]) -> String {
+    format!("[{}, {}, {}, {}]", num(b[0]), num(b[1]), num(b[2]), num(b[3]))
+}
+
+/// A pixel number without a useless fraction.
+fn num(x: f64) -> String {
+    if (x - x.round()).abs() < 1e-9 { format!("{}", x.round() as i64) } else { format!("{x:.1}") }
+}

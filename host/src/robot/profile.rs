@@ -1,0 +1,81 @@
+//! A robot profile (`robots/NAME.toml`): the packs a robot runs, what it grants them, the
+//! backend serving the capabilities, and the limits the host enforces. Strict: an unknown field
+//! is an error, and every error names the file and the field.
+
+use crate::annotation::Annotated;
+use crate::capability::Capability;
+use crate::capability::safety::SafetyEnvelope;
+use crate::catalog::{self, Location};
+use crate::diagnostic::Diagnostic;
+use crate::runtime::Limits;
+use serde::Deserialize;
+
+/// A robot profile (`robots/NAME.toml`): the packs a robot runs, what it grants them, the
+/// backend serving the capabilities, and the limits the host enforces.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotProfile {
+    /// Profile name.
+    pub name: String,
+    /// One line for humans.
+    #[serde(default)]
+    pub description: String,
+    /// Which backend serves perception and arm: `sim` (the built-in simulator) or `mock`.
+    #[serde(default = "default_backend")]
+    pub backend: String,
+    /// The default scene for the simulator backend.
+    #[serde(default)]
+    pub scene: Option<String>,
+    /// Packs by built-in name or path (relative to the profile).
+    pub packs: Vec<String>,
+    /// Capabilities granted to the packs. Deny by default.
+    #[serde(default)]
+    pub grants: Vec<Capability>,
+    /// Per-call sandbox limits.
+    #[serde(default)]
+    pub limits: Limits,
+    /// The arm's safety envelope, enforced by the host on every command.
+    pub safety: SafetyEnvelope,
+}
+
+fn default_backend() -> String {
+    "sim".into()
+}
+
+impl RobotProfile {
+    /// Read and check a robot profile.
+    pub fn load(location: &Location) -> Result<Self, Diagnostic> {
+        let profile: RobotProfile = location.read_toml()?;
+        let s = &profile.safety;
+        let finite =
+            [s.reach, s.x[0], s.x[1], s.y[0], s.y[1], s.z[0], s.z[1], s.max_speed].iter().all(|v| v.is_finite());
+        if !finite || s.x[0] >= s.x[1] || s.y[0] >= s.y[1] || s.z[0] >= s.z[1] || s.reach <= 0.0 || s.max_speed <= 0.0 {
+            return Err(Diagnostic::new(location, "safety", "ranges must be finite, non-empty [low, high] pairs"));
+        }
+        if !["sim", "mock"].contains(&profile.backend.as_str()) {
+            return Err(Diagnostic::new(
+                location,
+                "backend",
+                format!("unknown backend '{}' (expected sim or mock)", profile.backend),
+            ));
+        }
+        Ok(profile)
+    }
+}
+
+impl RobotProfile {
+    /// The annotations of every skill of this profile's packs, read from their manifests alone
+    /// (no component is loaded): what a task file's plan is checked against. `location` is where
+    /// the profile was read, for relative pack paths.
+    pub fn annotated(&self, location: &Location) -> Result<Annotated, Diagnostic> {
+        let mut out = Annotated::default();
+        for reference in &self.packs {
+            let pack = catalog::pack(reference, location).ok_or_else(|| {
+                Diagnostic::new(location, "packs", format!("unknown pack '{reference}': not built in and not a path"))
+            })?;
+            let manifest = crate::pack::manifest::PackManifest::load(&pack)?;
+            out.0.extend(manifest.annotations().map(|(name, a)| (name.to_string(), a)));
+        }
+        Ok(out)
+    }
+}

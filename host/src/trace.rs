@@ -1,0 +1,242 @@
+//! Run traces: one JSONL file per run, one event per line, appended and flushed as each event
+//! happens, so a run that dies leaves everything up to its last event (schema:
+//! `schemas/trace.schema.json`). The model outputs in a trace are what `replay:PATH` feeds
+//! back, and the actions are what `lightplanner replay` re-executes.
+
+use crate::action::{ParseError, ParsedAction};
+use crate::memory::MemoryMode;
+use crate::outcome::{Outcome, Violation};
+use serde::{Deserialize, Serialize};
+use std::fs::File;
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+
+/// The trace format version written in the `start` event.
+pub const TRACE_VERSION: u32 = 1;
+
+/// Milliseconds per phase of one step.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct PhaseTimes {
+    /// Prompt processing (local models; 0 where the model does not say).
+    pub prefill_ms: f64,
+    /// Token generation (or the whole request for remote models).
+    pub decode_ms: f64,
+    /// Parsing the reply.
+    pub parse_ms: f64,
+    /// Schema validation.
+    pub validate_ms: f64,
+    /// The skill call (WASM + capabilities + backend).
+    pub skill_ms: f64,
+}
+
+impl PhaseTimes {
+    /// Sum per phase.
+    pub fn add(&mut self, other: &PhaseTimes) {
+        self.prefill_ms += other.prefill_ms;
+        self.decode_ms += other.decode_ms;
+        self.parse_ms += other.parse_ms;
+        self.validate_ms += other.validate_ms;
+        self.skill_ms += other.skill_ms;
+    }
+}
+
+/// One line of a trace.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum Event {
+    /// The run's setup: everything needed to rebuild its world.
+    Start {
+        /// Trace format version.
+        version: u32,
+        /// Task name (or `adhoc`).
+        task: String,
+        /// The instruction given to the model.
+        instruction: String,
+        /// Task file or built-in name, when the run came from one.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        task_ref: Option<String>,
+        /// Scene name or path.
+        scene: String,
+        /// Robot profile name or path.
+        robot: String,
+        /// World seed.
+        seed: u64,
+        /// The model spec.
+        model: String,
+        /// Memory mode.
+        memory: MemoryMode,
+        /// Derived attributes in memory.
+        derived: bool,
+        /// Step limit.
+        max_steps: usize,
+    },
+    /// What the model was given at a step.
+    Prompt {
+        /// 1-based step.
+        step: usize,
+        /// sha256 of the rendered prompt.
+        sha256: String,
+        /// Length of the rendered prompt in characters.
+        chars: usize,
+        /// The rendered prompt itself (with `--trace-prompts`).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        text: Option<String>,
+        /// The memory part of the prompt (compact text, or the history turns for `full`).
+        memory: String,
+        /// Its length in characters.
+        memory_chars: usize,
+    },
+    /// What the model replied.
+    ModelOutput {
+        /// 1-based step.
+        step: usize,
+        /// The raw reply.
+        text: String,
+        /// Tokens generated, when the model says.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        tokens: Option<usize>,
+        /// Prefill milliseconds.
+        prefill_ms: f64,
+        /// Decode milliseconds.
+        decode_ms: f64,
+        /// How the step grammar shaped the reply (constrained local models).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        constraint: Option<ConstraintRecord>,
+    },
+    /// The parsed action and its validation.
+    Action {
+        /// 1-based step.
+        step: usize,
+        /// The action, if one parsed.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        action: Option<ParsedAction>,
+        /// Why none parsed.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        parse_error: Option<ParseError>,
+        /// Schema violations (empty when valid).
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        violations: Vec<Violation>,
+        /// Whether it goes on to the skill.
+        valid: bool,
+        /// The pack serving the skill (none for an unknown skill or no action).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pack: Option<PackProvenance>,
+    },
+    /// What happened.
+    Outcome {
+        /// 1-based step.
+        step: usize,
+        /// The outcome (the skill's, or the planner's feedback when nothing ran).
+        outcome: Outcome,
+        /// Whether a skill ran (false: parse error, violation, declined by the operator).
+        executed: bool,
+        /// Milliseconds per phase.
+        times: PhaseTimes,
+    },
+    /// The run's end.
+    End {
+        /// The summary.
+        summary: serde_json::Value,
+    },
+}
+
+/// Which pack served a skill call: a trace records it so that a replay can tell when the
+/// code or the tool description behind a step has changed since.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PackProvenance {
+    /// Pack name.
+    pub name: String,
+    /// Pack version.
+    pub version: String,
+    /// sha256 of the component bytes.
+    pub component_sha256: String,
+}
+
+impl PackProvenance {
+    /// The provenance of the pack serving `skill` on `robot`.
+    pub fn of(robot: &crate::robot::Robot, skill: &str) -> Option<Self> {
+        robot.pack_of(skill).map(|p| PackProvenance {
+            name: p.manifest.name.clone(),
+            version: p.manifest.version.to_string(),
+            component_sha256: p.component_sha256.clone(),
+        })
+    }
+}
+
+/// Appends events to a trace file, flushing each.
+pub struct TraceWriter {
+    file: File,
+    path: PathBuf,
+}
+
+/// A trace that could not be written or read, naming the file and line.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}{}: {reason}", line.map(|l| format!(":{l}")).unwrap_or_default())]
+pub struct TraceError {
+    /// The trace file.
+    pub path: String,
+    /// 1-based line, when it is about one.
+    pub line: Option<usize>,
+    /// What went wrong.
+    pub reason: String,
+}
+
+impl TraceWriter {
+    /// Create (truncate) the trace file.
+    pub fn create(path: &Path) -> Result<Self, TraceError> {
+        let err =
+            |e: std::io::Error| TraceError { path: path.display().to_string(), line: None, reason: e.to_string() };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(err)?;
+        }
+        Ok(Self { file: File::create(path).map_err(err)?, path: path.to_path_buf() })
+    }
+
+    /// Append one event and flush it to the OS.
+    pub fn write(&mut self, event: &Event) -> Result<(), TraceError> {
+        let mut line = serde_json::to_string(event).expect("events serialize");
+        line.push('\n');
+        self.file.write_all(line.as_bytes()).and_then(|_| self.file.flush()).map_err(|e| TraceError {
+            path: self.path.display().to_string(),
+            line: None,
+            reason: e.to_string(),
+        })
+    }
+}
+
+/// Read every event of a trace.
+pub fn read(path: &Path) -> Result<Vec<Event>, TraceError> {
+    let name = path.display().to_string();
+    let file = File::open(path).map_err(|e| TraceError { path: name.clone(), line: None, reason: e.to_string() })?;
+    let mut events = Vec::new();
+    for (i, line) in BufReader::new(file).lines().enumerate() {
+        let err = |reason: String| TraceError { path: name.clone(), line: Some(i + 1), reason };
+        let line = line.map_err(|e| err(e.to_string()))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        events.push(serde_json::from_str(&line).map_err(|e| err(format!("not a trace event: {e}")))?);
+    }
+    if !matches!(events.first(), Some(Event::Start { .. })) {
+        return Err(TraceError { path: name, line: Some(1), reason: "a trace starts with a `start` event".into() });
+    }
+    Ok(events)
+}
+
+/// What constrained decoding did in one reply, as a trace keeps it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConstraintRecord {
+    /// Tokens the grammar forced (fed without sampling).
+    pub forced: usize,
+    /// Tokens sampled under a mask.
+    pub sampled: usize,
+    /// Milliseconds spent computing masks.
+    pub mask_ms: f64,
+}
+
+impl ConstraintRecord {
+    /// The record of a reply's statistics.
+    pub fn from_stats(stats: &crate::llm::constrain::ConstraintStats) -> Self {
+        Self { forced: stats.forced, sampled: stats.sampled, mask_ms: stats.mask_us.iter().sum::<f64>() / 1e3 }
+    }
+}

@@ -1,0 +1,192 @@
+//! The step grammar, without a model: generated for every pack in `plugins/`, compiled by
+//! llguidance, and checked byte by byte against replies it must accept and refuse; and the
+//! scripted oracle's replies, on every shipped task, accepted by the grammar of their step.
+
+use super::*;
+use lightplanner::catalog::Location;
+use lightplanner::llm::constrain::grammar_accepts;
+use lightplanner::memory::Candidate;
+use lightplanner::model::scripted::ScriptedModel;
+use lightplanner::oracle::SimTruth;
+use lightplanner::pack::manifest::PackManifest;
+use lightplanner::planner::grammar::{self, Bounds, Constrain, StepInputs, Style};
+use lightplanner::schema::{DetectionSource, SkillSchema};
+use lightplanner::task;
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+/// Each skill's detection-sourced arguments.
+type Sources = BTreeMap<String, Vec<DetectionSource>>;
+
+/// Every pack under `plugins/`: its tools (as the model sees them) and detection sources.
+fn packs() -> Vec<(String, Vec<Value>, Sources)> {
+    let mut out = Vec::new();
+    let mut dirs: Vec<PathBuf> =
+        std::fs::read_dir(repo_root().join("plugins")).unwrap().map(|e| e.unwrap().path()).collect();
+    dirs.sort();
+    for dir in dirs {
+        let location = Location::Disk(dir.join("pack.toml"));
+        let Ok(manifest) = PackManifest::load(&location) else { continue };
+        let (mut tools, mut sources) = (Vec::new(), BTreeMap::new());
+        for (skill, file) in &manifest.skills {
+            let schema = SkillSchema::load(&location.sibling(&file.schema), skill).unwrap();
+            tools.push(schema.as_tool());
+            sources.insert(skill.clone(), schema.detection_sources().to_vec());
+        }
+        out.push((manifest.name, tools, sources));
+    }
+    assert!(!out.is_empty(), "no pack found under plugins/");
+    out
+}
+
+/// The byte-per-token checker counts bytes as tokens: lift the token bounds for it.
+fn unbounded() -> Bounds {
+    Bounds { line: 100_000, parameters: 100_000, free: 100_000 }
+}
+
+fn lark(tools: &[Value], sources: &Sources, seen: &[Candidate], c: Constrain) -> String {
+    let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
+    let inputs = StepInputs { tools, sources: &lookup, candidates: seen, bounds: unbounded(), facts: None };
+    grammar::build(c, Style::Native { reasoning: true }, &inputs).expect("a grammar unless off")
+}
+
+fn reply(call: &str) -> String {
+    format!(
+        "Feedback: the detection found two blocks.\nGoal: pick the red one.\nParameters: its box.\n[action]{call}[/action]"
+    )
+}
+
+fn seen() -> Vec<Candidate> {
+    vec![
+        Candidate { label: "red block".into(), bbox: [10.0, 20.0, 30.0, 40.0], step: 1, latest: true },
+        Candidate { label: "bowl".into(), bbox: [100.0, 120.0, 180.0, 200.0], step: 1, latest: true },
+    ]
+}
+
+#[test]
+fn every_pack_in_plugins_yields_a_compiling_grammar_in_every_mode() {
+    for (pack, tools, sources) in packs() {
+        for constrain in [Constrain::Action, Constrain::Full] {
+            for candidates in [vec![], seen()] {
+                let text = lark(&tools, &sources, &candidates, constrain);
+                grammar_accepts(&text, "").unwrap_or_else(|e| panic!("pack {pack}, {constrain:?}: {e}\n{text}"));
+            }
+            let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
+            let inputs =
+                StepInputs { tools: &tools, sources: &lookup, candidates: &[], bounds: Bounds::default(), facts: None };
+            for style in [Style::Native { reasoning: false }, Style::Reference] {
+                let text = grammar::build(constrain, style, &inputs).unwrap();
+                grammar_accepts(&text, "").unwrap_or_else(|e| panic!("pack {pack}, {style:?}: {e}\n{text}"));
+            }
+        }
+        let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
+        let inputs =
+            StepInputs { tools: &tools, sources: &lookup, candidates: &[], bounds: Bounds::default(), facts: None };
+        assert!(grammar::build(Constrain::Off, Style::Native { reasoning: true }, &inputs).is_none());
+    }
+}
+
+#[test]
+fn the_tabletop_grammar_accepts_valid_steps_and_refuses_everything_else() {
+    let (_, tools, sources) = packs().into_iter().find(|(name, ..)| name == "tabletop").expect("the tabletop pack");
+    let full = lark(&tools, &sources, &seen(), Constrain::Full);
+    let accepts = |text: &str| grammar_accepts(&full, text).unwrap();
+    let pick = r#"{"name": "pick", "arguments": {"object": "red block", "box": [10, 20, 30, 40]}}"#;
+    assert!(accepts(&reply(pick)), "{full}");
+    let put =
+        r#"{"name": "put", "arguments": {"object1": "red block", "object2": "bowl", "box": [100, 120, 180, 200]}}"#;
+    assert!(accepts(&reply(put)));
+    assert!(accepts(&reply(r#"{"name": "2dDetection", "arguments": {"object": "green block"}}"#)));
+    assert!(accepts(&reply(r#"{"name": "taskFinish", "arguments": {}}"#)));
+    let refused = [
+        ("a made-up box", r#"{"name": "pick", "arguments": {"object": "red block", "box": [11, 20, 30, 40]}}"#),
+        (
+            "a box of another label",
+            r#"{"name": "pick", "arguments": {"object": "red block", "box": [100, 120, 180, 200]}}"#,
+        ),
+        ("an unknown skill", r#"{"name": "fly", "arguments": {}}"#),
+        ("a missing argument", r#"{"name": "2dDetection", "arguments": {}}"#),
+        ("an unknown argument", r#"{"name": "2dDetection", "arguments": {"object": "block", "colour": "red"}}"#),
+        ("a string box", r#"{"name": "pick", "arguments": {"object": "red block", "box": "[10, 20, 30, 40]"}}"#),
+        ("python quoting", r#"{'name': 'taskFinish', 'arguments': {}}"#),
+        ("an empty object name", r#"{"name": "2dDetection", "arguments": {"object": ""}}"#),
+    ];
+    for (what, call) in refused {
+        assert!(!accepts(&reply(call)), "{what} was accepted");
+    }
+    assert!(!accepts(&format!("{}\nmore text", reply(pick))), "text after the action");
+    assert!(!accepts(pick), "an action without the reasoning headers");
+    assert!(!accepts(&reply(pick).replace("\nGoal: pick the red one.", "")), "a missing level");
+
+    // With nothing detected, only the skills that take no box can be called.
+    let blind = lark(&tools, &sources, &[], Constrain::Full);
+    assert!(!grammar_accepts(&blind, &reply(pick)).unwrap());
+    assert!(grammar_accepts(&blind, &reply(r#"{"name": "2dDetection", "arguments": {"object": "block"}}"#)).unwrap());
+
+    // `action` leaves the reasoning free but not the call.
+    let action_only = lark(&tools, &sources, &seen(), Constrain::Action);
+    let free = format!("I will pick it now, [10, 20] looks right.\n\n[action]{pick}[/action]");
+    assert!(grammar_accepts(&action_only, &free).unwrap());
+    let bad = r#"{"name": "pick", "arguments": {"object": "red block", "box": [1, 2, 3, 4]}}"#;
+    assert!(!grammar_accepts(&action_only, &format!("Thinking.\n[action]{bad}[/action]")).unwrap());
+}
+
+/// The oracle as a constraining model: it checks each of its replies against the grammar the
+/// planner built for that step.
+struct Checked<'a> {
+    inner: ScriptedModel<'a>,
+    steps: usize,
+}
+
+impl Model for Checked<'_> {
+    fn spec(&self) -> String {
+        "scripted+grammar".into()
+    }
+
+    fn generate(&mut self, request: &Request<'_>, on_token: &mut dyn FnMut(&str)) -> Result<Reply, ModelError> {
+        let reply = self.inner.generate(request, on_token)?;
+        let lark = request.grammar.expect("a constraining model gets a grammar");
+        let lifted = regex_lite_lift(lark);
+        assert!(
+            grammar_accepts(&lifted, &reply.text).unwrap(),
+            "step {}: the oracle's reply breaks its grammar:\n{}\n--- grammar:\n{lark}",
+            request.step,
+            reply.text
+        );
+        self.steps += 1;
+        Ok(reply)
+    }
+
+    fn constrains(&self) -> bool {
+        true
+    }
+}
+
+/// `max_tokens=N` raised out of reach (bytes are tokens for the checker).
+fn regex_lite_lift(lark: &str) -> String {
+    let mut out = String::new();
+    let mut rest = lark;
+    while let Some(at) = rest.find("max_tokens=") {
+        out.push_str(&rest[..at]);
+        out.push_str("max_tokens=100000");
+        rest = rest[at + "max_tokens=".len()..].trim_start_matches(|c: char| c.is_ascii_digit());
+    }
+    out.push_str(rest);
+    out
+}
+
+#[test]
+fn the_oracles_replies_follow_their_step_grammar_on_every_shipped_task() {
+    let mut steps = 0;
+    for task in task::builtin().unwrap() {
+        let robot = task.sim_robot("ur3-tabletop", 1).unwrap();
+        let mut model = Checked { inner: ScriptedModel::new(&task, Box::new(SimTruth(&robot))), steps: 0 };
+        let mut opts = options(&task, MemoryMode::Compact);
+        opts.seed = 1;
+        let summary = Planner::new(&robot, &task, opts, None).run(&mut model, &mut Recorder::default()).unwrap();
+        assert!(summary.success, "{}: {summary:?}", task.name());
+        steps += model.steps;
+    }
+    assert!(steps > 20, "only {steps} steps checked");
+}
