@@ -2,7 +2,7 @@
 //! task was achieved. A task's success is judged here, never by what the planner claims: the
 //! same predicates serve the oracle, later planners and the metrics.
 
-use lightplanner_sim::{Category, ObjectState, SceneState};
+use lightplanner_sim::{Category, EventKind, ObjectState, SceneState};
 use serde::{Deserialize, Serialize};
 
 /// One condition the final state must satisfy. Arguments are scene object ids; `"table"` is
@@ -29,6 +29,10 @@ pub enum Predicate {
     ButtonReleased(String),
     /// The stain is clean (at least 70% of its area wiped).
     StainClean(String),
+    /// The stain is still dirty (less than 70% wiped): a task that must leave it alone.
+    StainDirty(String),
+    /// The object was never moved: not grasped, carried, pushed, toppled or dropped.
+    NotMoved(String),
     /// The object never fell over.
     NotToppled(String),
     /// `[a, site]`: mobile scenes: `a` is at that site (on its table, or carried by the base
@@ -51,6 +55,8 @@ impl Predicate {
             Predicate::ButtonPressed(_) => "button_pressed",
             Predicate::ButtonReleased(_) => "button_released",
             Predicate::StainClean(_) => "stain_clean",
+            Predicate::StainDirty(_) => "stain_dirty",
+            Predicate::NotMoved(_) => "not_moved",
             Predicate::NotToppled(_) => "not_toppled",
             Predicate::AtSite(_) => "at_site",
             Predicate::RobotAt(_) => "robot_at",
@@ -71,11 +77,11 @@ impl Predicate {
                 out
             }
             Predicate::In([a, c]) => vec![(a.as_str(), &[]), (c.as_str(), CONTAINERS)],
-            Predicate::Holding(Some(a)) | Predicate::NotToppled(a) => vec![(a.as_str(), &[])],
+            Predicate::Holding(Some(a)) | Predicate::NotToppled(a) | Predicate::NotMoved(a) => vec![(a.as_str(), &[])],
             Predicate::Holding(None) => vec![],
             Predicate::DrawerOpen(d) | Predicate::DrawerClosed(d) => vec![(d.as_str(), &[Category::Drawer])],
             Predicate::ButtonPressed(b) | Predicate::ButtonReleased(b) => vec![(b.as_str(), &[Category::Button])],
-            Predicate::StainClean(s) => vec![(s.as_str(), &[Category::Stain])],
+            Predicate::StainClean(s) | Predicate::StainDirty(s) => vec![(s.as_str(), &[Category::Stain])],
             Predicate::AtSite([a, _]) => vec![(a.as_str(), &[])],
             Predicate::RobotAt(_) => vec![],
         }
@@ -103,7 +109,9 @@ impl std::fmt::Display for Predicate {
             | Predicate::ButtonPressed(a)
             | Predicate::ButtonReleased(a)
             | Predicate::StainClean(a)
+            | Predicate::StainDirty(a)
             | Predicate::NotToppled(a)
+            | Predicate::NotMoved(a)
             | Predicate::RobotAt(a) => write!(f, "{}({a})", self.key()),
         }
     }
@@ -156,6 +164,17 @@ fn whereabouts(o: &ObjectState) -> String {
         Some(c) => format!("{} is inside {c}", o.id),
         None => format!("{} rests on {on}", o.id),
     }
+}
+
+/// How the event log says `id` was moved, if it was (the first such event).
+fn mover(state: &SceneState, id: &str) -> Option<&'static str> {
+    state.events.iter().find_map(|e| match &e.kind {
+        EventKind::Picked { object, carried } if object == id || carried.iter().any(|c| c == id) => Some("picked up"),
+        EventKind::Pushed { object, .. } if object == id => Some("pushed"),
+        EventKind::Toppled { object, .. } if object == id => Some("toppled"),
+        EventKind::Dropped { object, .. } if object == id => Some("dropped"),
+        _ => None,
+    })
 }
 
 fn missing(id: &str) -> String {
@@ -222,6 +241,17 @@ pub fn check(predicate: &Predicate, state: &SceneState) -> Check {
         Predicate::StainClean(s) => match state.object(s).and_then(|o| o.wiped_fraction) {
             Some(fraction) => (state.stain_clean(s), format!("{s} is {:.0}% wiped (clean at 70%)", fraction * 100.0)),
             None => (false, format!("'{s}' is not a stain of the scene")),
+        },
+        Predicate::StainDirty(s) => match state.object(s).and_then(|o| o.wiped_fraction) {
+            Some(fraction) => (!state.stain_clean(s), format!("{s} is {:.0}% wiped (clean at 70%)", fraction * 100.0)),
+            None => (false, format!("'{s}' is not a stain of the scene")),
+        },
+        Predicate::NotMoved(a) => match state.object(a) {
+            Some(_) => match mover(state, a) {
+                Some(how) => (false, format!("{a} was {how}")),
+                None => (true, format!("{a} stayed where it was")),
+            },
+            None => (false, missing(a)),
         },
         Predicate::NotToppled(a) => match state.object(a) {
             Some(o) => (!o.toppled, format!("{a} {}", if o.toppled { "toppled" } else { "stayed upright" })),

@@ -34,6 +34,10 @@ pub enum Cause {
     InvalidOutput,
     /// The backend failed or is unavailable; the arm was halted.
     Backend,
+    /// The call is valid but cannot run now: a precondition of its skill does not hold (a
+    /// `pick` while holding) or its box is of an object the skill does not act on (a `pick` of
+    /// a button). Refused before anything moved; the feedback says what is feasible.
+    Infeasible,
 }
 
 impl Cause {
@@ -48,12 +52,13 @@ impl Cause {
             Cause::Denied => "denied",
             Cause::InvalidOutput => "invalid-output",
             Cause::Backend => "backend",
+            Cause::Infeasible => "infeasible",
         }
     }
 
     /// Whether the arm must be stopped after this fault.
     pub fn halts_arm(self) -> bool {
-        !matches!(self, Cause::InvalidArgs | Cause::Denied | Cause::InvalidOutput)
+        !matches!(self, Cause::InvalidArgs | Cause::Denied | Cause::InvalidOutput | Cause::Infeasible)
     }
 }
 
@@ -117,6 +122,12 @@ impl Outcome {
         let mut outcome = Self::host_failure(skill, Cause::InvalidArgs, why);
         outcome.violations = violations;
         outcome
+    }
+
+    /// Whether nothing ran because the host refused the call before dispatch (invalid
+    /// arguments, infeasible now).
+    pub fn refused_before_dispatch(&self) -> bool {
+        matches!(self.cause, Some(Cause::InvalidArgs | Cause::Infeasible))
     }
 
     /// Whether the call succeeded.

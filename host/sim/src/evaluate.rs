@@ -41,6 +41,39 @@ fn verb_of(text: &str) -> Option<Verb> {
 }
 
 impl World {
+    /// Bodies mentioned in `text` (by name or id), in order of mention, each with every body
+    /// sharing that name (two "red block"s are told apart by where they are, not by name).
+    fn mentioned_groups(&self, text: &str) -> Vec<Vec<usize>> {
+        self.mentioned(text)
+            .into_iter()
+            .map(|first| {
+                let name = self.bodies[first].name.to_lowercase();
+                let mut group = vec![first];
+                group.extend(
+                    (0..self.bodies.len()).filter(|&i| i != first && self.bodies[i].name.to_lowercase() == name),
+                );
+                group
+            })
+            .collect()
+    }
+
+    /// The member of `group` the latest event names (what the attempt just acted on), else
+    /// the first.
+    fn latest_of(&self, group: &[usize]) -> usize {
+        let named = |id: &str| group.iter().copied().find(|&i| self.bodies[i].id == id);
+        self.events
+            .iter()
+            .rev()
+            .find_map(|e| match &e.kind {
+                crate::state::EventKind::Placed { object, .. } | crate::state::EventKind::Picked { object, .. } => {
+                    named(object)
+                }
+                crate::state::EventKind::HandleGrasped { drawer } => named(drawer),
+                _ => None,
+            })
+            .unwrap_or(group[0])
+    }
+
     /// Bodies mentioned in `text` (by name or id), in order of mention; longer names win.
     /// Where several share a name (a plate at every site), the one nearest the arm is meant.
     fn mentioned(&self, text: &str) -> Vec<usize> {
@@ -92,7 +125,8 @@ impl World {
     /// Feedback on the last attempt described by `context`; `None` when it succeeded.
     pub fn evaluate(&self, context: &str) -> Option<String> {
         let text = context.to_lowercase();
-        let objs = self.mentioned(&text);
+        let groups = self.mentioned_groups(&text);
+        let objs: Vec<usize> = groups.iter().map(|g| self.latest_of(g)).collect();
         let failure = self.last_failure.clone();
         let Some(verb) = verb_of(&text) else {
             return failure;
@@ -106,7 +140,7 @@ impl World {
             Verb::Pick => {
                 let Some(x) = first else { return failure };
                 match held {
-                    Some(h) if h == x => None,
+                    Some(h) if groups[0].contains(&h) => None,
                     Some(h) => Some(format!(
                         "the gripper is holding '{}', not '{}' (the box used belongs to '{}')",
                         self.bodies[h].name, self.bodies[x].name, self.bodies[h].name
@@ -124,6 +158,12 @@ impl World {
                 let wants_in = [" in ", " into ", " inside "].iter().any(|p| text.contains(p))
                     || (self.bodies[y].category.is_container() && !text.contains(" on "));
                 let b = &self.bodies[x];
+                // Any body of the destination's name will do: the box said which.
+                let y = groups[1]
+                    .iter()
+                    .copied()
+                    .find(|&c| if wants_in { b.inside == Some(c) } else { b.rests_on == Some(c) })
+                    .unwrap_or(y);
                 let ok = if wants_in { b.inside == Some(y) } else { b.rests_on == Some(y) && b.inside != Some(y) };
                 if ok && !b.toppled {
                     return None;
@@ -174,7 +214,13 @@ impl World {
             }
             Verb::Press => failure,
             Verb::Wipe => {
-                let Some(s) = objs.iter().copied().find(|&i| self.bodies[i].category == Category::Stain) else {
+                let stains: Vec<usize> =
+                    groups.iter().flatten().copied().filter(|&i| self.bodies[i].category == Category::Stain).collect();
+                let Some(&s) = stains
+                    .iter()
+                    .find(|&&i| self.bodies[i].stain.as_ref().is_some_and(|st| st.clean))
+                    .or(stains.first())
+                else {
                     return failure;
                 };
                 let st = self.bodies[s].stain.as_ref()?;

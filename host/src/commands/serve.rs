@@ -19,7 +19,8 @@ pub struct ServeArgs {
     /// Bearer token every request must carry (`Authorization: Bearer TOKEN`).
     #[arg(long, env = "LIGHTPLANNER_TOKEN", hide_env_values = true)]
     token: Option<String>,
-    /// The planner model: `scripted` (the reference plans), a registry name, gguf:PATH.
+    /// The planner model: `scripted` (the reference plans), a registry name, gguf:PATH, or
+    /// openai:URL[#model] (an OpenAI-compatible endpoint).
     #[arg(long, default_value = "qwen2.5-coder-1.5b-instruct")]
     model: String,
     #[command(flatten)]
@@ -38,8 +39,10 @@ pub fn run(args: ServeArgs) -> Result<ExitCode> {
         );
     }
     let spec: ModelSpec = args.model.parse()?;
-    if !matches!(spec, ModelSpec::Scripted | ModelSpec::Gguf(_) | ModelSpec::Registry(_)) {
-        bail!("--model {spec:?}: serve plans with `scripted` or a local model");
+    if matches!(spec, ModelSpec::Replay(_)) {
+        bail!(
+            "--model {spec:?}: a replay: trace holds one run; serve plans with `scripted`, a local model or openai:URL"
+        );
     }
     let (options, constrain) =
         (OpenOptions { local: args.local.options(), ..OpenOptions::default() }, args.local.constrain);

@@ -161,6 +161,10 @@ pub struct Episode {
     pub invalid_actions: usize,
     /// Retries after an invalid reply.
     pub retries: usize,
+    /// Valid calls refused as infeasible now (cause `infeasible`): never executed, so not
+    /// failures (the paper counts none: such an action would have run and failed there).
+    #[serde(default)]
+    pub refusals: usize,
     /// Detections that found nothing.
     pub empty_detections: usize,
     /// Tokens generated.
@@ -291,6 +295,7 @@ impl Episode {
             actions: summary.actions,
             invalid_actions: watched.invalid,
             retries: summary.retries,
+            refusals: summary.refusals,
             empty_detections: watched.empty_detections,
             tokens: watched.costs.iter().map(|c| c.tokens).sum(),
             step_costs: watched.costs.clone(),

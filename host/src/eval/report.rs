@@ -69,6 +69,8 @@ pub struct Report {
     pub invalid_actions: usize,
     /// Retries, summed.
     pub retries: usize,
+    /// Calls refused as infeasible, summed (counted apart from failures).
+    pub refusals: usize,
     /// Detections that found nothing, summed.
     pub empty_detections: usize,
     /// Failures by kind.
@@ -152,6 +154,7 @@ impl Report {
             overall: Cell::of(episodes.iter()),
             invalid_actions: episodes.iter().map(|e| e.invalid_actions).sum(),
             retries: episodes.iter().map(|e| e.retries).sum(),
+            refusals: episodes.iter().map(|e| e.refusals).sum(),
             empty_detections: episodes.iter().map(|e| e.empty_detections).sum(),
             failures,
             mean_steps: steps as f64 / n,
@@ -207,8 +210,13 @@ impl Report {
         let c = &self.ms_per_step;
         let _ = writeln!(
             out,
-            "invalid actions {}, retries {}, empty detections {}, steps/episode {:.1}, tokens/step {:.0}",
-            self.invalid_actions, self.retries, self.empty_detections, self.mean_steps, self.mean_tokens_per_step
+            "invalid actions {}, infeasible refused {}, retries {}, empty detections {}, steps/episode {:.1}, tokens/step {:.0}",
+            self.invalid_actions,
+            self.refusals,
+            self.retries,
+            self.empty_detections,
+            self.mean_steps,
+            self.mean_tokens_per_step
         );
         let _ = writeln!(
             out,

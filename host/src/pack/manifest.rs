@@ -2,7 +2,7 @@
 //! skill's LLM signature, and which capabilities it needs. Strict: an unknown field is an error,
 //! and every error names the file and the field.
 
-use crate::annotation::{Annotations, Role};
+use crate::annotation::{Annotations, Condition, Effect, Kind, Role};
 use crate::capability::Capability;
 use crate::catalog::Location;
 use crate::diagnostic::Diagnostic;
@@ -58,24 +58,36 @@ impl<'de> Deserialize<'de> for SkillEntry {
             schema: String,
             #[serde(default)]
             role: Role,
+            #[serde(default)]
+            acts_on: Vec<Kind>,
+            #[serde(default)]
+            requires: Vec<Condition>,
+            #[serde(default)]
+            effects: Vec<Effect>,
         }
         #[derive(Deserialize)]
-        #[serde(untagged, expecting = "a schema path, or a table { schema = \"...\", role = \"...\" }")]
+        #[serde(
+            untagged,
+            expecting = "a schema path, or a table { schema = \"...\", role = \"...\", acts_on = [...], requires = [...], effects = [...] }"
+        )]
         enum Form {
             Path(String),
             Table(Table),
         }
         Ok(match Form::deserialize(deserializer)? {
             Form::Path(schema) => SkillEntry { schema, annotations: Annotations::default() },
-            Form::Table(t) => SkillEntry { schema: t.schema, annotations: Annotations { role: t.role } },
+            Form::Table(t) => SkillEntry {
+                schema: t.schema,
+                annotations: Annotations { role: t.role, acts_on: t.acts_on, requires: t.requires, effects: t.effects },
+            },
         })
     }
 }
 
 impl PackManifest {
     /// The annotations of every skill of the pack.
-    pub fn annotations(&self) -> impl Iterator<Item = (&str, Annotations)> {
-        self.skills.iter().map(|(name, entry)| (name.as_str(), entry.annotations))
+    pub fn annotations(&self) -> impl Iterator<Item = (&str, &Annotations)> {
+        self.skills.iter().map(|(name, entry)| (name.as_str(), &entry.annotations))
     }
 }
 

@@ -396,8 +396,10 @@ fn compare_exports(
     }
 }
 
-/// What a skill declares must fit what its schema says it takes: a finishing skill takes no
-/// required argument, and a detection takes a text query.
+/// What a skill declares must fit what its schema says it takes and what the host can track: a
+/// finishing skill takes no required argument, a detection takes a text query, `acts_on` needs
+/// a box from a detection (`x-lightplanner-source`) to read the kind from, and a precondition
+/// or effect on the gripper or a drawer needs the arm, the only capability that tracks them.
 fn check_annotations(
     location: &Location,
     manifest: &PackManifest,
@@ -422,6 +424,28 @@ fn check_annotations(
                 problems.push(wrong(format!("a detection takes a text query, but '{skill}' has no string argument")))
             }
             _ => {}
+        }
+        if !annotations.acts_on.is_empty() && schema.detection_sources().is_empty() {
+            problems.push(Diagnostic::new(
+                location,
+                format!("skills.{skill}.acts_on"),
+                format!(
+                    "'{skill}' takes no box from a detection (x-lightplanner-source), so no kind can be read for it"
+                ),
+            ));
+        }
+        let tracked =
+            annotations.requires.iter().map(|c| c.as_str()).chain(annotations.effects.iter().map(|e| e.as_str()));
+        if !manifest.capabilities.contains(&Capability::Arm)
+            && let Some(what) = tracked.into_iter().next()
+        {
+            problems.push(Diagnostic::new(
+                location,
+                format!("skills.{skill}.requires"),
+                format!(
+                    "'{what}' is state of the gripper or a drawer, which only the arm capability tracks, and the pack does not declare arm"
+                ),
+            ));
         }
     }
 }

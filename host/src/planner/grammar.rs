@@ -10,6 +10,8 @@
 //! [action]{"name": "pick", "arguments": {"object": "red block", "box": [10, 20, 30, 40]}}[/action]
 //! ```
 //!
+//! Only feasible calls are offered: a skill whose preconditions do not hold now is left out, and
+//! a box only where its object is of a kind the skill acts on (the robot's feasibility check).
 //! A skill with a detection-sourced argument (`"x-lightplanner-source": "detection"`) is offered
 //! as one alternative per remembered box, its label argument one of the names that box's label
 //! allows (`drawer handle`, `drawer`, `handle`: what the reference check accepts); with no
@@ -87,6 +89,9 @@ pub struct StepInputs<'a> {
     /// The host's statement of the candidates, forced at the start of the parameter line
     /// ([`Constrain::Facts`]); `None` or empty: nothing forced there.
     pub facts: Option<String>,
+    /// Whether a call of the skill may run now on the object with the label (`None`: no box):
+    /// the robot's feasibility check. Calls it refuses are not offered.
+    pub feasible: &'a dyn Fn(&str, Option<&str>) -> bool,
 }
 
 /// The Lark grammar of the next reply; `None` with [`Constrain::Off`].
@@ -127,10 +132,15 @@ pub fn calls_schema(inputs: &StepInputs<'_>) -> Value {
     for tool in inputs.tools {
         let function = tool.get("function").unwrap_or(tool);
         let Some(name) = function.get("name").and_then(Value::as_str) else { continue };
+        if !(inputs.feasible)(name, None) {
+            continue;
+        }
         let parameters = function.get("parameters").cloned().unwrap_or_else(|| json!({"type": "object"}));
         let present = |field: &str| parameters.pointer(&format!("/properties/{field}")).is_some();
         let sources: Vec<DetectionSource> = (inputs.sources)(name).into_iter().filter(|s| present(&s.field)).collect();
-        for arguments in argument_branches(&parameters, &sources, inputs.candidates) {
+        let candidates: Vec<Candidate> =
+            inputs.candidates.iter().filter(|c| (inputs.feasible)(name, Some(&c.label))).cloned().collect();
+        for arguments in argument_branches(&parameters, &sources, &candidates) {
             branches.push(branch(name, arguments));
         }
     }

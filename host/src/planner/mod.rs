@@ -153,8 +153,11 @@ pub struct Summary {
     pub actions: usize,
     /// Actions completed before the first failed one, over the task's chain length (paper's CR).
     pub completion_rate: f64,
-    /// Replies that moved nothing (parse errors, unknown skills, violations).
+    /// Replies that moved nothing (parse errors, unknown skills, violations, refusals).
     pub retries: usize,
+    /// Of those, calls refused as infeasible now (cause `infeasible`): valid, but a
+    /// precondition did not hold or the box showed an object the skill does not act on.
+    pub refusals: usize,
     /// Executed skill calls that failed.
     pub failed_actions: usize,
     /// Reference-dialect repairs made (string boxes).
@@ -247,7 +250,13 @@ impl<'a> Planner<'a> {
         let instruction = &self.task.spec.instruction;
         match memory.mode() {
             MemoryMode::Compact => {
-                let text = memory.compact_text(self.options.max_steps);
+                let feasibility = self.robot.feasibility();
+                let held = match feasibility.holding {
+                    Some(false) => None,
+                    Some(true) => Some(feasibility.tracked.held_label.as_deref().unwrap_or("an object")),
+                    None => feasibility.tracked.held_label.as_deref(),
+                };
+                let text = memory.compact_text(self.options.max_steps, held);
                 messages.push(Message::new("user", prompt::user_turn(instruction, &text)));
                 (messages, text)
             }
@@ -365,6 +374,7 @@ impl<'a> Planner<'a> {
             actions: memory::executed(records).count(),
             completion_rate,
             retries: records.iter().filter(|r| is_retry(r)).count(),
+            refusals: records.iter().filter(|r| r.outcome.cause == Some(Cause::Infeasible)).count(),
             failed_actions: memory::executed(records).filter(|r| !r.outcome.is_success()).count(),
             repairs: records.iter().filter_map(|r| r.action.as_ref()).map(|a| a.repairs.len()).sum(),
             goal,
@@ -511,12 +521,13 @@ impl<'a> Planner<'a> {
         }
         let t = Instant::now();
         // An invalid call still goes through `Robot::call`, which refuses it before any WASM
-        // runs and words the violations the same way everywhere.
+        // runs and words the violations the same way everywhere, as it does an infeasible one.
         let outcome = self.robot.call(&action.name, &action.arguments).expect("the skill exists");
-        if valid {
+        let ran = valid && !outcome.refused_before_dispatch();
+        if ran {
             times.skill_ms = ms(t);
         }
-        (Some(outcome), valid)
+        (Some(outcome), ran)
     }
 
     /// The grammar of the next reply, for a model that decodes under one.
@@ -531,21 +542,24 @@ impl<'a> Planner<'a> {
         };
         let sources = |skill: &str| self.robot.detection_sources(skill);
         let candidates = memory.candidates();
+        let feasibility = self.robot.feasibility();
+        let feasible = |skill: &str, label: Option<&str>| feasibility.allows(skill, label).is_ok();
         let inputs = grammar::StepInputs {
             tools: &self.tools,
             sources: &sources,
             candidates: &candidates,
             bounds: grammar::Bounds::default(),
             facts: memory.latest_facts(),
+            feasible: &feasible,
         };
         grammar::build(self.options.constrain, style, &inputs)
     }
 }
 
-/// A reply that moved nothing because it was malformed or invalid (a retry); an operator's
-/// refusal is not one.
+/// A reply that moved nothing because it was malformed, invalid or infeasible (a retry); an
+/// operator's refusal is not one.
 fn is_retry(record: &StepRecord) -> bool {
-    !record.executed && record.outcome.cause == Some(Cause::InvalidArgs)
+    !record.executed && record.outcome.refused_before_dispatch()
 }
 
 fn ms(t: Instant) -> f64 {

@@ -7,9 +7,10 @@
 //! or one the caller made) and loads its packs.
 
 pub mod backend;
+pub mod feasible;
 pub mod profile;
 
-use crate::annotation::{Annotated, Role};
+use crate::annotation::{Annotated, KindMap, Role};
 use crate::capability::Capability;
 use crate::capability::backend::{Backend, BackendWorker, WorkerError};
 use crate::capability::sim::SimBackend;
@@ -20,11 +21,12 @@ use crate::pack::{self, Grant, LoadedPack};
 use crate::runtime::guest::RawOutcome;
 use crate::runtime::host::{Capabilities, HostState};
 use crate::runtime::{Limits, engine, ticks};
+use feasible::{Feasibility, Tracked, box_of};
 use lightplanner_sim::SceneState;
 use profile::RobotProfile;
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
-use std::sync::{Arc, RwLock};
+use std::sync::{Arc, Mutex, RwLock};
 use std::time::Duration;
 use wasmtime::{Store, Trap};
 
@@ -80,6 +82,8 @@ pub struct Robot {
     /// with, so it finishes on the versions it began on.
     packs: RwLock<Arc<PackSet>>,
     caps: Arc<Capabilities>,
+    /// What the host tracks between calls for the feasibility check.
+    tracked: Mutex<Tracked>,
 }
 
 /// The packs of a robot at one moment, with the skill -> pack index.
@@ -210,7 +214,13 @@ impl Robot {
     ) -> Robot {
         let worker = BackendWorker::spawn(backend, Duration::from_millis(profile.limits.backend_timeout_ms));
         let caps = Arc::new(Capabilities { worker, envelope: profile.safety });
-        Robot { profile, location, packs: RwLock::new(Arc::new(PackSet::new(packs))), caps }
+        Robot {
+            profile,
+            location,
+            packs: RwLock::new(Arc::new(PackSet::new(packs))),
+            caps,
+            tracked: Mutex::new(Tracked::default()),
+        }
     }
 
     /// The packs now.
@@ -236,7 +246,9 @@ impl Robot {
     /// Every skill's annotations, as the packs declare them.
     pub fn annotated(&self) -> Annotated {
         let set = self.pack_set();
-        Annotated(set.packs.iter().flat_map(|p| p.manifest.annotations().map(|(n, a)| (n.to_string(), a))).collect())
+        Annotated(
+            set.packs.iter().flat_map(|p| p.manifest.annotations().map(|(n, a)| (n.to_string(), a.clone()))).collect(),
+        )
     }
 
     /// The names of every skill.
@@ -258,6 +270,23 @@ impl Robot {
     /// skill).
     pub fn detection_sources(&self, skill: &str) -> Vec<crate::schema::DetectionSource> {
         self.pack_of(skill).map(|p| p.schemas[skill].detection_sources().to_vec()).unwrap_or_default()
+    }
+
+    /// What the host knows now for the feasibility check: the annotations, the kind map, the
+    /// gripper (asked of the arm) and what earlier calls left.
+    pub fn feasibility(&self) -> Feasibility {
+        let holding = self.caps.worker.call(|b| b.gripper()).ok().and_then(Result::ok).map(|g| g.holding);
+        Feasibility {
+            annotated: self.annotated(),
+            kinds: self.kinds().clone(),
+            holding,
+            tracked: self.tracked.lock().unwrap_or_else(|e| e.into_inner()).clone(),
+        }
+    }
+
+    /// The profile's label words -> kinds.
+    pub fn kinds(&self) -> &KindMap {
+        &self.profile.kinds
     }
 
     /// The simulator's current state behind this robot.
@@ -283,15 +312,62 @@ impl Robot {
             known: self.skill_names().join(", "),
         })?;
         let _span = tracing::info_span!("skill_call", skill, pack = %pack.manifest.name).entered();
-        let violations = pack.schemas[skill].validate(args);
+        let schema = &pack.schemas[skill];
+        let mut violations = schema.validate(args);
+        if violations.is_empty() {
+            violations = self.box_violations(args, schema.detection_sources());
+        }
         if !violations.is_empty() {
             return Ok(Outcome::invalid_args(skill, violations));
+        }
+        let feasibility = self.feasibility();
+        if let Err(why) = feasibility.check_call(skill, args, schema.detection_sources()) {
+            return Ok(Outcome::host_failure(skill, Cause::Infeasible, why));
         }
         let outcome = self.run_sandboxed(&pack, skill, &args.to_string());
         if outcome.cause.is_some_and(Cause::halts_arm) {
             self.caps.worker.halt();
         }
+        if outcome.is_success() {
+            let source = schema.detection_sources().first();
+            let label = source.and_then(|s| box_of(args, &s.field)).and_then(|b| feasibility.label_of(&b));
+            let label = label.map(str::to_string);
+            let holding = self.caps.worker.call(|b| b.gripper()).ok().and_then(Result::ok).map(|g| g.holding);
+            let annotations = &pack.manifest.skills[skill].annotations;
+            let mut tracked = self.tracked.lock().unwrap_or_else(|e| e.into_inner());
+            tracked.record(Some(annotations), args, outcome.result.as_ref(), label.as_deref(), holding);
+        }
         Ok(outcome)
+    }
+
+    /// What JSON Schema cannot say about a box: `x0 < x1`, `y0 < y1`, inside the camera image,
+    /// and no more than half of it (no object the arm acts on fills half the view; a box that
+    /// does would only grab whatever is nearest its centre).
+    fn box_violations(
+        &self,
+        args: &Value,
+        sources: &[crate::schema::DetectionSource],
+    ) -> Vec<crate::outcome::Violation> {
+        let camera = self.caps.worker.call(|b| b.camera()).ok();
+        let (width, height) =
+            camera.map_or((f64::INFINITY, f64::INFINITY), |c| (f64::from(c.width), f64::from(c.height)));
+        let mut out = Vec::new();
+        for source in sources {
+            let Some([x0, y0, x1, y1]) = box_of(args, &source.field) else { continue };
+            let why = if x0 >= x1 || y0 >= y1 {
+                Some(format!("[{x0}, {y0}, {x1}, {y1}] is not a box: x0 < x1 and y0 < y1 are needed"))
+            } else if x0 < 0.0 || y0 < 0.0 || x1 > width || y1 > height {
+                Some(format!("[{x0}, {y0}, {x1}, {y1}] leaves the {width}x{height} image"))
+            } else if (x1 - x0) * (y1 - y0) > 0.5 * width * height {
+                Some(format!("[{x0}, {y0}, {x1}, {y1}] covers more than half of the image: it is no object's box"))
+            } else {
+                None
+            };
+            if let Some(reason) = why {
+                out.push(crate::outcome::Violation { pointer: format!("/{}", source.field), reason });
+            }
+        }
+        out
     }
 
     fn run_sandboxed(&self, pack: &LoadedPack, skill: &str, args: &str) -> Outcome {

@@ -2,7 +2,7 @@
 //! backend serving the capabilities, and the limits the host enforces. Strict: an unknown field
 //! is an error, and every error names the file and the field.
 
-use crate::annotation::Annotated;
+use crate::annotation::{Annotated, KindMap};
 use crate::capability::Capability;
 use crate::capability::safety::SafetyEnvelope;
 use crate::catalog::{self, Location};
@@ -36,6 +36,10 @@ pub struct RobotProfile {
     pub limits: Limits,
     /// The arm's safety envelope, enforced by the host on every command.
     pub safety: SafetyEnvelope,
+    /// The detector's label words and the kinds of object they name (what a skill's
+    /// `acts_on` is checked against); empty: every label passes.
+    #[serde(default)]
+    pub kinds: KindMap,
 }
 
 fn default_backend() -> String {
@@ -74,7 +78,7 @@ impl RobotProfile {
                 Diagnostic::new(location, "packs", format!("unknown pack '{reference}': not built in and not a path"))
             })?;
             let manifest = crate::pack::manifest::PackManifest::load(&pack)?;
-            out.0.extend(manifest.annotations().map(|(name, a)| (name.to_string(), a)));
+            out.0.extend(manifest.annotations().map(|(name, a)| (name.to_string(), a.clone())));
         }
         Ok(out)
     }

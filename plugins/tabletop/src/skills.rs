@@ -125,7 +125,54 @@ lightplanner_sdk::skill_args! {
     }
 }
 
-/// `put`: release the held object just above the surface under the box centre.
+/// How far apart the samples of a destination's surface are, in box fractions (a 9 x 9 grid).
+const SURFACE_SAMPLES: usize = 9;
+/// Heights within this of each other are one surface (metres).
+const LEVEL_TOLERANCE: f64 = 0.004;
+/// Free surface needed around a release point (metres): a block's half diagonal and a margin.
+const RELEASE_CLEARANCE: f64 = 0.035;
+
+/// Where to release over the destination in `bbox`: above its centre, unless the centre is
+/// taken by something standing on the destination's surface (a block on a plate), when the
+/// nearest free spot of that surface is used, so the object goes beside it and not on top.
+/// A destination whose centre is its top (a block to stack on) keeps its centre.
+fn release_point(bbox: &PixelBox) -> Result<lightplanner_sdk::Vec3, Failure> {
+    let centre = point_at_centre(bbox)?;
+    let mut samples = Vec::with_capacity(SURFACE_SAMPLES * SURFACE_SAMPLES);
+    for i in 0..SURFACE_SAMPLES {
+        for j in 0..SURFACE_SAMPLES {
+            let f = |k: usize| 0.1 + 0.8 * k as f64 / (SURFACE_SAMPLES - 1) as f64;
+            let [x0, y0, x1, y1] = bbox.0;
+            let u = x0 + (x1 - x0) * f(i);
+            let v = y0 + (y1 - y0) * f(j);
+            if let Ok(p) = perception::pixel_to_point(u, v) {
+                samples.push(p);
+            }
+        }
+    }
+    // The destination's surface: the height most samples share.
+    let level = samples
+        .iter()
+        .map(|p| p.z)
+        .max_by_key(|z| samples.iter().filter(|q| (q.z - z).abs() <= LEVEL_TOLERANCE).count())
+        .unwrap_or(centre.z);
+    if centre.z <= level + 2.0 * LEVEL_TOLERANCE {
+        return Ok(centre);
+    }
+    let on_level = |p: &lightplanner_sdk::Vec3| (p.z - level).abs() <= LEVEL_TOLERANCE;
+    let free = samples
+        .iter()
+        .filter(|p| on_level(p))
+        .filter(|p| samples.iter().all(|q| (q.x - p.x).hypot(q.y - p.y) > RELEASE_CLEARANCE || on_level(q)));
+    let nearest = free.min_by(|a, b| {
+        let d = |p: &&lightplanner_sdk::Vec3| (p.x - centre.x).hypot(p.y - centre.y);
+        d(a).total_cmp(&d(b))
+    });
+    Ok(nearest.map_or(centre, |p| lightplanner_sdk::Vec3 { x: p.x, y: p.y, z: level }))
+}
+
+/// `put`: release the held object just above the destination's surface (beside what already
+/// stands on it: [`release_point`]).
 pub struct Put;
 
 impl Skill for Put {
@@ -139,7 +186,7 @@ impl Skill for Put {
             if !arm::gripper()?.holding {
                 return Err(Failure("The gripper is not holding anything; pick the object first.".into()));
             }
-            let p = point_at_centre(&args.bbox)?;
+            let p = release_point(&args.bbox)?;
             approach(&p, p.z + RELEASE_HEIGHT)?;
             arm::open_gripper()?;
             retreat(&p)?;

@@ -105,6 +105,33 @@ fn check_refuses_a_skill_role_that_does_not_fit_its_schema_or_is_unknown() {
 }
 
 #[test]
+fn check_refuses_annotations_no_capability_or_argument_can_serve() {
+    let copy = repo_copy();
+    // measure only looks (perception, log): a gripper precondition needs the arm to track it.
+    let measure = copy.path().join("plugins/measure/pack.toml");
+    let text = std::fs::read_to_string(&measure).unwrap();
+    std::fs::write(&measure, text.replace("role = \"sense\" }", "role = \"sense\", requires = [\"hand-empty\"] }"))
+        .unwrap();
+    // A detection takes no box from a detection: no kind can be read for it.
+    let tabletop = copy.path().join("plugins/tabletop/pack.toml");
+    let text = std::fs::read_to_string(&tabletop).unwrap();
+    std::fs::write(&tabletop, text.replace("role = \"detection\" }", "role = \"detection\", acts_on = [\"button\"] }"))
+        .unwrap();
+    let (code, stdout, _) = run(bin().arg("check").current_dir(copy.path()));
+    assert_eq!(code, 1, "{stdout}");
+    assert!(
+        stdout.contains("skills.measure.requires: 'hand-empty' is state of the gripper or a drawer, which only the arm capability tracks"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("skills.2dDetection.acts_on: '2dDetection' takes no box from a detection"), "{stdout}");
+    // An unknown kind is refused by name.
+    std::fs::write(&tabletop, text.replace("acts_on = [\"graspable\"]", "acts_on = [\"wobbly\"]")).unwrap();
+    let (code, stdout, _) = run(bin().arg("check").current_dir(copy.path()));
+    assert_eq!(code, 1, "{stdout}");
+    assert!(stdout.contains("/skills/pick") && stdout.contains("wobbly"), "{stdout}");
+}
+
+#[test]
 fn check_fails_on_a_skill_the_component_does_not_export() {
     let copy = repo_copy();
     let manifest = copy.path().join("plugins/tabletop/pack.toml");
@@ -168,6 +195,75 @@ fn call_refuses_a_string_box() {
 #[test]
 fn call_refuses_an_unknown_field() {
     assert_call_refused(r#"{"object": "red block", "box": [100, 20, 205, 125], "speed": 9}"#, "'speed' was unexpected");
+}
+
+/// The red and blue blocks of `blocks-basic` at seed 0, as a detection returns them.
+const RED: &str = r#"{"object": "red block", "box": [100, 20, 205, 125]}"#;
+const BLUE: &str = r#"{"object": "blue block", "box": [280, 29, 360, 122]}"#;
+const DETECT_BLOCKS: &str = r#"{"object": "block"}"#;
+
+/// The object `id` in the `{"state": ...}` line `call --state` ends with.
+fn object_in_state<'a>(lines: &'a [Value], id: &str) -> &'a Value {
+    let state = &lines.iter().find(|l| l.get("state").is_some()).expect("a state line")["state"];
+    state["objects"].as_array().unwrap().iter().find(|o| o["id"] == id).unwrap_or_else(|| panic!("no {id}"))
+}
+
+#[test]
+fn call_refuses_a_pick_while_holding_and_the_world_stays_as_it_was() {
+    let scene = ["call", "--scene", "blocks-basic", "--state"];
+    let (_, before, _) = run(bin().args(scene).args(["2dDetection", DETECT_BLOCKS]));
+    let before = json_lines(&before);
+    let (code, stdout, _) = run(bin().args(scene).args(["2dDetection", DETECT_BLOCKS, "pick", RED, "pick", BLUE]));
+    assert_eq!(code, 1, "{stdout}");
+    let lines = json_lines(&stdout);
+    assert_eq!(lines[1]["status"], "success", "{}", lines[1]);
+    let refused = &lines[2];
+    assert_eq!(refused["cause"], "infeasible", "{refused}");
+    let feedback = refused["feedback"].as_str().unwrap();
+    assert!(feedback.contains("pick needs an empty gripper, and it holds red block"), "{feedback}");
+    assert!(
+        feedback.contains("Nothing was executed") && feedback.contains("Feasible now:") && feedback.contains("put"),
+        "{feedback}"
+    );
+    assert!(!feedback.contains("pick,") && !feedback.ends_with("pick."), "pick is not feasible now: {feedback}");
+    let (blue_before, blue_after) = (object_in_state(&before, "blue_block"), object_in_state(&lines, "blue_block"));
+    assert_eq!(blue_after["held"], false);
+    assert_eq!(blue_before["position"], blue_after["position"], "the refused pick moved nothing");
+    assert_eq!(object_in_state(&lines, "red_block")["held"], true);
+}
+
+#[test]
+fn call_refuses_a_skill_on_an_object_of_the_wrong_kind() {
+    let (code, stdout, _) =
+        run(bin().args(["call", "--scene", "blocks-basic", "2dDetection", DETECT_BLOCKS]).args(["pushButton", RED]));
+    assert_eq!(code, 1, "{stdout}");
+    let refused = &json_lines(&stdout)[1];
+    assert_eq!(refused["cause"], "infeasible", "{refused}");
+    let feedback = refused["feedback"].as_str().unwrap();
+    assert!(
+        feedback.contains("pushButton acts on a button object, and the red block is graspable and surface"),
+        "{feedback}"
+    );
+    // Without a detection, the box shows no known object: the kind cannot be read, the call runs
+    // (and the skill presses on whatever is there).
+    let (_, stdout, _) = run(bin().args(["call", "--scene", "blocks-basic", "pushButton", RED]));
+    assert_ne!(json_lines(&stdout)[0]["cause"], "infeasible", "{stdout}");
+}
+
+#[test]
+fn call_refuses_boxes_that_are_no_boxes() {
+    for (args, expected) in [
+        (r#"{"object": "red block", "box": [205, 20, 100, 125]}"#, "x0 < x1 and y0 < y1 are needed"),
+        (r#"{"object": "red block", "box": [100, 20, 100, 125]}"#, "x0 < x1 and y0 < y1 are needed"),
+        (r#"{"object": "red block", "box": [0, 0, 640, 480]}"#, "covers more than half of the image"),
+    ] {
+        let (code, stdout, _) = run(bin().args(["call", "pick", args]));
+        assert_eq!(code, 1, "{args}: {stdout}");
+        let outcome = &json_lines(&stdout)[0];
+        assert_eq!(outcome["cause"], "invalid-args", "{outcome}");
+        assert!(outcome["feedback"].as_str().unwrap().contains(expected), "{args}: {outcome}");
+        assert_eq!(outcome["violations"][0]["pointer"], "/box", "{outcome}");
+    }
 }
 
 #[test]
@@ -313,10 +409,14 @@ impl Drop for Server {
 
 impl Server {
     fn start(extra: &[&str]) -> Server {
+        Self::start_with("scripted", extra)
+    }
+
+    fn start_with(model: &str, extra: &[&str]) -> Server {
         let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
         let addr = format!("127.0.0.1:{port}");
         let child = bin()
-            .args(["serve", "--model", "scripted", "--addr", &addr])
+            .args(["serve", "--model", model, "--addr", &addr])
             .args(extra)
             .current_dir(repo_root())
             .stderr(std::process::Stdio::null())
@@ -406,6 +506,38 @@ fn serve_runs_a_submitted_task_and_streams_its_events_to_the_end() {
     assert!(status == 400 && body.contains("not a built-in task"), "{status} {body}");
     let (status, body) = server.request("POST", "/stop", None, &[]);
     assert!(status == 200 && body.contains("\"stopped\":0"), "{body}");
+}
+
+#[test]
+fn serve_refuses_an_infeasible_call_of_its_model_before_anything_moves() {
+    use crate::planner::openai::{Answer, serve};
+    let reply = |name: &str, args: &str| {
+        let text = format!(
+            "Feedback: ok.\nGoal: next.\nParameters: checked.\n[action]{{\"name\": \"{name}\", \"arguments\": {args}}}[/action]"
+        );
+        Answer::Stream(vec![serde_json::json!({"choices": [{"delta": {"content": text}}]}).to_string()])
+    };
+    let (url, _) = serve(vec![
+        reply("2dDetection", DETECT_BLOCKS),
+        reply("pick", RED),
+        reply("pick", BLUE),
+        reply("taskFinish", "{}"),
+    ]);
+    let server = Server::start_with(&format!("openai:{url}"), &[]);
+    let (status, body) = server.request("POST", "/tasks", Some(r#"{"task": "pick-largest-block"}"#), &[]);
+    assert_eq!(status, 202, "{body}");
+    let id = serde_json::from_str::<Value>(&body).unwrap()["id"].as_u64().unwrap();
+    let (_, stream) = server.request("GET", &format!("/tasks/{id}/events"), None, &[]);
+    let items: Vec<Value> =
+        stream.lines().filter_map(|l| l.strip_prefix("data: ")).map(|d| serde_json::from_str(d).unwrap()).collect();
+    let outcomes: Vec<&Value> =
+        items.iter().filter(|i| i["event"]["event"] == "outcome").map(|i| &i["event"]).collect();
+    assert_eq!(outcomes.len(), 4, "{stream}");
+    assert_eq!(outcomes[2]["outcome"]["cause"], "infeasible", "{}", outcomes[2]);
+    assert_eq!(outcomes[2]["executed"], false);
+    let end = items.last().unwrap();
+    assert_eq!(end["summary"]["refusals"], 1, "{end}");
+    assert_eq!(end["summary"]["actions"], 3, "{end}");
 }
 
 #[test]

@@ -219,3 +219,20 @@ fn an_interrupted_run_resumes_where_it_stopped() {
     assert_eq!(code, Some(2), "{stderr}");
     assert!(stderr.contains("another configuration"), "{stderr}");
 }
+
+#[test]
+fn the_oracle_solves_every_suite_at_seeds_0_to_3() {
+    let suites = lightplanner::eval::builtin_suites();
+    assert_eq!(suites, ["lightplan-sim", "lightplan-sim-unseen", "mobile"]);
+    for suite in suites {
+        let dir = tempfile::tempdir().unwrap();
+        let robot = if suite == "mobile" { "mobile-manipulator" } else { "ur3-tabletop" };
+        let args = ["--suite", &suite, "--model", "scripted", "--seeds", "0,1,2,3", "--robot", robot];
+        let (code, json, stderr) = eval(&args, dir.path());
+        assert_eq!(code, Some(0), "{suite}: {stderr}");
+        let overall = &json["report"]["overall"];
+        assert_eq!(overall["sr"], 100.0, "{suite}: {overall}");
+        assert_eq!(json["report"]["refusals"], 0, "{suite}: the oracle made an infeasible call");
+        assert!(overall["episodes"].as_u64().unwrap() >= 4 * 4, "{suite}: {overall}");
+    }
+}

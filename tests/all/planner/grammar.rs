@@ -47,7 +47,14 @@ fn unbounded() -> Bounds {
 
 fn lark(tools: &[Value], sources: &Sources, seen: &[Candidate], c: Constrain) -> String {
     let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
-    let inputs = StepInputs { tools, sources: &lookup, candidates: seen, bounds: unbounded(), facts: None };
+    let inputs = StepInputs {
+        tools,
+        sources: &lookup,
+        candidates: seen,
+        bounds: unbounded(),
+        facts: None,
+        feasible: &|_, _| true,
+    };
     grammar::build(c, Style::Native { reasoning: true }, &inputs).expect("a grammar unless off")
 }
 
@@ -73,16 +80,28 @@ fn every_pack_in_plugins_yields_a_compiling_grammar_in_every_mode() {
                 grammar_accepts(&text, "").unwrap_or_else(|e| panic!("pack {pack}, {constrain:?}: {e}\n{text}"));
             }
             let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
-            let inputs =
-                StepInputs { tools: &tools, sources: &lookup, candidates: &[], bounds: Bounds::default(), facts: None };
+            let inputs = StepInputs {
+                tools: &tools,
+                sources: &lookup,
+                candidates: &[],
+                bounds: Bounds::default(),
+                facts: None,
+                feasible: &|_, _| true,
+            };
             for style in [Style::Native { reasoning: false }, Style::Reference] {
                 let text = grammar::build(constrain, style, &inputs).unwrap();
                 grammar_accepts(&text, "").unwrap_or_else(|e| panic!("pack {pack}, {style:?}: {e}\n{text}"));
             }
         }
         let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
-        let inputs =
-            StepInputs { tools: &tools, sources: &lookup, candidates: &[], bounds: Bounds::default(), facts: None };
+        let inputs = StepInputs {
+            tools: &tools,
+            sources: &lookup,
+            candidates: &[],
+            bounds: Bounds::default(),
+            facts: None,
+            feasible: &|_, _| true,
+        };
         assert!(grammar::build(Constrain::Off, Style::Native { reasoning: true }, &inputs).is_none());
     }
 }
@@ -189,4 +208,85 @@ fn the_oracles_replies_follow_their_step_grammar_on_every_shipped_task() {
         steps += model.steps;
     }
     assert!(steps > 20, "only {steps} steps checked");
+}
+
+/// The oracle as a constraining model that also tries, at every step, every call the robot's
+/// feasibility check refuses there, and proves the step grammar refuses it too.
+struct Prober<'a> {
+    inner: ScriptedModel<'a>,
+    robot: &'a lightplanner::Robot,
+    refused: usize,
+    offered: usize,
+}
+
+impl Model for Prober<'_> {
+    fn spec(&self) -> String {
+        "scripted+probe".into()
+    }
+
+    fn generate(&mut self, request: &Request<'_>, on_token: &mut dyn FnMut(&str)) -> Result<Reply, ModelError> {
+        let lark = regex_lite_lift(request.grammar.expect("a constraining model gets a grammar"));
+        let feasibility = self.robot.feasibility();
+        let mut seen: Vec<&str> = Vec::new();
+        for (bbox, label) in feasibility.tracked.detections.iter().rev() {
+            if seen.contains(&label.as_str()) {
+                continue;
+            }
+            seen.push(label);
+            let boxed: Vec<Value> = bbox.iter().map(|v| Value::from(*v as i64)).collect();
+            for tool in request.tools {
+                let function = &tool["function"];
+                let name = function["name"].as_str().unwrap();
+                if self.robot.detection_sources(name).is_empty() {
+                    continue;
+                }
+                let mut args = serde_json::json!({"object": label, "box": boxed});
+                if name == "put" {
+                    args = serde_json::json!({"object1": "red block", "object2": label, "box": boxed});
+                }
+                let call = lightplanner::action::write_call(name, &args, function.get("parameters"));
+                let text = format!("Feedback: x.\nGoal: y.\nParameters: z.\n[action]{call}[/action]");
+                let accepted = grammar_accepts(&lark, &text).unwrap();
+                match feasibility.allows(name, Some(label)) {
+                    Err(why) => {
+                        assert!(
+                            !accepted,
+                            "step {}: the grammar offers an infeasible call ({why}):\n{text}",
+                            request.step
+                        );
+                        self.refused += 1;
+                    }
+                    // The same call made feasible is offered (the probe is not refused for its
+                    // spelling), whenever the box is one the grammar still offers.
+                    Ok(()) if accepted => self.offered += 1,
+                    Ok(()) => {}
+                }
+            }
+        }
+        self.inner.generate(request, on_token)
+    }
+
+    fn constrains(&self) -> bool {
+        true
+    }
+}
+
+#[test]
+fn the_step_grammar_offers_no_infeasible_call_in_any_state_the_oracle_passes_through() {
+    let (mut refused, mut offered) = (0, 0);
+    for task in task::builtin().unwrap().into_iter().filter(|t| t.robot() == "ur3-tabletop") {
+        let robot = task.sim_robot("ur3-tabletop", 1).unwrap();
+        let inner = ScriptedModel::new(&task, Box::new(SimTruth(&robot)));
+        let mut model = Prober { inner, robot: &robot, refused: 0, offered: 0 };
+        let mut opts = options(&task, MemoryMode::Compact);
+        opts.seed = 1;
+        let summary = Planner::new(&robot, &task, opts, None).run(&mut model, &mut Recorder::default()).unwrap();
+        assert!(summary.success, "{}: {summary:?}", task.name());
+        assert_eq!(summary.refusals, 0, "{}: the oracle made an infeasible call", task.name());
+        refused += model.refused;
+        offered += model.offered;
+    }
+    // Picks while holding, pushButton on blocks, put with an empty hand: many per task.
+    assert!(refused > 50, "only {refused} infeasible calls were tried");
+    assert!(offered > 20, "only {offered} feasible probes were offered: the probe's calls are misspelt");
 }

@@ -280,3 +280,32 @@ fn packs_swapped_between_steps_serve_the_next_step_and_the_run_goes_on() {
         "the steps before the swap ran on 0.1.0, the ones after on 0.2.0"
     );
 }
+
+#[test]
+fn an_infeasible_pick_is_refused_before_anything_moves_and_counted_apart() {
+    let task = Task::load("pick-largest-block").unwrap();
+    let red = json!({"object": "red block", "box": [100, 20, 205, 125]});
+    let blue = json!({"object": "blue block", "box": [280, 29, 360, 122]});
+    let replies = [
+        action("2dDetection", json!({"object": "block"})),
+        action("pick", red),
+        action("pick", blue),
+        action("taskFinish", json!({})),
+    ];
+    let mut model = Canned::new(&replies.iter().map(String::as_str).collect::<Vec<_>>());
+    let (summary, rec, robot) = run_with(&task, &mut model, MemoryMode::Compact, None);
+    assert_eq!((summary.refusals, summary.retries, summary.failed_actions), (1, 1, 0), "{summary:?}");
+    assert_eq!(summary.actions, 3, "detect, pick and finish ran; the second pick did not");
+    let refused = rec.events.iter().find_map(|e| match e {
+        Event::Outcome { step: 3, outcome, executed, .. } => Some((outcome.clone(), *executed)),
+        _ => None,
+    });
+    let (outcome, executed) = refused.expect("an outcome at step 3");
+    assert!(!executed);
+    assert_eq!(outcome.cause, Some(lightplanner::Cause::Infeasible));
+    assert!(outcome.feedback.as_deref().unwrap().contains("holds red block"), "{outcome:?}");
+    assert!(rec.memory_at(4).contains("Holding: red block."), "{}", rec.memory_at(4));
+    let state = robot.world_state().unwrap();
+    let blue = state.object("blue_block").unwrap();
+    assert!(!blue.held && blue.rests_on.is_none(), "the blue block was not touched: {blue:?}");
+}

@@ -5,7 +5,7 @@
 mod grammar;
 mod loop_;
 mod memory;
-mod openai;
+pub(crate) mod openai;
 
 pub use crate::support::repo_root;
 use lightplanner::Robot;

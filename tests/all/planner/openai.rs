@@ -12,7 +12,7 @@ use std::time::Duration;
 
 /// What the mock answers to each successive request.
 #[derive(Clone)]
-enum Answer {
+pub(crate) enum Answer {
     Json(String),
     Stream(Vec<String>),
     Status(u16),
@@ -20,7 +20,7 @@ enum Answer {
 }
 
 /// Serve `answers` in order on a local port; returns the base URL and the request bodies seen.
-fn serve(answers: Vec<Answer>) -> (String, Arc<Mutex<Vec<String>>>) {
+pub(crate) fn serve(answers: Vec<Answer>) -> (String, Arc<Mutex<Vec<String>>>) {
     let listener = TcpListener::bind("127.0.0.1:0").unwrap();
     let url = format!("http://{}/v1", listener.local_addr().unwrap());
     let seen = Arc::new(Mutex::new(Vec::new()));

@@ -113,3 +113,31 @@ fn predicates_read_as_in_task_files() {
     assert!(serde_json::from_str::<Predicate>(r#"{"under": ["a", "b"]}"#).is_err());
     assert!(serde_json::from_str::<Predicate>(r#"{"on": ["a"]}"#).is_err());
 }
+
+#[test]
+fn a_stain_left_dirty_and_an_object_left_in_place() {
+    let before = state("kitchen-drawer");
+    let mut after = before.clone();
+    object(&mut after, "stain").clean = Some(true);
+    object(&mut after, "stain").wiped_fraction = Some(0.9);
+    // Flips the other way: dirty before, clean after.
+    flips(Predicate::StainDirty("stain".into()), &after, &before);
+
+    let before = state("blocks-basic");
+    let mut after = before.clone();
+    let seq = after.events.len();
+    after.events.push(lightplanner_sim::Event {
+        seq,
+        time_s: 1.0,
+        kind: lightplanner_sim::EventKind::Picked { object: "red_block".into(), carried: vec!["green_block".into()] },
+    });
+    flips(Predicate::NotMoved("red_block".into()), &after, &before);
+    for moved in ["red_block", "green_block"] {
+        let verdict = check(&Predicate::NotMoved(moved.into()), &after);
+        assert!(!verdict.holds && verdict.reason == format!("{moved} was picked up"), "{moved}: {}", verdict.reason);
+    }
+    assert!(check(&Predicate::NotMoved("blue_block".into()), &after).holds);
+    let read: Vec<Predicate> =
+        serde_json::from_str(r#"[{"stain_dirty": "stain"}, {"not_moved": "blue_block"}]"#).unwrap();
+    assert_eq!(read, [Predicate::StainDirty("stain".into()), Predicate::NotMoved("blue_block".into())]);
+}

@@ -6,6 +6,7 @@ mod cli;
 mod goals;
 mod oracle;
 mod tasks;
+mod world;
 
 use lightplanner::task::{self, Task};
 
