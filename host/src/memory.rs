@@ -15,6 +15,8 @@ use serde_json::Value;
 use std::collections::BTreeMap;
 use std::fmt::Write;
 
+/// Boxes of earlier detections compact memory lists beside the latest detection's.
+const EARLIER: usize = 6;
 /// Steps shown one line each in compact memory.
 pub const RECENT: usize = 1;
 /// Longest feedback text kept per step (characters).
@@ -127,6 +129,16 @@ impl Memory {
             );
             for s in &seen {
                 let _ = writeln!(out, "- {}", describe(s, self.derived));
+            }
+            // Boxes of earlier detections whose labels the latest did not return are still
+            // what a call on those objects must copy (a block detected before the bowl).
+            let earlier: Vec<Candidate> = self.candidates().into_iter().filter(|c| !c.latest).take(EARLIER).collect();
+            if !earlier.is_empty() {
+                let _ = writeln!(out, "Earlier detections, still valid:");
+                for c in &earlier {
+                    let _ =
+                        writeln!(out, "- {}", describe(&Seen { label: c.label.clone(), bbox: c.bbox }, self.derived));
+                }
             }
         }
         let mut done: BTreeMap<&str, usize> = BTreeMap::new();

@@ -20,8 +20,9 @@ use std::path::{Path, PathBuf};
 const LAYERS: &[&[&str]] = &[
     &["shared", "diagnostic", "outcome", "annotation"],
     &["catalog"],
-    &["schema", "goal", "action"],
+    &["schema", "goal", "action", "examples"],
     &["memory"],
+    &["reasoning"],
     &["capability"],
     &["runtime"],
     &["pack"],
@@ -32,6 +33,7 @@ const LAYERS: &[&[&str]] = &[
     &["model"],
     &["planner"],
     &["eval", "serve", "check", "conformance"],
+    &["generate"],
 ];
 
 /// A module path inside one crate: `["planner", "grammar"]`; the crate root is empty.

@@ -14,6 +14,7 @@
 mod cli;
 mod conformance;
 mod eval;
+mod generate;
 mod layers;
 mod llm;
 mod planner;

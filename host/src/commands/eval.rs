@@ -32,9 +32,16 @@ pub struct EvalArgs {
     /// Explicit seeds instead of 1..=trials, e.g. `--seeds 1,2,3`.
     #[arg(long, value_delimiter = ',')]
     seeds: Vec<u64>,
-    /// Turn one planner feature off (the paper's Table IV).
+    /// Turn one planner feature off (the paper's Table IV, and our levers: examples,
+    /// feasibility).
     #[arg(long, value_enum)]
     ablate: Option<Ablation>,
+    /// Worked examples shown per task (the K most similar of the bank), or `off`.
+    #[arg(long, default_value_t = super::run::Examples(lightplanner::planner::DEFAULT_EXAMPLES), value_parser = super::run::parse_examples)]
+    examples: super::run::Examples,
+    /// A bank of worked examples (default: the built-in one).
+    #[arg(long)]
+    bank: Option<PathBuf>,
     /// Only these tasks (comma-separated names).
     #[arg(long, value_delimiter = ',')]
     tasks: Vec<String>,
@@ -115,6 +122,8 @@ pub fn run(args: EvalArgs) -> Result<ExitCode> {
         "model": args.model,
         "seeds": seeds,
         "ablate": args.ablate,
+        "examples": args.examples.0,
+        "bank": args.bank.as_ref().map(|p| p.display().to_string()),
         "tasks": tasks.iter().map(|t| t.name()).collect::<Vec<_>>(),
         "robot": args.robot,
         "max_tokens": args.max_tokens,
@@ -133,6 +142,7 @@ pub fn run(args: EvalArgs) -> Result<ExitCode> {
     local.generate.max_tokens = args.max_tokens;
     let mut replies = super::model::open(&spec, &OpenOptions { local, ..OpenOptions::default() })?;
 
+    let bank = args.bank.as_deref().map(super::model::open_bank).transpose()?;
     let stop = super::terminal::stop_on_ctrl_c("stopping after this episode; run the same command again to resume");
 
     let total = (tasks.len() * seeds.len()) as u64;
@@ -156,7 +166,7 @@ pub fn run(args: EvalArgs) -> Result<ExitCode> {
                 break 'tasks;
             }
             bar.set_message(format!("{} seed {seed}", task.name()));
-            let episode = run_episode(task, seed, &args, &mut replies, &out_dir, &stop)?;
+            let episode = run_episode(task, seed, &args, bank.as_ref(), &mut replies, &out_dir, &stop)?;
             if let Some(episode) = episode {
                 out_dir.save(&episode).map_err(anyhow::Error::msg)?;
                 episodes.push(episode);
@@ -195,6 +205,7 @@ fn run_episode(
     task: &Task,
     seed: u64,
     args: &EvalArgs,
+    bank: Option<&Arc<lightplanner::examples::Bank>>,
     replies: &mut Source,
     out_dir: &OutDir,
     stop: &Arc<AtomicBool>,
@@ -203,6 +214,8 @@ fn run_episode(
     let template = replies.template().clone();
     let mut model = replies.for_task(task, &robot)?;
     let mut options = RunOptions::defaults(task, template, seed, &args.robot);
+    options.examples = args.examples.0;
+    options.bank = bank.cloned();
     options.constrain = args.local.constrain;
     if let Some(ablation) = args.ablate {
         ablation.apply(&mut options);

@@ -5,6 +5,7 @@
 
 mod bench;
 mod eval;
+mod generate;
 mod inspect;
 mod model;
 mod pack;
@@ -75,6 +76,15 @@ enum Command {
     /// `bench constrain` (invalid actions and mask cost with and without the step grammar).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Generate tasks over random scenes from templates (simple and dynamic: largest,
+    /// leftmost, n-th from a side, nearest, on top, hidden, conditional), each proven by the
+    /// oracle; never a shipped task, never an action order of the unseen split.
+    ///
+    /// Example: lightplanner generate-tasks --count 24 --out my-tasks
+    GenerateTasks(generate::GenerateArgs),
+    /// The bank of worked examples the planner retrieves per task: `bank build`.
+    #[command(subcommand)]
+    Bank(generate::BankCommand),
     /// Local models: pull one into the cache, list what is registered and cached.
     #[command(subcommand)]
     Model(model::ModelCommand),
@@ -151,6 +161,8 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Run(args) => run::run(*args),
         Command::Replay(args) => run::replay(args),
         Command::Model(command) => model::run(command),
+        Command::GenerateTasks(args) => generate::generate(args),
+        Command::Bank(command) => generate::bank(command),
         Command::Bench(command) => bench::run(command),
         Command::Eval(args) => eval::run(*args),
         Command::Build(args) => pack::build(args),

@@ -195,3 +195,9 @@ pub fn open(spec: &ModelSpec, options: &OpenOptions) -> Result<Source> {
 pub fn open_local(spec: &str, local: &LocalArgs) -> Result<LocalModel> {
     Ok(model::open_local(&spec.parse()?, &local.options(), &mut Bar::default())?)
 }
+
+/// A bank of worked examples from a file (`--bank`).
+pub fn open_bank(path: &std::path::Path) -> Result<std::sync::Arc<lightplanner::examples::Bank>> {
+    let bank = lightplanner::examples::Bank::load(&lightplanner::catalog::Location::Disk(path.to_path_buf()))?;
+    Ok(std::sync::Arc::new(bank))
+}

@@ -45,9 +45,14 @@ pub struct RunArgs {
     /// Box centres and areas in memory (off: the paper-faithful setting).
     #[arg(long, value_parser = ["on", "off"], default_value = "on")]
     derived: String,
-    /// Include the one-shot worked example in the system prompt.
-    #[arg(long, value_parser = ["on", "off"], default_value = "on")]
-    example: String,
+    /// Worked examples of other tasks shown before the task: the K most similar of the bank
+    /// (generated tasks solved by the oracle), or `off`.
+    #[arg(long, default_value_t = Examples(lightplanner::planner::DEFAULT_EXAMPLES), value_parser = parse_examples)]
+    examples: Examples,
+    /// A bank of worked examples to retrieve from (`lightplanner bank build`; default: the one
+    /// built in).
+    #[arg(long)]
+    bank: Option<PathBuf>,
     /// The model's chat template: a tokenizer_config.json or a Jinja file (default: built-in
     /// ChatML with Qwen2.5-style tools).
     #[arg(long)]
@@ -87,6 +92,24 @@ pub struct RunArgs {
     /// Only the summary JSON on stdout; the human stream goes to stderr.
     #[arg(long)]
     json: bool,
+}
+
+/// `--examples K|off`.
+#[derive(Debug, Clone, Copy)]
+pub struct Examples(pub usize);
+
+impl std::fmt::Display for Examples {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.0 == 0 { f.write_str("off") } else { write!(f, "{}", self.0) }
+    }
+}
+
+/// `off` or a count.
+pub fn parse_examples(text: &str) -> Result<Examples, String> {
+    match text {
+        "off" | "0" => Ok(Examples(0)),
+        n => n.parse().map(Examples).map_err(|_| format!("'{n}': give a number of examples or `off`")),
+    }
 }
 
 /// Arguments of `replay`.
@@ -148,7 +171,8 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         max_steps: args.max_steps.unwrap_or(defaults.max_steps),
         memory: args.memory,
         derived: args.derived == "on",
-        example: args.example == "on",
+        examples: args.examples.0,
+        bank: args.bank.as_deref().map(super::model::open_bank).transpose()?,
         approve: args.approve,
         trace_prompts: args.trace_prompts,
         constrain: args.local.constrain,

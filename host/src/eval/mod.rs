@@ -45,13 +45,15 @@ pub enum SuiteError {
     Empty(String),
 }
 
-/// Names of the shipped suites: the folders of `tasks/` holding task files (not `scenes`).
+/// Names of the shipped suites: the folders of `tasks/` holding task files (not `scenes`, nor
+/// `bank`, the worked examples).
 pub fn builtin_suites() -> Vec<String> {
     let names: std::collections::BTreeSet<String> = catalog::builtin_files("tasks/")
         .filter_map(|p| {
             let rest = p.strip_prefix("tasks/")?;
             let (dir, file) = rest.split_once('/')?;
-            (dir != "scenes" && file.ends_with(".json") && !file.contains('/')).then(|| dir.to_string())
+            (!["scenes", "bank"].contains(&dir) && file.ends_with(".json") && !file.contains('/'))
+                .then(|| dir.to_string())
         })
         .collect();
     names.into_iter().collect()
@@ -99,6 +101,10 @@ pub enum Ablation {
     Memory,
     /// Detections without the derived area / centre.
     Derived,
+    /// The built-in one-shot example instead of worked examples retrieved per task.
+    Examples,
+    /// No feasibility check: infeasible calls are offered by the grammar and run (and fail).
+    Feasibility,
 }
 
 impl Ablation {
@@ -109,6 +115,8 @@ impl Ablation {
             Ablation::Reasoning => options.reasoning = false,
             Ablation::Memory => options.memory = crate::memory::MemoryMode::Full,
             Ablation::Derived => options.derived = false,
+            Ablation::Examples => options.bank = Some(std::sync::Arc::new(crate::examples::Bank::empty())),
+            Ablation::Feasibility => options.feasible_only = false,
         }
     }
 }

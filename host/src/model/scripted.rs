@@ -1,9 +1,12 @@
 //! `scripted`: the simulator's oracle as a model. It writes the same reply format a real model
-//! must (three reasoning lines, one `[action]`, laid out as the step grammar spells it), so the
-//! whole planner path — parse, validate,
-//! dispatch, memory, trace — is exercised without any weights.
+//! must (three reasoning lines by [`crate::reasoning`], true of what the planner observes, and
+//! one `[action]` laid out as the step grammar spells it), so the whole planner path — parse,
+//! validate, dispatch, memory, trace — is exercised without any weights, and its transcripts
+//! are the worked examples of the bank.
 
 use super::{Model, ModelError, Reply, Request};
+use crate::action::{Dialect, ParsedAction};
+use crate::memory::{Memory, MemoryMode};
 use crate::oracle::{self, Decision, GroundTruth};
 use crate::task::Task;
 
@@ -32,21 +35,18 @@ impl Model for ScriptedModel<'_> {
             Ok(Decision::Done) => return Err(ModelError::GaveUp("the reference plan is complete".into())),
             Err(stuck) => return Err(ModelError::GaveUp(stuck.to_string())),
         };
-        let feedback = match request.history.last() {
-            None => "nothing has been done yet.".to_string(),
-            Some(turn) if turn.outcome.is_success() => format!("{} succeeded.", turn.skill().unwrap_or("the step")),
-            Some(turn) => format!(
-                "{} failed ({}); try again.",
-                turn.skill().unwrap_or("the step"),
-                turn.outcome.feedback.as_deref().unwrap_or("no feedback")
-            ),
+        let mut memory = Memory::new(MemoryMode::Compact, true);
+        for record in request.history {
+            memory.record(record.clone());
+        }
+        let parsed = ParsedAction {
+            name: action.skill.clone(),
+            arguments: action.args.clone(),
+            dialect: Dialect::Native,
+            repairs: Vec::new(),
         };
-        let step = &self.task.spec.plan[action.step];
-        let goal = format!("plan step {} of {} is {}.", action.step + 1, self.task.spec.plan.len(), step.skill);
-        let parameters = match action.args.get("box") {
-            Some(b) => format!("the box {b} is the target's box in the latest detection."),
-            None => "no box needed.".to_string(),
-        };
+        let instruction = &self.task.spec.instruction;
+        let lines = crate::reasoning::write(instruction, request.history, &memory.candidates(), &parsed);
         let schema = request
             .tools
             .iter()
@@ -54,7 +54,7 @@ impl Model for ScriptedModel<'_> {
             .find(|f| f.get("name").and_then(|n| n.as_str()) == Some(action.skill.as_str()))
             .and_then(|f| f.get("parameters"));
         let call = crate::action::write_call(&action.skill, &action.args, schema);
-        let text = format!("Feedback: {feedback}\nGoal: {goal}\nParameters: {parameters}\n[action]{call}[/action]");
+        let text = format!("{}\n[action]{call}[/action]", lines.text());
         on_token(&text);
         Ok(Reply { text, decode_ms: started.elapsed().as_secs_f64() * 1e3, ..Default::default() })
     }

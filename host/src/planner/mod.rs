@@ -14,6 +14,7 @@ pub mod templates;
 
 use crate::action::{self, ParsedAction};
 use crate::annotation::Role;
+use crate::examples::{self, Bank};
 use crate::goal::{self, GoalReport};
 use crate::memory::{self, Memory, MemoryMode, StepRecord};
 use crate::model::chat::{ChatTemplate, Message, TemplateError};
@@ -25,6 +26,16 @@ use crate::trace::{self, Event, PhaseTimes, TraceWriter};
 use serde::Serialize;
 use std::time::Instant;
 
+/// Worked examples per task by default (`--examples`).
+pub const DEFAULT_EXAMPLES: usize = 2;
+
+/// The bank built into the binary, read once.
+fn builtin_bank() -> Option<&'static Bank> {
+    static BANK: std::sync::OnceLock<Option<Bank>> = std::sync::OnceLock::new();
+    BANK.get_or_init(|| Bank::builtin().inspect_err(|e| tracing::warn!(%e, "no built-in bank of worked examples")).ok())
+        .as_ref()
+}
+
 /// How a run is planned.
 pub struct RunOptions {
     /// Most model calls.
@@ -35,8 +46,12 @@ pub struct RunOptions {
     pub memory: MemoryMode,
     /// Box centres and areas in memory.
     pub derived: bool,
-    /// Include the one-shot worked example in the system prompt.
-    pub example: bool,
+    /// Worked examples of other tasks shown before the task (`--examples K`): the `k` most
+    /// similar of the bank; 0: none at all. Should the bank hold none, the built-in one-shot
+    /// example stands in.
+    pub examples: usize,
+    /// The bank they come from (`None`: the one built into the binary).
+    pub bank: Option<std::sync::Arc<Bank>>,
     /// The chat template.
     pub template: ChatTemplate,
     /// World seed (recorded in the trace).
@@ -55,6 +70,9 @@ pub struct RunOptions {
     pub static_skills: bool,
     /// How much of each reply a local model's decoder constrains to the step grammar.
     pub constrain: grammar::Constrain,
+    /// Offer and run only feasible calls (the `feasibility` ablation turns it off: infeasible
+    /// calls are then offered and run, and fail as they would on a robot without the check).
+    pub feasible_only: bool,
 }
 
 impl RunOptions {
@@ -68,7 +86,8 @@ impl RunOptions {
             max_invalid: 3,
             memory: MemoryMode::Compact,
             derived: true,
-            example: true,
+            examples: DEFAULT_EXAMPLES,
+            bank: None,
             template,
             seed,
             robot: robot.to_string(),
@@ -77,6 +96,7 @@ impl RunOptions {
             reasoning: true,
             static_skills: false,
             constrain: grammar::Constrain::Full,
+            feasible_only: true,
         }
     }
 }
@@ -215,15 +235,25 @@ pub struct Planner<'a> {
     /// Every tool with its full parameters (what static templates fill in).
     all_tools: Vec<serde_json::Value>,
     system: String,
+    /// The task's worked examples as the user turn shows them (empty: none).
+    examples: String,
 }
 
 impl<'a> Planner<'a> {
     /// Prepare a run; `trace` receives every event.
     pub fn new(robot: &'a Robot, task: &'a Task, options: RunOptions, trace: Option<TraceWriter>) -> Self {
-        let system = prompt::system(options.reasoning, options.example, options.static_skills);
+        let retrieved = match (&options.bank, options.examples) {
+            (_, 0) => String::new(),
+            (Some(bank), k) => examples::render(&bank.nearest(&task.spec.instruction, k)),
+            (None, k) => {
+                builtin_bank().map(|b| examples::render(&b.nearest(&task.spec.instruction, k))).unwrap_or_default()
+            }
+        };
+        let one_shot = options.examples > 0 && retrieved.is_empty();
+        let system = prompt::system(options.reasoning, one_shot, options.static_skills);
         let all_tools = robot.tools();
         let tools = if options.static_skills { templates::static_tools(&all_tools) } else { all_tools.clone() };
-        Self { robot, task, tools, all_tools, options, trace, system }
+        Self { robot, task, tools, all_tools, options, trace, system, examples: retrieved }
     }
 
     /// The tool lists again, when the robot's packs were swapped since they were made.
@@ -257,11 +287,13 @@ impl<'a> Planner<'a> {
                     None => feasibility.tracked.held_label.as_deref(),
                 };
                 let text = memory.compact_text(self.options.max_steps, held);
-                messages.push(Message::new("user", prompt::user_turn(instruction, &text)));
+                let turn = format!("{}{}", self.examples, prompt::user_turn(instruction, &text));
+                messages.push(Message::new("user", turn));
                 (messages, text)
             }
             MemoryMode::Full => {
-                messages.push(Message::new("user", prompt::user_turn(instruction, "see the conversation.")));
+                let turn = format!("{}{}", self.examples, prompt::user_turn(instruction, "see the conversation."));
+                messages.push(Message::new("user", turn));
                 let mut text = String::new();
                 for (reply, result) in memory.history() {
                     text.push_str(&reply);
@@ -295,6 +327,7 @@ impl<'a> Planner<'a> {
             max_steps: o.max_steps,
         };
         self.emit(observer, start)?;
+        self.robot.check_feasibility(self.options.feasible_only);
         let mut memory = Memory::new(self.options.memory, self.options.derived);
         let mut totals = PhaseTimes::default();
         let mut end = (EndReason::StepLimit, Some(format!("the step limit ({}) was reached", self.options.max_steps)));
@@ -543,7 +576,8 @@ impl<'a> Planner<'a> {
         let sources = |skill: &str| self.robot.detection_sources(skill);
         let candidates = memory.candidates();
         let feasibility = self.robot.feasibility();
-        let feasible = |skill: &str, label: Option<&str>| feasibility.allows(skill, label).is_ok();
+        let only = self.options.feasible_only;
+        let feasible = |skill: &str, label: Option<&str>| !only || feasibility.allows(skill, label).is_ok();
         let inputs = grammar::StepInputs {
             tools: &self.tools,
             sources: &sources,

@@ -84,6 +84,8 @@ pub struct Robot {
     caps: Arc<Capabilities>,
     /// What the host tracks between calls for the feasibility check.
     tracked: Mutex<Tracked>,
+    /// Whether calls are checked for feasibility (off only for the `feasibility` ablation).
+    checked: std::sync::atomic::AtomicBool,
 }
 
 /// The packs of a robot at one moment, with the skill -> pack index.
@@ -220,6 +222,7 @@ impl Robot {
             packs: RwLock::new(Arc::new(PackSet::new(packs))),
             caps,
             tracked: Mutex::new(Tracked::default()),
+            checked: std::sync::atomic::AtomicBool::new(true),
         }
     }
 
@@ -284,6 +287,12 @@ impl Robot {
         }
     }
 
+    /// Check calls for feasibility (the default), or not (the `feasibility` ablation: what a
+    /// robot without the check would run).
+    pub fn check_feasibility(&self, on: bool) {
+        self.checked.store(on, std::sync::atomic::Ordering::Relaxed);
+    }
+
     /// The profile's label words -> kinds.
     pub fn kinds(&self) -> &KindMap {
         &self.profile.kinds
@@ -321,7 +330,9 @@ impl Robot {
             return Ok(Outcome::invalid_args(skill, violations));
         }
         let feasibility = self.feasibility();
-        if let Err(why) = feasibility.check_call(skill, args, schema.detection_sources()) {
+        if self.checked.load(std::sync::atomic::Ordering::Relaxed)
+            && let Err(why) = feasibility.check_call(skill, args, schema.detection_sources())
+        {
             return Ok(Outcome::host_failure(skill, Cause::Infeasible, why));
         }
         let outcome = self.run_sandboxed(&pack, skill, &args.to_string());

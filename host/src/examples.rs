@@ -1,0 +1,168 @@
+//! Worked examples retrieved per task: a bank of compact transcripts of generated tasks solved
+//! by the oracle (`lightplanner bank build`), each step in the exact reply format — the memory
+//! as the planner renders it, the reasoning writer's three lines, the action. For a task, the
+//! `k` transcripts most similar to its instruction (by its words: the property it picks by, its
+//! verbs, its nouns) are put before the first `Task goal:` of the user turn, so the system text
+//! and tools stay a prefix every task shares, and a task's examples are a prefix all its steps
+//! share (the KV cache keeps both). No network and no second model: word overlap decides.
+//!
+//! What GPT-4 got in the paper's GPT-4 + LightPlanner setting: one worked example per task
+//! type.
+
+use crate::catalog::{self, Location};
+use crate::diagnostic::Diagnostic;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeSet;
+
+/// Where the default bank lives in the catalog (committed; a test proves it is what
+/// `bank build` makes now).
+pub const DEFAULT_BANK: &str = "tasks/bank/bank.json";
+
+/// One step of a worked example: what the model was shown and what it replied.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ExampleStep {
+    /// The `Memories:` text of that step.
+    pub memory: String,
+    /// The reply: three reasoning lines and the action.
+    pub reply: String,
+}
+
+/// One worked example: a generated task's instruction and the steps that show its reasoning.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Example {
+    /// The generated task it came from.
+    pub task: String,
+    /// The template that made the task (the kind of task).
+    pub template: String,
+    /// Its instruction.
+    pub instruction: String,
+    /// Its steps, the decisive ones (where a box is chosen) and the one after.
+    pub steps: Vec<ExampleStep>,
+}
+
+/// A bank of worked examples.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Bank {
+    /// How it was made (the command, for a rebuild).
+    pub made_by: String,
+    /// The examples.
+    pub examples: Vec<Example>,
+}
+
+/// Words that carry no meaning for similarity.
+const STOP: &[&str] = &[
+    "the", "a", "an", "it", "then", "and", "of", "to", "there", "is", "that", "its", "up", "off", "in", "into", "on",
+    "onto", "from",
+];
+/// Words naming how an object is chosen: they decide what reasoning a task needs.
+const PROPERTY: &[&str] = &[
+    "largest",
+    "biggest",
+    "larger",
+    "smallest",
+    "smaller",
+    "leftmost",
+    "rightmost",
+    "left",
+    "right",
+    "second",
+    "nearest",
+    "closest",
+    "top",
+    "sits",
+    "stack",
+    "hidden",
+    "if",
+    "otherwise",
+];
+/// Verbs naming the skills a task needs.
+const VERBS: &[&str] =
+    &["pick", "grab", "lift", "put", "place", "move", "stack", "press", "release", "wipe", "clean", "open", "close"];
+/// Colours: they name objects of one scene, not kinds of task.
+const COLOURS: &[&str] = &["red", "blue", "green", "yellow", "orange", "purple", "pink", "white", "black"];
+
+/// The content words of an instruction, lower case, singular.
+fn words(text: &str) -> BTreeSet<String> {
+    lightplanner_sim::perception::query_words(text).into_iter().filter(|w| !STOP.contains(&w.as_str())).collect()
+}
+
+/// How much two instructions ask for the same kind of task: shared property words count most,
+/// then verbs, then other nouns; colours least.
+fn similarity(a: &BTreeSet<String>, b: &BTreeSet<String>) -> f64 {
+    let weight = |w: &str| {
+        if PROPERTY.contains(&w) {
+            4.0
+        } else if VERBS.contains(&w) {
+            2.0
+        } else if COLOURS.contains(&w) {
+            0.25
+        } else {
+            1.0
+        }
+    };
+    let shared: f64 = a.intersection(b).map(|w| weight(w)).sum();
+    let missing: f64 = a.symmetric_difference(b).filter(|w| PROPERTY.contains(&w.as_str())).map(|w| weight(w)).sum();
+    shared - 0.5 * missing
+}
+
+impl Bank {
+    /// A bank with no example (a planner given it falls back to the built-in one-shot).
+    pub fn empty() -> Bank {
+        Bank { made_by: "empty".into(), examples: Vec::new() }
+    }
+
+    /// The bank in `location` (a file written by `bank build`).
+    pub fn load(location: &Location) -> Result<Bank, Diagnostic> {
+        let text = location.read_text().map_err(|e| Diagnostic::file(location, format!("cannot read: {e}")))?;
+        serde_json::from_str(&text)
+            .map_err(|e| Diagnostic::file(location, format!("not a bank of worked examples: {e}")))
+    }
+
+    /// The bank built into the binary.
+    pub fn builtin() -> Result<Bank, Diagnostic> {
+        Self::load(&Location::Builtin(DEFAULT_BANK.into()))
+    }
+
+    /// The `k` examples most like `instruction`, of distinct templates, best first.
+    pub fn nearest(&self, instruction: &str, k: usize) -> Vec<&Example> {
+        let query = words(instruction);
+        let mut scored: Vec<(f64, &Example)> =
+            self.examples.iter().map(|e| (similarity(&query, &words(&e.instruction)), e)).collect();
+        scored.sort_by(|a, b| b.0.total_cmp(&a.0).then_with(|| a.1.task.cmp(&b.1.task)));
+        let mut out: Vec<&Example> = Vec::new();
+        for (_, example) in scored {
+            if out.len() == k {
+                break;
+            }
+            if out.iter().all(|e| e.template != example.template) {
+                out.push(example);
+            }
+        }
+        out
+    }
+}
+
+/// The examples as the user turn shows them, before the task's own `Task goal:`.
+pub fn render(examples: &[&Example]) -> String {
+    if examples.is_empty() {
+        return String::new();
+    }
+    let mut out = String::from(
+        "Worked examples of other tasks in other scenes (copy how they reason, never their objects or boxes):\n",
+    );
+    for (i, example) in examples.iter().enumerate() {
+        out.push_str(&format!("Example {}. Task goal: {}\n", i + 1, example.instruction));
+        for (j, step) in example.steps.iter().enumerate() {
+            let lead = if j == 0 { "Memories: " } else { "Next step. Memories: " };
+            out.push_str(&format!("{lead}{}\nReply:\n{}\n", step.memory, step.reply));
+        }
+        out.push_str("End of example.\n");
+    }
+    out.push_str("Now your task.\n");
+    out
+}
+
+/// Whether the catalog holds the default bank (a build without `tasks/bank/` has none).
+pub fn has_builtin() -> bool {
+    catalog::builtin_file(DEFAULT_BANK).is_some()
+}

@@ -1,0 +1,84 @@
+//! `lightplanner bank build`: solve generated tasks with the scripted model through the real
+//! planner (so each step's memory is exactly what a model is shown, and each reply is the
+//! reasoning writer's three lines and the oracle's action), and keep the steps that show the
+//! reasoning: the first step that acts on a detected box, and the one after it.
+
+use super::{GenerateError, Generated};
+use crate::examples::{Bank, Example, ExampleStep};
+use crate::model::chat::ChatTemplate;
+use crate::model::scripted::ScriptedModel;
+use crate::oracle::SimTruth;
+use crate::planner::{Observer, Planner, RunOptions};
+use crate::trace::Event;
+use std::path::Path;
+
+/// Steps kept per example: the decisive one and the one after it.
+const STEPS_KEPT: usize = 2;
+
+/// Collects each step's memory and reply.
+#[derive(Default)]
+struct Steps {
+    memory: Vec<String>,
+    replies: Vec<String>,
+}
+
+impl Observer for Steps {
+    fn event(&mut self, event: &Event) {
+        match event {
+            Event::Prompt { memory, .. } => self.memory.push(memory.clone()),
+            Event::ModelOutput { text, .. } => self.replies.push(text.clone()),
+            _ => {}
+        }
+    }
+}
+
+/// The worked example of one generated task; `None` when its run did not succeed.
+pub fn example(generated: &Generated) -> Option<Example> {
+    let task = &generated.task;
+    let robot = task.sim_robot(task.robot(), 0).ok()?;
+    let mut model = ScriptedModel::new(task, Box::new(SimTruth(&robot)));
+    let options = RunOptions { examples: 0, ..RunOptions::defaults(task, ChatTemplate::chatml(), 0, task.robot()) };
+    let mut steps = Steps::default();
+    let summary = Planner::new(&robot, task, options, None).run(&mut model, &mut steps).ok()?;
+    if !summary.success {
+        return None;
+    }
+    let decisive = steps.replies.iter().position(|r| r.contains("\"box\""))?;
+    let kept = (decisive..steps.replies.len().min(decisive + STEPS_KEPT))
+        .map(|i| {
+            let memory =
+                if i > decisive { shorten(&steps.memory[i], &steps.memory[i - 1]) } else { steps.memory[i].clone() };
+            ExampleStep { memory, reply: steps.replies[i].clone() }
+        })
+        .collect();
+    Some(Example {
+        task: task.name().to_string(),
+        template: generated.template.to_string(),
+        instruction: task.spec.instruction.clone(),
+        steps: kept,
+    })
+}
+
+/// `memory` with the detection listing it shares with `previous` said in three words (an
+/// example is paid for in prompt tokens).
+fn shorten(memory: &str, previous: &str) -> String {
+    let listing = |text: &str| -> usize {
+        let boxes =
+            |l: &&str| l.starts_with("Latest detection") || l.starts_with("Earlier detections") || l.starts_with("- ");
+        text.lines().take_while(boxes).count()
+    };
+    let n = listing(memory);
+    let same = n > 0 && memory.lines().take(n).eq(previous.lines().take(listing(previous)));
+    if !same {
+        return memory.to_string();
+    }
+    let rest: Vec<&str> = memory.lines().skip(n).collect();
+    format!("Detections: as above.\n{}", rest.join("\n"))
+}
+
+/// Generate `count` tasks from `seed` (in `work`) and make the bank of their worked examples.
+pub fn build(count: usize, seed: u64, work: &Path) -> Result<Bank, GenerateError> {
+    let generated = super::generate(count, seed, work)?;
+    let examples = generated.iter().filter_map(example).collect();
+    Ok(Bank { made_by: format!("lightplanner bank build --count {count} --seed {seed}"), examples })
+}

@@ -1,0 +1,276 @@
+//! The reasoning writer: the three lines before an action (the paper's execution feedback,
+//! goal and parameter levels), written from what a planner can observe — the instruction, the
+//! outcomes so far and the latest detections — and the action being taken. It never reads a
+//! reference plan: a worked example (and a fine-tuning sample) must teach reasoning a model can
+//! do itself, not quote an answer it will not have.
+//!
+//! - **Feedback** says what the last outcome was.
+//! - **Goal** names the next subgoal in words, after the instruction.
+//! - **Parameters** gives the comparison that picks the box when the instruction asks for a
+//!   property ("yellow block 18496 > red block 11025, so the largest is the yellow block"),
+//!   else which detection's box it is.
+
+use crate::action::ParsedAction;
+use crate::memory::{Candidate, StepRecord, box_text, label_matches};
+use serde_json::Value;
+
+/// The three lines, without their labels.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Lines {
+    /// What the last step's result says.
+    pub feedback: String,
+    /// The next subgoal, in words.
+    pub goal: String,
+    /// Why these arguments.
+    pub parameters: String,
+}
+
+impl Lines {
+    /// The reply text before the action, in our reasoning format.
+    pub fn text(&self) -> String {
+        format!("Feedback: {}\nGoal: {}\nParameters: {}", self.feedback, self.goal, self.parameters)
+    }
+}
+
+/// A property an instruction picks its object by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Criterion {
+    Largest,
+    Smallest,
+    Leftmost,
+    Rightmost,
+    SecondLeft,
+    SecondRight,
+}
+
+impl Criterion {
+    /// The criteria an instruction names, in the order it names them.
+    fn all_in(instruction: &str) -> Vec<Criterion> {
+        let text = instruction.to_lowercase();
+        let mut found: Vec<(usize, Criterion)> = [
+            ("largest", Criterion::Largest),
+            ("biggest", Criterion::Largest),
+            ("larger", Criterion::Largest),
+            ("smallest", Criterion::Smallest),
+            ("smaller", Criterion::Smallest),
+            ("second block from the left", Criterion::SecondLeft),
+            ("second from the left", Criterion::SecondLeft),
+            ("second block from the right", Criterion::SecondRight),
+            ("second from the right", Criterion::SecondRight),
+            ("leftmost", Criterion::Leftmost),
+            ("rightmost", Criterion::Rightmost),
+        ]
+        .iter()
+        .filter_map(|(word, c)| text.find(word).map(|at| (at, *c)))
+        .collect();
+        found.sort_by_key(|(at, _)| *at);
+        found.dedup_by_key(|(_, c)| *c);
+        found.into_iter().map(|(_, c)| c).collect()
+    }
+
+    fn word(self) -> &'static str {
+        match self {
+            Criterion::Largest => "largest",
+            Criterion::Smallest => "smallest",
+            Criterion::Leftmost => "leftmost",
+            Criterion::Rightmost => "rightmost",
+            Criterion::SecondLeft => "second from the left",
+            Criterion::SecondRight => "second from the right",
+        }
+    }
+
+    /// The candidates ordered so the chosen one is first, with the number compared.
+    fn rank<'a>(self, candidates: &[&'a Candidate]) -> Vec<(&'a Candidate, f64)> {
+        let area = |c: &Candidate| (c.bbox[2] - c.bbox[0]) * (c.bbox[3] - c.bbox[1]);
+        let centre = |c: &Candidate| (c.bbox[0] + c.bbox[2]) / 2.0;
+        let mut keyed: Vec<(&Candidate, f64)> = candidates
+            .iter()
+            .map(|c| (*c, if matches!(self, Criterion::Largest | Criterion::Smallest) { area(c) } else { centre(c) }))
+            .collect();
+        keyed.sort_by(|a, b| a.1.total_cmp(&b.1));
+        match self {
+            Criterion::Largest | Criterion::Rightmost => keyed.reverse(),
+            Criterion::SecondLeft => {
+                let n = keyed.len().min(1);
+                keyed.rotate_left(n);
+            }
+            Criterion::SecondRight => {
+                keyed.reverse();
+                let n = keyed.len().min(1);
+                keyed.rotate_left(n);
+            }
+            _ => {}
+        }
+        keyed
+    }
+
+    /// "yellow block 18496 > red block 11025 > ..., so the largest is the yellow block".
+    fn comparison(self, ranked: &[(&Candidate, f64)]) -> String {
+        let chosen = ranked[0].0;
+        let what = if matches!(self, Criterion::Largest | Criterion::Smallest) { "area" } else { "centre x" };
+        let mut ordered: Vec<&(&Candidate, f64)> = ranked.iter().collect();
+        ordered.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let descending = matches!(self, Criterion::Largest | Criterion::Rightmost | Criterion::SecondRight);
+        if descending {
+            ordered.reverse();
+        }
+        let sign = if descending { " > " } else { " < " };
+        let listed: Vec<String> = ordered.iter().map(|(c, v)| format!("{} {}", c.label, *v as i64)).collect();
+        format!(
+            "by {what}, {}, so the {} is the {}: box {}.",
+            listed.join(sign),
+            self.word(),
+            chosen.label,
+            box_text(&chosen.bbox)
+        )
+    }
+}
+
+/// "nearest to the blue button (544, 273): orange block 120 < red block 190, so ...", when the
+/// instruction asks for the object nearest to another and both are in memory.
+fn nearest(instruction: &str, chosen: &Candidate, peers: &[&Candidate], candidates: &[Candidate]) -> Option<String> {
+    let text = instruction.to_lowercase();
+    let after = text.split_once("nearest to the").or_else(|| text.split_once("closest to the"))?.1;
+    let anchor = candidates
+        .iter()
+        .filter(|c| c.label != chosen.label)
+        .find(|c| after.trim_start().starts_with(&c.label.to_lowercase()))?;
+    let centre = |b: &[f64; 4]| ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
+    let (ax, ay) = centre(&anchor.bbox);
+    let mut by_distance: Vec<(&Candidate, f64)> = peers
+        .iter()
+        .map(|c| {
+            let (x, y) = centre(&c.bbox);
+            (*c, (x - ax).hypot(y - ay))
+        })
+        .collect();
+    if by_distance.len() < 2 {
+        return None;
+    }
+    by_distance.sort_by(|a, b| a.1.total_cmp(&b.1));
+    if by_distance[0].0 != chosen {
+        return None;
+    }
+    let listed: Vec<String> = by_distance.iter().map(|(c, d)| format!("{} {}", c.label, *d as i64)).collect();
+    Some(format!(
+        "distance from the {}'s centre ({}, {}): {}, so the nearest is the {}: box {}.",
+        anchor.label,
+        ax as i64,
+        ay as i64,
+        listed.join(" < "),
+        chosen.label,
+        box_text(&chosen.bbox)
+    ))
+}
+
+/// "a black block was detected, so it is the one to move", or "no black block was detected, so
+/// I move the blue block instead", for an instruction of the form "If there is a X, ...;
+/// otherwise ... the Y".
+fn conditional(instruction: &str, chosen: &Candidate, candidates: &[Candidate]) -> Option<String> {
+    let text = instruction.to_lowercase();
+    let asked = text.strip_prefix("if there is a ")?.trim_start_matches("n ").split(',').next()?.trim().to_string();
+    let seen = candidates.iter().any(|c| c.label.to_lowercase() == asked);
+    let boxed = box_text(&chosen.bbox);
+    Some(if seen && chosen.label.to_lowercase() == asked {
+        format!("a {asked} was detected, so it is the one to move: box {boxed}.")
+    } else if !seen {
+        format!("no {asked} was detected, so I move the {} instead: box {boxed}.", chosen.label)
+    } else {
+        return None;
+    })
+}
+
+/// The object names a call's arguments use, the held one first (`put`: object1, object2).
+fn named(action: &ParsedAction) -> Vec<String> {
+    ["object", "object1", "object2"]
+        .iter()
+        .filter_map(|k| action.arguments.get(*k).and_then(Value::as_str).map(str::to_string))
+        .collect()
+}
+
+fn feedback(history: &[StepRecord]) -> String {
+    let Some(last) = history.last() else { return "nothing has been done yet.".into() };
+    let skill = last.skill().unwrap_or("the last step");
+    if !last.outcome.is_success() {
+        let said = last.outcome.feedback.as_deref().unwrap_or("no reason given");
+        let said: String = said.split_whitespace().collect::<Vec<_>>().join(" ").chars().take(140).collect();
+        let said = said.trim_end_matches('.');
+        return format!("{skill} failed ({said}); I must try another way.");
+    }
+    match last.outcome.result.as_ref().and_then(Value::as_array) {
+        Some(found) => {
+            let labels: Vec<&str> = found.iter().filter_map(|d| d["label"].as_str()).collect();
+            format!("the detection succeeded and found {}: {}.", labels.len(), labels.join(", "))
+        }
+        None => format!("{skill} succeeded."),
+    }
+}
+
+fn goal(instruction: &str, action: &ParsedAction) -> String {
+    let task = instruction.trim().trim_end_matches('.');
+    let names = named(action);
+    let next = match (action.name.as_str(), names.as_slice()) {
+        ("taskFinish", _) => return format!("everything the task asks ({task}) is done, so I finish."),
+        ("2dDetection", [query, ..]) => format!("next I detect \"{query}\" to get the boxes I need"),
+        ("put", [held, place, ..]) => format!("next I put the {held} on or into the {place}"),
+        (skill, [object, ..]) => format!("next I {} the {object}", verb(skill)),
+        (skill, []) => format!("next I call {skill}"),
+    };
+    format!("{task}; {next}.")
+}
+
+fn verb(skill: &str) -> &str {
+    match skill {
+        "pushButton" => "press",
+        other => other,
+    }
+}
+
+fn parameters(instruction: &str, action: &ParsedAction, candidates: &[Candidate]) -> String {
+    if action.name == "2dDetection" {
+        let query = action.arguments.get("object").and_then(Value::as_str).unwrap_or("object");
+        return format!("the query is \"{query}\".");
+    }
+    let Some(bbox) = action.arguments.get("box").and_then(Value::as_array) else {
+        return "no arguments are needed.".into();
+    };
+    let target = named(action).last().cloned().unwrap_or_default();
+    let chosen = candidates.iter().find(|c| {
+        let b = &c.bbox;
+        bbox.len() == 4 && bbox.iter().zip(b).all(|(v, x)| v.as_f64().is_some_and(|v| (v - x).abs() < 0.5))
+    });
+    let Some(chosen) = chosen else { return format!("the {target}'s box from the detection.") };
+    // The comparison, when the instruction picks this object by a property.
+    let class = chosen.label.split_whitespace().last().unwrap_or("object").to_string();
+    let peers: Vec<&Candidate> =
+        candidates.iter().filter(|c| c.label.split_whitespace().last() == Some(class.as_str())).collect();
+    if let Some(line) = nearest(instruction, chosen, &peers, candidates) {
+        return line;
+    }
+    if let Some(line) = conditional(instruction, chosen, candidates) {
+        return line;
+    }
+    for criterion in Criterion::all_in(instruction) {
+        if peers.len() < 2 {
+            break;
+        }
+        let ranked = criterion.rank(&peers);
+        if ranked[0].0 == chosen {
+            return criterion.comparison(&ranked);
+        }
+    }
+    if !label_matches(&target, &chosen.label) {
+        return format!("the {} is the {target} here: box {}.", chosen.label, box_text(&chosen.bbox));
+    }
+    format!("the {}'s box is {}.", chosen.label, box_text(&chosen.bbox))
+}
+
+/// The three lines before `action`, given the instruction, the steps so far and the boxes
+/// memory holds (what the planner shows the model).
+pub fn write(instruction: &str, history: &[StepRecord], candidates: &[Candidate], action: &ParsedAction) -> Lines {
+    Lines {
+        feedback: feedback(history),
+        goal: goal(instruction, action),
+        parameters: parameters(instruction, action, candidates),
+    }
+}
