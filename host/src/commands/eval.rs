@@ -123,6 +123,7 @@ pub fn run(args: EvalArgs) -> Result<ExitCode> {
         "seeds": seeds,
         "ablate": args.ablate,
         "examples": args.examples.0,
+        "choose_max": args.local.choose_max(),
         "bank": args.bank.as_ref().map(|p| p.display().to_string()),
         "tasks": tasks.iter().map(|t| t.name()).collect::<Vec<_>>(),
         "robot": args.robot,
@@ -215,6 +216,7 @@ fn run_episode(
     let mut model = replies.for_task(task, &robot)?;
     let mut options = RunOptions::defaults(task, template, seed, &args.robot);
     options.examples = args.examples.0;
+    options.choose_max = args.local.choose_max();
     options.bank = bank.cloned();
     options.constrain = args.local.constrain;
     if let Some(ablation) = args.ablate {

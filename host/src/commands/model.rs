@@ -161,6 +161,14 @@ pub struct LocalArgs {
     /// validator still check it).
     #[arg(long, value_enum, default_value_t = Constrain::Full)]
     pub constrain: Constrain,
+    /// How a call is completed once its skill is written: `greedy` (token by token) or
+    /// `score` (the most likely of the skill's feasible calls, when at most --choose-max
+    /// remain).
+    #[arg(long, value_enum, default_value_t = Choose::Greedy)]
+    pub choose: Choose,
+    /// With --choose score: the most candidate calls scored.
+    #[arg(long, default_value_t = 6)]
+    pub choose_max: usize,
     /// Speculative decoding: this smaller model (same tokenizer, e.g.
     /// qwen2.5-coder-0.5b-instruct for the 1.5B) drafts tokens the model checks in one pass;
     /// greedy replies stay token for token the model's own.
@@ -171,7 +179,21 @@ pub struct LocalArgs {
     pub lookahead: usize,
 }
 
+/// `--choose`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Choose {
+    /// Token by token under the grammar.
+    Greedy,
+    /// The most likely feasible call, by summed log-probability.
+    Score,
+}
+
 impl LocalArgs {
+    /// The planner's `choose_max` for these flags (0: greedy).
+    pub fn choose_max(&self) -> usize {
+        if self.choose == Choose::Score { self.choose_max } else { 0 }
+    }
+
     /// The library's options for these flags (generation settings at their defaults).
     pub fn options(&self) -> LocalOptions {
         LocalOptions {

@@ -176,6 +176,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         approve: args.approve,
         trace_prompts: args.trace_prompts,
         constrain: args.local.constrain,
+        choose_max: args.local.choose_max(),
         ..defaults
     };
     let trace = args.trace.as_deref().map(TraceWriter::create).transpose()?;

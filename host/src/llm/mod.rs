@@ -38,6 +38,8 @@ pub struct Completion {
     pub decode_ms: f64,
     /// How constrained decoding went (with a grammar).
     pub constraint: Option<constrain::ConstraintStats>,
+    /// When the call was chosen by likelihood: among how many candidates.
+    pub chose_among: Option<usize>,
 }
 
 /// How replies are generated.
@@ -248,6 +250,21 @@ impl LocalModel {
         grammar: Option<&str>,
         on_token: &mut dyn FnMut(&str),
     ) -> Result<Completion, LlmError> {
+        self.complete_choosing(text, grammar, None, on_token)
+    }
+
+    /// As [`LocalModel::complete`]; with `choices` (skill -> the complete `arguments` texts of its
+    /// feasible calls) and a most `max`, once the reply has written a call's name and at most
+    /// `max` of that skill's calls fit what it wrote, the rest of the
+    /// call is the one the model finds most likely (summed log-probabilities of each candidate's
+    /// tokens, scored one batched pass each over the shared prefix), not its greedy path.
+    pub fn complete_choosing(
+        &mut self,
+        text: &str,
+        grammar: Option<&str>,
+        choices: Option<(&Choices, usize)>,
+        on_token: &mut dyn FnMut(&str),
+    ) -> Result<Completion, LlmError> {
         let started = Instant::now();
         let tokens = self.tokenizer.encode(text).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
         let mut constraint = grammar.map(|g| self.constraint(g)).transpose()?;
@@ -263,6 +280,13 @@ impl LocalModel {
         let end_ids = self.end_ids();
         let mut reply = ReplyText::default();
         while reply.ids.len() < self.options.max_tokens {
+            if let Some(suffixes) = choices.and_then(|(c, max)| choice_point(&reply.text, c, max)) {
+                let (best, _) = self.most_likely(&logits, &suffixes)?;
+                let tokens = self.tokenizer.encode(&suffixes[best]).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+                reply.extend(&tokens, &self.tokenizer, on_token)?;
+                reply.chosen = Some(suffixes.len());
+                break;
+            }
             if let Some(c) = constraint.as_mut() {
                 match self.take_forced(c, &mut reply, on_token)? {
                     Forced::Nothing => {}
@@ -294,6 +318,65 @@ impl LocalModel {
     }
 }
 
+/// Per skill, the `arguments` texts of its feasible calls, written as the grammar spells them.
+pub type Choices = std::collections::BTreeMap<String, Vec<String>>;
+
+/// Whether `text` (a reply so far) stands where a call's arguments begin or have begun, with
+/// between 2 and `max` of its skill's choices still fitting: the rest of each (closing the call
+/// and the action block).
+fn choice_point(text: &str, choices: &Choices, max: usize) -> Option<Vec<String>> {
+    let call = &text[text.rfind("[action]{\"name\": \"")? + "[action]{\"name\": \"".len()..];
+    let (name, rest) = call.split_once('"')?;
+    let written = rest.strip_prefix(", \"arguments\": ")?;
+    let fitting: Vec<String> = choices
+        .get(name)?
+        .iter()
+        .filter_map(|args| args.strip_prefix(written).map(|tail| format!("{tail}}}[/action]")))
+        .collect();
+    (2..=max).contains(&fitting.len()).then_some(fitting)
+}
+
+impl LocalModel {
+    /// After the prompt `text`, the index of the most likely of `suffixes` and every one's
+    /// summed log-probability (what `--choose score` does at a choice point).
+    pub fn choose_continuation(&mut self, text: &str, suffixes: &[String]) -> Result<(usize, Vec<f64>), LlmError> {
+        let tokens = self.tokenizer.encode(text).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+        let (logits, _) = self.prefill(&tokens)?;
+        self.most_likely(&logits, suffixes)
+    }
+
+    /// The index of the continuation of `suffixes` the model finds most likely after the
+    /// context whose last logits are `logits`, and each one's score; the cache is left as it was.
+    fn most_likely(&mut self, logits: &Tensor, suffixes: &[String]) -> Result<(usize, Vec<f64>), LlmError> {
+        let base = self.cached.len();
+        let first = candle_nn::ops::log_softmax(&logits.flatten_all()?, candle_core::D::Minus1)?.to_vec1::<f32>()?;
+        let mut best = (0, f64::NEG_INFINITY);
+        let mut scores = Vec::with_capacity(suffixes.len());
+        for (i, suffix) in suffixes.iter().enumerate() {
+            let tokens = self.tokenizer.encode(suffix).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+            let Some((&head, _)) = tokens.split_first() else {
+                scores.push(f64::NEG_INFINITY);
+                continue;
+            };
+            let mut score = f64::from(first[head as usize]);
+            if tokens.len() > 1 {
+                let rows = self.extend_all(&tokens[..tokens.len() - 1])?;
+                let rows = candle_nn::ops::log_softmax(&rows, candle_core::D::Minus1)?.to_vec2::<f32>()?;
+                for (row, &next) in rows.iter().zip(&tokens[1..]) {
+                    score += f64::from(row[next as usize]);
+                }
+                self.truncate_cache(base);
+            }
+            tracing::debug!(suffix, score, "candidate call");
+            scores.push(score);
+            if score > best.1 {
+                best = (i, score);
+            }
+        }
+        Ok((best.0, scores))
+    }
+}
+
 /// `logits` with every token the grammar forbids at this point set to minus infinity.
 fn masked(constraint: &mut StepConstraint, logits: &Tensor) -> Result<Tensor, LlmError> {
     let mut values = logits.flatten_all()?.to_vec1::<f32>()?;
@@ -317,6 +400,8 @@ enum Forced {
 struct ReplyText {
     ids: Vec<u32>,
     text: String,
+    /// How many candidate calls were scored, when the call was chosen by likelihood.
+    chosen: Option<usize>,
 }
 
 impl ReplyText {
@@ -340,6 +425,7 @@ impl ReplyText {
     /// The finished reply, with its timings and grammar statistics.
     fn finish(self, prefill_ms: f64, decode_start: Instant, constraint: Option<StepConstraint>) -> Completion {
         Completion {
+            chose_among: self.chosen,
             text: self.text,
             tokens: self.ids.len(),
             prefill_ms,
@@ -351,5 +437,28 @@ impl ReplyText {
     /// Whether a stop text has appeared.
     fn stopped(&self, stop: &[String]) -> bool {
         stop.iter().any(|s| self.text.contains(s.as_str()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_choice_point_is_a_written_call_name_with_few_fitting_calls() {
+        let mut choices = Choices::new();
+        choices.insert(
+            "pick".into(),
+            vec![r#"{"object": "red block", "box": [1, 2, 3, 4]}"#.into(), r#"{"object": "blue block", "box": [5, 6, 7, 8]}"#.into()],
+        );
+        let head = "Feedback: x\nGoal: y\nParameters: z\n[action]{\"name\": \"pick\", \"arguments\": ";
+        let tails = choice_point(head, &choices, 6).unwrap();
+        assert_eq!(tails[1], r#"{"object": "blue block", "box": [5, 6, 7, 8]}}[/action]"#);
+        // Part of the arguments written already: only the calls that fit, and only their rest.
+        assert_eq!(choice_point(&format!("{head}{{\"object\": \"b"), &choices, 6), None, "one fits: nothing to choose");
+        assert_eq!(choice_point(&format!("{head}{{\"object\": \""), &choices, 6).unwrap()[0], r#"red block", "box": [1, 2, 3, 4]}}[/action]"#);
+        assert_eq!(choice_point(head, &choices, 1), None, "more than the most scored");
+        assert_eq!(choice_point("[action]{\"name\": \"put\", \"arguments\": ", &choices, 6), None);
+        assert_eq!(choice_point("Feedback: x", &choices, 6), None);
     }
 }

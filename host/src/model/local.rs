@@ -33,7 +33,7 @@ impl Model for LocalModel {
     }
 
     fn generate(&mut self, request: &Request<'_>, on_token: &mut dyn FnMut(&str)) -> Result<Reply, ModelError> {
-        self.complete(request.rendered, request.grammar, on_token)
+        self.complete_choosing(request.rendered, request.grammar, request.choices, on_token)
             .map(Reply::from)
             .map_err(|e| ModelError::Failed(e.to_string()))
     }

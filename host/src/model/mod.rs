@@ -37,6 +37,9 @@ pub struct Request<'a> {
     /// The step grammar (Lark, `planner::grammar`) the reply must follow, for models that
     /// [`Model::constrains`]; `None`: unconstrained.
     pub grammar: Option<&'a str>,
+    /// For `--choose score`: per skill the feasible calls' argument texts, and how few must
+    /// remain for the model to choose among them by likelihood; `None`: greedy.
+    pub choices: Option<(&'a crate::llm::Choices, usize)>,
 }
 
 /// A model's reply.

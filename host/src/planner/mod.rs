@@ -73,6 +73,10 @@ pub struct RunOptions {
     /// Offer and run only feasible calls (the `feasibility` ablation turns it off: infeasible
     /// calls are then offered and run, and fail as they would on a robot without the check).
     pub feasible_only: bool,
+    /// `--choose score`: once a local model has written a call's name and at most this many of
+    /// that skill's feasible calls remain, the rest of the call is the most likely of them;
+    /// 0: greedy (`--choose greedy`).
+    pub choose_max: usize,
 }
 
 impl RunOptions {
@@ -97,6 +101,7 @@ impl RunOptions {
             static_skills: false,
             constrain: grammar::Constrain::Full,
             feasible_only: true,
+            choose_max: 0,
         }
     }
 }
@@ -441,6 +446,7 @@ impl<'a> Planner<'a> {
             },
         )?;
         let grammar = self.grammar(&*model, memory);
+        let choices = (grammar.is_some() && self.options.choose_max > 0).then(|| self.choices(memory));
         let request = Request {
             step,
             messages: &messages,
@@ -448,6 +454,7 @@ impl<'a> Planner<'a> {
             rendered: &rendered,
             history: memory.records(),
             grammar: grammar.as_deref(),
+            choices: choices.as_ref().map(|c| (c, self.options.choose_max)),
         };
         let reply = match model.generate(&request, &mut |t| observer.token(t)) {
             Ok(reply) => reply,
@@ -587,6 +594,49 @@ impl<'a> Planner<'a> {
             feasible: &feasible,
         };
         grammar::build(self.options.constrain, style, &inputs)
+    }
+}
+
+impl Planner<'_> {
+    /// Per skill acting on a detected box, the argument texts of its feasible calls, one per
+    /// box memory holds, written as the grammar spells them (`--choose score`). A skill with
+    /// arguments no box or held object fills is left to greedy decoding.
+    fn choices(&self, memory: &Memory) -> crate::llm::Choices {
+        let feasibility = self.robot.feasibility();
+        let held = feasibility.tracked.held_label.clone().unwrap_or_else(|| "object".into());
+        let candidates = memory.candidates();
+        let mut out = crate::llm::Choices::new();
+        for tool in &self.tools {
+            let function = tool.get("function").unwrap_or(tool);
+            let Some(name) = function.get("name").and_then(serde_json::Value::as_str) else { continue };
+            let Some(source) = self.robot.detection_sources(name).into_iter().next() else { continue };
+            let Some(label_field) = source.label.clone() else { continue };
+            let parameters = function.get("parameters");
+            let names: Vec<&str> = parameters
+                .and_then(|p| p.get("properties"))
+                .and_then(serde_json::Value::as_object)
+                .map(|p| p.keys().map(String::as_str).collect())
+                .unwrap_or_default();
+            if !names.iter().all(|n| [source.field.as_str(), label_field.as_str(), "object1"].contains(n)) {
+                continue;
+            }
+            let mut calls = Vec::new();
+            for c in candidates.iter().filter(|c| feasibility.allows(name, Some(&c.label)).is_ok() || !self.options.feasible_only) {
+                let mut args = serde_json::Map::new();
+                if names.contains(&"object1") {
+                    args.insert("object1".into(), held.clone().into());
+                }
+                args.insert(label_field.clone(), c.label.clone().into());
+                args.insert(source.field.clone(), c.box_json());
+                let call = action::write_call(name, &serde_json::Value::Object(args), parameters);
+                let prefix = format!("{{\"name\": {}, \"arguments\": ", serde_json::Value::from(name));
+                if let Some(arguments) = call.strip_prefix(&prefix).and_then(|a| a.strip_suffix('}')) {
+                    calls.push(arguments.to_string());
+                }
+            }
+            out.insert(name.to_string(), calls);
+        }
+        out
     }
 }
 

@@ -82,3 +82,35 @@ fn a_full_run_under_the_grammar_has_no_invalid_action() {
     let outputs: Vec<&Value> = events.iter().filter(|e| e["event"] == "model_output").collect();
     assert!(outputs.iter().all(|o| o["constraint"]["forced"].as_u64().unwrap() > 0), "{outputs:?}");
 }
+
+#[test]
+fn choosing_by_likelihood_takes_the_call_a_plain_prefill_scores_highest() {
+    // A short context: the check below prefills it afresh once per token.
+    let head = "Pick up the larger block: the blue block (area 3600) or the red block (area 1600).\n[action]{\"name\": \"pick\", \"arguments\": ".to_string();
+    let suffixes: Vec<String> = [
+        r#"{"object": "red block", "box": [100, 200, 140, 240]}}[/action]"#,
+        r#"{"object": "blue block", "box": [300, 200, 360, 260]}}[/action]"#,
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let mut model = model();
+    model.clear_cache();
+    let (best, scores) = model.choose_continuation(&head, &suffixes).unwrap();
+    // The same log-probabilities, token by token, from fresh prefills with no cache reuse.
+    let prompt = model.tokenizer.encode(&head).unwrap();
+    for (i, suffix) in suffixes.iter().enumerate() {
+        let tokens = model.tokenizer.encode(suffix).unwrap();
+        let mut plain = 0.0;
+        for k in 0..tokens.len() {
+            model.clear_cache();
+            let context: Vec<u32> = prompt.iter().chain(&tokens[..k]).copied().collect();
+            let (logits, _) = model.prefill(&context).unwrap();
+            let probs = candle_nn::ops::log_softmax(&logits.flatten_all().unwrap(), candle_core::D::Minus1).unwrap();
+            plain += f64::from(probs.to_vec1::<f32>().unwrap()[tokens[k] as usize]);
+        }
+        assert!((plain - scores[i]).abs() < 0.05 * plain.abs().max(1.0), "suffix {i}: batched {} against plain {plain}", scores[i]);
+    }
+    let argmax = scores.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).unwrap().0;
+    assert_eq!(best, argmax);
+}
