@@ -2,7 +2,8 @@
 //! by the oracle (`lightplanner bank build`), each step in the exact reply format — the memory
 //! as the planner renders it, the reasoning writer's three lines, the action. For a task, the
 //! `k` transcripts most similar to its instruction (by its words: the property it picks by, its
-//! verbs, its nouns) are put before the first `Task goal:` of the user turn, so the system text
+//! verbs, its nouns; a small model copies the example closest to its task best) are put before
+//! the first `Task goal:` of the user turn, so the system text
 //! and tools stay a prefix every task shares, and a task's examples are a prefix all its steps
 //! share (the KV cache keeps both). No network and no second model: word overlap decides.
 //!
@@ -79,30 +80,76 @@ const PROPERTY: &[&str] = &[
 const VERBS: &[&str] =
     &["pick", "grab", "lift", "put", "place", "move", "stack", "press", "release", "wipe", "clean", "open", "close"];
 /// Colours: they name objects of one scene, not kinds of task.
-const COLOURS: &[&str] = &["red", "blue", "green", "yellow", "orange", "purple", "pink", "white", "black"];
+const COLOURS: &[&str] = &[
+    "red", "blue", "green", "yellow", "orange", "purple", "pink", "white", "black", "teal", "maroon", "olive", "navy",
+    "gold", "silver", "lime", "violet", "coral", "beige",
+];
 
 /// The content words of an instruction, lower case, singular.
 fn words(text: &str) -> BTreeSet<String> {
     lightplanner_sim::perception::query_words(text).into_iter().filter(|w| !STOP.contains(&w.as_str())).collect()
 }
 
-/// How much two instructions ask for the same kind of task: shared property words count most,
-/// then verbs, then other nouns; colours least.
+/// The words of a phrase that name an object: its content words less the property words (how
+/// it is chosen), the verbs and the small words ("the largest block" gives "block"); what a plan's
+/// subgoal phrase must share with a call's object labels.
+pub(crate) fn content_words(phrase: &str) -> BTreeSet<String> {
+    words(phrase)
+        .into_iter()
+        .filter(|w| !PROPERTY.contains(&w.as_str()) && !VERBS.contains(&w.as_str()) && !SMALL.contains(&w.as_str()))
+        .collect()
+}
+
+/// Words a plan's phrase may hold besides object names ("put it next to the bowl").
+const SMALL: &[&str] =
+    &["next", "beside", "with", "at", "by", "over", "under", "inside", "block's", "one", "all", "both"];
+
+/// Property words of one family: the same comparison (areas, centres), told apart by a word.
+const FAMILIES: &[&[&str]] = &[
+    &["largest", "biggest", "larger", "smallest", "smaller"],
+    &["leftmost", "rightmost", "left", "right", "second"],
+    &["nearest", "closest"],
+    &["top", "sits", "stack"],
+    &["if", "otherwise"],
+];
+
+/// How much two instructions ask for the same kind of task. A shared property word counts
+/// most (the same comparison, the same answer's wording), a property of the same family half
+/// (the same comparison), a property word without its like a penalty; shared verbs count next
+/// and a verb only one of them has is a penalty (a "pick up" task finishes where a "put" task
+/// goes on: the actions after the choice differ); other shared nouns count one, colours least.
 fn similarity(a: &BTreeSet<String>, b: &BTreeSet<String>) -> f64 {
-    let weight = |w: &str| {
-        if PROPERTY.contains(&w) {
+    let family = |w: &str| FAMILIES.iter().position(|f| f.contains(&w));
+    let mut score = 0.0;
+    for w in a.intersection(b) {
+        score += if PROPERTY.contains(&w.as_str()) {
             4.0
-        } else if VERBS.contains(&w) {
+        } else if VERBS.contains(&w.as_str()) {
             2.0
-        } else if COLOURS.contains(&w) {
+        } else if COLOURS.contains(&w.as_str()) {
             0.25
         } else {
             1.0
-        }
+        };
+    }
+    // Property words only one side has: a family both sides have counts once, half a shared
+    // word; a word of a family the other side lacks costs.
+    let unmatched = |one: &BTreeSet<String>, other: &BTreeSet<String>| -> Vec<Option<usize>> {
+        one.difference(other).filter(|w| PROPERTY.contains(&w.as_str())).map(|w| family(w)).collect()
     };
-    let shared: f64 = a.intersection(b).map(|w| weight(w)).sum();
-    let missing: f64 = a.symmetric_difference(b).filter(|w| PROPERTY.contains(&w.as_str())).map(|w| weight(w)).sum();
-    shared - 0.5 * missing
+    let (left, right) = (unmatched(a, b), unmatched(b, a));
+    let mut kin: Vec<usize> = left.iter().flatten().filter(|f| right.contains(&Some(**f))).copied().collect();
+    kin.sort_unstable();
+    kin.dedup();
+    score += 2.0 * kin.len() as f64;
+    for f in left.iter().chain(&right) {
+        if !f.is_some_and(|f| kin.contains(&f)) {
+            score -= 2.0;
+        }
+    }
+    let verbs = a.symmetric_difference(b).filter(|w| VERBS.contains(&w.as_str())).count();
+    score -= verbs as f64;
+    score
 }
 
 impl Bank {
@@ -123,7 +170,8 @@ impl Bank {
         Self::load(&Location::Builtin(DEFAULT_BANK.into()))
     }
 
-    /// The `k` examples most like `instruction`, of distinct templates, best first.
+    /// The `k` examples most like `instruction`, best first (no two with the same
+    /// instruction: a second scene of the same words teaches nothing new).
     pub fn nearest(&self, instruction: &str, k: usize) -> Vec<&Example> {
         let query = words(instruction);
         let mut scored: Vec<(f64, &Example)> =
@@ -134,7 +182,7 @@ impl Bank {
             if out.len() == k {
                 break;
             }
-            if out.iter().all(|e| e.template != example.template) {
+            if out.iter().all(|e| e.instruction != example.instruction) {
                 out.push(example);
             }
         }

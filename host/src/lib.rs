@@ -26,6 +26,7 @@ pub mod model;
 pub mod oracle;
 pub mod outcome;
 pub mod pack;
+pub mod plan;
 pub mod planner;
 pub mod reasoning;
 pub mod robot;

@@ -130,6 +130,9 @@ impl Memory {
             for s in &seen {
                 let _ = writeln!(out, "- {}", describe(s, self.derived));
             }
+            if self.derived && seen.len() > 1 {
+                let _ = write!(out, "{}", orders(&seen));
+            }
             // Boxes of earlier detections whose labels the latest did not return are still
             // what a call on those objects must copy (a block detected before the bowl).
             let earlier: Vec<Candidate> = self.candidates().into_iter().filter(|c| !c.latest).take(EARLIER).collect();
@@ -208,6 +211,11 @@ impl Memory {
     /// start of its parameter line; `None` before any detection.
     pub fn latest_facts(&self) -> Option<String> {
         let (_, seen) = self.latest_detection()?;
+        if seen.len() > 1 && self.derived {
+            // The two orders, as one line: what the model compares, and then chooses from.
+            let orders = orders(&seen).replace('\n', " ");
+            return Some(format!("{}Choice:", orders.replace("By area", "by area").replace("From left", "from left")));
+        }
         let listed: Vec<String> = seen.iter().map(|s| describe(s, self.derived)).collect();
         Some(format!("candidates: {}. Choice:", listed.join("; ")))
     }
@@ -299,6 +307,31 @@ fn describe(s: &Seen, derived: bool) -> String {
     let (cx, cy) = ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
     let area = (b[2] - b[0]).max(0.0) * (b[3] - b[1]).max(0.0);
     format!("{label}: box {boxed}, centre ({}, {}), area {} px2", num(cx), num(cy), num(area.round()))
+}
+
+/// The latest detection's objects in the two orders tasks ask about, as derived facts beside
+/// the areas and centres (a lightweight model compares two numbers well and sorts four badly),
+/// each order's ends named by the words instructions use: "By area: the yellow block is the
+/// largest, then the red block, the blue block; the green block is the smallest." and the same
+/// from left to right by centre x.
+fn orders(seen: &[Seen]) -> String {
+    let area = |s: &Seen| (s.bbox[2] - s.bbox[0]) * (s.bbox[3] - s.bbox[1]);
+    let centre = |s: &Seen| s.bbox[0] + s.bbox[2];
+    let mut by_area: Vec<&Seen> = seen.iter().collect();
+    by_area.sort_by(|a, b| area(b).total_cmp(&area(a)));
+    let mut by_x: Vec<&Seen> = seen.iter().collect();
+    by_x.sort_by(|a, b| centre(a).total_cmp(&centre(b)));
+    let line = |list: &[&Seen], first: &str, last: &str| {
+        let name = |s: &Seen| format!("the {}", prompt_text(&s.label));
+        let middle: Vec<String> = list[1..list.len() - 1].iter().map(|s| name(s)).collect();
+        let then = if middle.is_empty() { String::new() } else { format!(", then {}", middle.join(", ")) };
+        format!("{} is the {first}{then}; {} is the {last}.", name(list[0]), name(list[list.len() - 1]))
+    };
+    format!(
+        "By area: {}\nFrom left to right: {}\n",
+        line(&by_area, "largest", "smallest"),
+        line(&by_x, "leftmost", "rightmost")
+    )
 }
 
 /// Longest perception label a prompt shows (characters).

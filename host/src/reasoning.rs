@@ -68,6 +68,15 @@ impl Criterion {
         found.into_iter().map(|(_, c)| c).collect()
     }
 
+    /// How the goal line names the object this criterion picks, of kind `class` ("largest block").
+    fn phrase(self, class: &str) -> String {
+        match self {
+            Criterion::SecondLeft => format!("second {class} from the left"),
+            Criterion::SecondRight => format!("second {class} from the right"),
+            other => format!("{} {class}", other.word()),
+        }
+    }
+
     fn word(self) -> &'static str {
         match self {
             Criterion::Largest => "largest",
@@ -104,31 +113,38 @@ impl Criterion {
         keyed
     }
 
-    /// "yellow block 18496 > red block 11025 > ..., so the largest is the yellow block".
+    /// Where the chosen object stands in the order memory states ("By area: the yellow block
+    /// is the largest, then ..."): "by area the yellow block is the largest (area 18496): box
+    /// [...]", with the whole order for the second from a side.
     fn comparison(self, ranked: &[(&Candidate, f64)]) -> String {
-        let chosen = ranked[0].0;
-        let what = if matches!(self, Criterion::Largest | Criterion::Smallest) { "area" } else { "centre x" };
-        let mut ordered: Vec<&(&Candidate, f64)> = ranked.iter().collect();
-        ordered.sort_by(|a, b| a.1.total_cmp(&b.1));
-        let descending = matches!(self, Criterion::Largest | Criterion::Rightmost | Criterion::SecondRight);
-        if descending {
-            ordered.reverse();
-        }
-        let sign = if descending { " > " } else { " < " };
-        let listed: Vec<String> = ordered.iter().map(|(c, v)| format!("{} {}", c.label, *v as i64)).collect();
+        let chosen = ranked[0];
+        let by_area = matches!(self, Criterion::Largest | Criterion::Smallest);
+        let mut listed: Vec<&(&Candidate, f64)> = ranked.iter().collect();
+        listed.sort_by(|a, b| if by_area { b.1.total_cmp(&a.1) } else { a.1.total_cmp(&b.1) });
+        let (order, measure) = if by_area { ("by area", "area") } else { ("from left to right", "centre x") };
+        let names: Vec<&str> = listed.iter().map(|(c, _)| c.label.as_str()).collect();
+        let within = match self {
+            Criterion::SecondLeft | Criterion::SecondRight => format!(" ({})", names.join(", ")),
+            _ => String::new(),
+        };
         format!(
-            "by {what}, {}, so the {} is the {}: box {}.",
-            listed.join(sign),
+            "{order}{within} the {} is the {} ({measure} {}): box {}.",
+            chosen.0.label,
             self.word(),
-            chosen.label,
-            box_text(&chosen.bbox)
+            chosen.1 as i64,
+            box_text(&chosen.0.bbox)
         )
     }
 }
 
 /// "nearest to the blue button (544, 273): orange block 120 < red block 190, so ...", when the
 /// instruction asks for the object nearest to another and both are in memory.
-fn nearest(instruction: &str, chosen: &Candidate, peers: &[&Candidate], candidates: &[Candidate]) -> Option<String> {
+fn nearest(
+    instruction: &str,
+    chosen: &Candidate,
+    peers: &[&Candidate],
+    candidates: &[Candidate],
+) -> Option<(String, String)> {
     let text = instruction.to_lowercase();
     let after = text.split_once("nearest to the").or_else(|| text.split_once("closest to the"))?.1;
     let anchor = candidates
@@ -152,7 +168,7 @@ fn nearest(instruction: &str, chosen: &Candidate, peers: &[&Candidate], candidat
         return None;
     }
     let listed: Vec<String> = by_distance.iter().map(|(c, d)| format!("{} {}", c.label, *d as i64)).collect();
-    Some(format!(
+    let line = format!(
         "distance from the {}'s centre ({}, {}): {}, so the nearest is the {}: box {}.",
         anchor.label,
         ax as i64,
@@ -160,7 +176,8 @@ fn nearest(instruction: &str, chosen: &Candidate, peers: &[&Candidate], candidat
         listed.join(" < "),
         chosen.label,
         box_text(&chosen.bbox)
-    ))
+    );
+    Some((line, anchor.label.clone()))
 }
 
 /// "a black block was detected, so it is the one to move", or "no black block was detected, so
@@ -206,9 +223,14 @@ fn feedback(history: &[StepRecord]) -> String {
     }
 }
 
-fn goal(instruction: &str, action: &ParsedAction) -> String {
+/// The goal line; `picked` is how the instruction names the object the parameter line works out
+/// ("largest block"): the goal names that, not the answer, which only the comparison gives.
+fn goal(instruction: &str, action: &ParsedAction, picked: Option<&str>) -> String {
     let task = instruction.trim().trim_end_matches('.');
-    let names = named(action);
+    let mut names = named(action);
+    if let (Some(phrase), Some(last)) = (picked, names.last_mut()) {
+        *last = phrase.to_string();
+    }
     let next = match (action.name.as_str(), names.as_slice()) {
         ("taskFinish", _) => return format!("everything the task asks ({task}) is done, so I finish."),
         ("2dDetection", [query, ..]) => format!("next I detect \"{query}\" to get the boxes I need"),
@@ -226,29 +248,31 @@ fn verb(skill: &str) -> &str {
     }
 }
 
-fn parameters(instruction: &str, action: &ParsedAction, candidates: &[Candidate]) -> String {
+/// The parameter line, and how the instruction names the object it works out (when a
+/// property or a condition picks it).
+fn parameters(instruction: &str, action: &ParsedAction, candidates: &[Candidate]) -> (String, Option<String>) {
     if action.name == "2dDetection" {
         let query = action.arguments.get("object").and_then(Value::as_str).unwrap_or("object");
-        return format!("the query is \"{query}\".");
+        return (format!("the query is \"{query}\"."), None);
     }
     let Some(bbox) = action.arguments.get("box").and_then(Value::as_array) else {
-        return "no arguments are needed.".into();
+        return ("no arguments are needed.".into(), None);
     };
     let target = named(action).last().cloned().unwrap_or_default();
     let chosen = candidates.iter().find(|c| {
         let b = &c.bbox;
         bbox.len() == 4 && bbox.iter().zip(b).all(|(v, x)| v.as_f64().is_some_and(|v| (v - x).abs() < 0.5))
     });
-    let Some(chosen) = chosen else { return format!("the {target}'s box from the detection.") };
+    let Some(chosen) = chosen else { return (format!("the {target}'s box from the detection."), None) };
     // The comparison, when the instruction picks this object by a property.
     let class = chosen.label.split_whitespace().last().unwrap_or("object").to_string();
     let peers: Vec<&Candidate> =
         candidates.iter().filter(|c| c.label.split_whitespace().last() == Some(class.as_str())).collect();
-    if let Some(line) = nearest(instruction, chosen, &peers, candidates) {
-        return line;
+    if let Some((line, anchor)) = nearest(instruction, chosen, &peers, candidates) {
+        return (line, Some(format!("{class} nearest to the {anchor}")));
     }
     if let Some(line) = conditional(instruction, chosen, candidates) {
-        return line;
+        return (line, Some(format!("{class} the condition asks for")));
     }
     for criterion in Criterion::all_in(instruction) {
         if peers.len() < 2 {
@@ -256,21 +280,18 @@ fn parameters(instruction: &str, action: &ParsedAction, candidates: &[Candidate]
         }
         let ranked = criterion.rank(&peers);
         if ranked[0].0 == chosen {
-            return criterion.comparison(&ranked);
+            return (criterion.comparison(&ranked), Some(criterion.phrase(&class)));
         }
     }
     if !label_matches(&target, &chosen.label) {
-        return format!("the {} is the {target} here: box {}.", chosen.label, box_text(&chosen.bbox));
+        return (format!("the {} is the {target} here: box {}.", chosen.label, box_text(&chosen.bbox)), None);
     }
-    format!("the {}'s box is {}.", chosen.label, box_text(&chosen.bbox))
+    (format!("the {}'s box is {}.", chosen.label, box_text(&chosen.bbox)), None)
 }
 
 /// The three lines before `action`, given the instruction, the steps so far and the boxes
 /// memory holds (what the planner shows the model).
 pub fn write(instruction: &str, history: &[StepRecord], candidates: &[Candidate], action: &ParsedAction) -> Lines {
-    Lines {
-        feedback: feedback(history),
-        goal: goal(instruction, action),
-        parameters: parameters(instruction, action, candidates),
-    }
+    let (parameters, picked) = parameters(instruction, action, candidates);
+    Lines { feedback: feedback(history), goal: goal(instruction, action, picked.as_deref()), parameters }
 }

@@ -103,6 +103,19 @@ pub enum Event {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         constraint: Option<ConstraintRecord>,
     },
+    /// The plan the model wrote (`--plan on`), before the step it precedes.
+    Plan {
+        /// The step it comes before.
+        step: usize,
+        /// The raw reply.
+        text: String,
+        /// Subgoals parsed from it (0: no plan; the run goes on without one).
+        subgoals: usize,
+        /// Prefill milliseconds.
+        prefill_ms: f64,
+        /// Decode milliseconds.
+        decode_ms: f64,
+    },
     /// The parsed action and its validation.
     Action {
         /// 1-based step.

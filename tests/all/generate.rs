@@ -87,13 +87,14 @@ fn the_reasoning_lines_are_true_of_the_observed_state_and_never_quote_the_plan()
             assert!(lines[2].contains(&format!("[{boxed}]")), "{task}: {reply}");
         }
     }
-    // A property the instruction picks by is worked out in numbers.
+    // A property the instruction picks by: the goal line names the property, the parameter
+    // line the answer with its number, as memory's order states it.
     let largest = replies.iter().find(|(t, _, r)| t == "pick-largest-block" && r.contains("\"pick\"")).unwrap();
-    assert!(
-        largest.2.contains("by area, ") && largest.2.contains(" > ") && largest.2.contains("so the largest is"),
-        "{}",
-        largest.2
-    );
+    let lines: Vec<&str> = largest.2.lines().collect();
+    assert!(lines[1].contains("next I pick the largest block") && !lines[1].contains("yellow"), "{}", largest.2);
+    let boxed = &largest.2[largest.2.find("\"box\": ").unwrap() + 7..largest.2.find("]}}").unwrap() + 1];
+    assert!(lines[2].starts_with("Parameters: by area the yellow block is the largest (area "), "{}", largest.2);
+    assert!(lines[2].ends_with(&format!("): box {boxed}.")), "{}", largest.2);
 }
 
 #[test]
@@ -115,8 +116,11 @@ fn retrieval_finds_worked_examples_of_the_tasks_own_kind() {
             "{instruction}: {:?}",
             found.iter().map(|e| &e.instruction).collect::<Vec<_>>()
         );
-        assert_ne!(found[0].template, found[1].template, "distinct kinds");
+        assert_ne!(found[0].instruction, found[1].instruction, "two different tasks");
     }
+    // A "pick up" task is shown a task that also ends with the pick, not one that goes on to put.
+    let found = bank.nearest("Pick up the largest block.", 2);
+    assert!(found[0].instruction.starts_with("Pick up the "), "{:?}", found[0].instruction);
 }
 
 #[test]

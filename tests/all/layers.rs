@@ -22,7 +22,7 @@ const LAYERS: &[&[&str]] = &[
     &["catalog"],
     &["schema", "goal", "action", "examples"],
     &["memory"],
-    &["reasoning"],
+    &["reasoning", "plan"],
     &["capability"],
     &["runtime"],
     &["pack"],

@@ -32,8 +32,8 @@ pub struct EvalArgs {
     /// Explicit seeds instead of 1..=trials, e.g. `--seeds 1,2,3`.
     #[arg(long, value_delimiter = ',')]
     seeds: Vec<u64>,
-    /// Turn one planner feature off (the paper's Table IV, and our levers: examples,
-    /// feasibility).
+    /// Turn one planner feature off (the paper's Table IV), or flip one of our levers from the
+    /// settings given (examples, feasibility, plan, choice).
     #[arg(long, value_enum)]
     ablate: Option<Ablation>,
     /// Worked examples shown per task (the K most similar of the bank), or `off`.
@@ -42,6 +42,9 @@ pub struct EvalArgs {
     /// A bank of worked examples (default: the built-in one).
     #[arg(long)]
     bank: Option<PathBuf>,
+    /// Write a plan first (see `run --help`).
+    #[arg(long, value_parser = ["on", "off"], default_value = super::run::on_off(lightplanner::planner::DEFAULT_PLAN))]
+    plan: String,
     /// Only these tasks (comma-separated names).
     #[arg(long, value_delimiter = ',')]
     tasks: Vec<String>,
@@ -124,6 +127,7 @@ pub fn run(args: EvalArgs) -> Result<ExitCode> {
         "ablate": args.ablate,
         "examples": args.examples.0,
         "choose_max": args.local.choose_max(),
+        "plan": args.plan == "on",
         "bank": args.bank.as_ref().map(|p| p.display().to_string()),
         "tasks": tasks.iter().map(|t| t.name()).collect::<Vec<_>>(),
         "robot": args.robot,
@@ -217,6 +221,7 @@ fn run_episode(
     let mut options = RunOptions::defaults(task, template, seed, &args.robot);
     options.examples = args.examples.0;
     options.choose_max = args.local.choose_max();
+    options.plan = args.plan == "on";
     options.bank = bank.cloned();
     options.constrain = args.local.constrain;
     if let Some(ablation) = args.ablate {

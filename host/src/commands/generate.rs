@@ -8,7 +8,7 @@ use std::process::ExitCode;
 
 /// What the committed default bank was built with (`tasks/bank/bank.json`); a test rebuilds it
 /// with these and compares.
-pub const BANK_COUNT: usize = 96;
+pub const BANK_COUNT: usize = 144;
 /// The seed of the default bank.
 pub const BANK_SEED: u64 = 1;
 
@@ -48,6 +48,19 @@ pub enum BankCommand {
         #[arg(long, default_value = "tasks/bank/bank.json")]
         out: PathBuf,
     },
+    /// Print the worked examples a task would be shown: the K most like its instruction.
+    ///
+    /// Example: lightplanner bank nearest "Pick up the largest block."
+    Nearest {
+        /// The instruction (or a built-in task's name).
+        instruction: String,
+        /// How many.
+        #[arg(long, default_value_t = lightplanner::planner::DEFAULT_EXAMPLES)]
+        examples: usize,
+        /// The bank (default: the built-in one).
+        #[arg(long)]
+        bank: Option<PathBuf>,
+    },
 }
 
 /// `lightplanner generate-tasks`.
@@ -70,7 +83,18 @@ pub fn generate(args: GenerateArgs) -> Result<ExitCode> {
 
 /// `lightplanner bank ...`.
 pub fn bank(command: BankCommand) -> Result<ExitCode> {
-    let BankCommand::Build { count, seed, out } = command;
+    let (count, seed, out) = match command {
+        BankCommand::Build { count, seed, out } => (count, seed, out),
+        BankCommand::Nearest { instruction, examples, bank } => {
+            let bank = match bank {
+                Some(path) => super::model::open_bank(&path)?,
+                None => std::sync::Arc::new(lightplanner::examples::Bank::builtin()?),
+            };
+            let instruction = lightplanner::task::Task::load(&instruction).map_or(instruction, |t| t.spec.instruction);
+            print!("{}", lightplanner::examples::render(&bank.nearest(&instruction, examples)));
+            return Ok(ExitCode::SUCCESS);
+        }
+    };
     let work = tempfile_dir()?;
     let bank = lightplanner::generate::bank::build(count, seed, &work);
     let _ = std::fs::remove_dir_all(&work);

@@ -167,7 +167,7 @@ pub struct LocalArgs {
     #[arg(long, value_enum, default_value_t = Choose::Greedy)]
     pub choose: Choose,
     /// With --choose score: the most candidate calls scored.
-    #[arg(long, default_value_t = 6)]
+    #[arg(long, default_value_t = lightplanner::planner::DEFAULT_CHOOSE_MAX)]
     pub choose_max: usize,
     /// Speculative decoding: this smaller model (same tokenizer, e.g.
     /// qwen2.5-coder-0.5b-instruct for the 1.5B) drafts tokens the model checks in one pass;

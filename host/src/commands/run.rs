@@ -53,6 +53,10 @@ pub struct RunArgs {
     /// built in).
     #[arg(long)]
     bank: Option<PathBuf>,
+    /// Write a plan first: the subgoals as numbered lines before the first action, shown in
+    /// memory with those done ticked.
+    #[arg(long, value_parser = ["on", "off"], default_value = on_off(lightplanner::planner::DEFAULT_PLAN))]
+    plan: String,
     /// The model's chat template: a tokenizer_config.json or a Jinja file (default: built-in
     /// ChatML with Qwen2.5-style tools).
     #[arg(long)]
@@ -92,6 +96,11 @@ pub struct RunArgs {
     /// Only the summary JSON on stdout; the human stream goes to stderr.
     #[arg(long)]
     json: bool,
+}
+
+/// How a boolean default shows in `--help`.
+pub const fn on_off(on: bool) -> &'static str {
+    if on { "on" } else { "off" }
 }
 
 /// `--examples K|off`.
@@ -177,6 +186,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         trace_prompts: args.trace_prompts,
         constrain: args.local.constrain,
         choose_max: args.local.choose_max(),
+        plan: args.plan == "on",
         ..defaults
     };
     let trace = args.trace.as_deref().map(TraceWriter::create).transpose()?;

@@ -28,6 +28,7 @@ impl Observer for Terminal {
                 writeln!(self.out, "\n── step {step} (prompt {chars} chars, memory {memory_chars}) ──")
             }
             Event::ModelOutput { .. } => writeln!(self.out),
+            Event::Plan { subgoals, .. } => writeln!(self.out, "\n(plan: {subgoals} subgoals)"),
             Event::Action { action, parse_error, violations, .. } => match (action, parse_error) {
                 (Some(a), _) => {
                     for repair in &a.repairs {

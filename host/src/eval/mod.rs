@@ -105,10 +105,15 @@ pub enum Ablation {
     Examples,
     /// No feasibility check: infeasible calls are offered by the grammar and run (and fail).
     Feasibility,
+    /// The plan written first flipped: on where it was off, off where it was on.
+    Plan,
+    /// Choice by likelihood flipped: `--choose score` (at most
+    /// [`crate::planner::DEFAULT_CHOOSE_MAX`] calls) where it was greedy, greedy where it scored.
+    Choice,
 }
 
 impl Ablation {
-    /// Turn this feature off in `options`.
+    /// Turn this feature off in `options` (flip it, for the plan and the choice).
     pub fn apply(self, options: &mut crate::planner::RunOptions) {
         match self {
             Ablation::DynamicSkills => options.static_skills = true,
@@ -117,6 +122,10 @@ impl Ablation {
             Ablation::Derived => options.derived = false,
             Ablation::Examples => options.bank = Some(std::sync::Arc::new(crate::examples::Bank::empty())),
             Ablation::Feasibility => options.feasible_only = false,
+            Ablation::Plan => options.plan = !options.plan,
+            Ablation::Choice => {
+                options.choose_max = if options.choose_max == 0 { crate::planner::DEFAULT_CHOOSE_MAX } else { 0 }
+            }
         }
     }
 }

@@ -8,12 +8,25 @@ use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 use serde_json::{Value, json};
 
-/// Block colours, all distinct within a scene.
-const COLOURS: &[&str] = &["red", "blue", "green", "yellow", "orange", "purple", "pink", "white", "black"];
+/// Block colours, all distinct within a scene, as (name, rendering): none is a colour of the
+/// shipped scenes, so a model shown a worked example cannot take its answer for its own task's
+/// (the step grammar only lets it name objects it detected).
+const COLOURS: &[(&str, &str)] = &[
+    ("teal", "#008080"),
+    ("maroon", "#800000"),
+    ("olive", "#808000"),
+    ("navy", "#000080"),
+    ("gold", "#ffd700"),
+    ("silver", "#c0c0c0"),
+    ("lime", "#32cd32"),
+    ("violet", "#ee82ee"),
+    ("coral", "#ff7f50"),
+    ("beige", "#f5f5dc"),
+];
 /// Block edges, metres.
 const SIZES: &[f64] = &[0.03, 0.035, 0.04, 0.045, 0.05, 0.055, 0.06];
 /// What a stain may be called.
-const STAINS: &[&str] = &["coffee stain", "juice stain", "ink stain", "tea stain"];
+const STAINS: &[&str] = &["juice stain", "ink stain", "tea stain", "wine stain"];
 
 /// One object of a generated scene, as the templates need to know it.
 #[derive(Debug, Clone)]
@@ -136,9 +149,9 @@ fn attempt(name: &str, wants: Wants, rng: &mut ChaCha8Rng) -> Option<GeneratedSc
         // The lane the tray slides into stays clear (a stand-in, never written to the scene).
         placed.push(item("lane", "lane", Category::Stain, (x - 0.12, y), 0.07));
     }
-    let mut colours: Vec<&str> = COLOURS.to_vec();
+    let mut colours: Vec<(&str, &str)> = COLOURS.to_vec();
     let mut block = |placed: &mut Vec<Placed>, rng: &mut ChaCha8Rng| -> Option<usize> {
-        let colour = colours.remove(rng.random_range(0..colours.len()));
+        let (colour, _) = colours.remove(rng.random_range(0..colours.len()));
         let edge = SIZES[rng.random_range(0..SIZES.len())];
         let at = spot(placed, edge * 0.75, rng)?;
         let mut b = item(&format!("{colour}_block"), &format!("{colour} block"), Category::Block, at, edge * 0.75);
@@ -182,7 +195,7 @@ fn attempt(name: &str, wants: Wants, rng: &mut ChaCha8Rng) -> Option<GeneratedSc
         }
     }
     if wants.button {
-        let colour = ["red", "green", "blue", "yellow"][rng.random_range(0..4)];
+        let colour = ["teal", "gold", "navy", "coral"][rng.random_range(0..4)];
         let at = spot(&placed, 0.03, rng)?;
         let mut b = item("button", &format!("{colour} button"), Category::Button, at, 0.03);
         b.pressed = rng.random_bool(0.4);
@@ -209,7 +222,8 @@ fn scene_json(name: &str, placed: &[Placed]) -> Value {
     let objects: Vec<Value> = placed
         .iter()
         .map(|p| {
-            let colour = p.name.split_whitespace().next().unwrap_or("white");
+            let word = p.name.split_whitespace().next().unwrap_or("white");
+            let colour = COLOURS.iter().find(|(n, _)| *n == word).map_or("white", |(_, hex)| *hex);
             let mut o = json!({"id": p.id, "name": p.name, "category": p.category.as_str(), "x": p.x, "y": p.y});
             match p.category {
                 Category::Block => {

@@ -260,6 +260,33 @@ fn size_or_side(
     }
 }
 
+/// One block picked by one property and stacked on another picked by another ("the smallest
+/// block on the largest block", "the leftmost block on the largest").
+fn stack_by(scene: &GeneratedScene, world: &World, rng: &mut ChaCha8Rng) -> Option<Made> {
+    let by_area = ordered(scene, world, area, 600.0)?;
+    if by_area.len() < 3 {
+        return None;
+    }
+    let largest = by_area[by_area.len() - 1];
+    let (word, top) = if rng.random_bool(0.5) {
+        ("smallest", by_area[0])
+    } else {
+        let by_u = ordered(scene, world, centre_u, 25.0)?;
+        let (w, b) = *one(&[("leftmost", by_u[0]), ("rightmost", by_u[by_u.len() - 1])], rng);
+        (w, b)
+    };
+    if top.id == largest.id || top.edge > largest.edge {
+        return None;
+    }
+    Some(Made {
+        category: "dynamic",
+        instruction: format!("Put the {word} block on the largest block."),
+        goal: vec![json!({"on": [top.id, largest.id]}), json!({"holding": null})],
+        plan: vec![detect("block"), act("pick", &top.id), put(&largest.id, &top.id), finish()],
+        template: "stack-by",
+    })
+}
+
 /// The block nearest to another object, by box centres.
 fn nearest(scene: &GeneratedScene, world: &World, rng: &mut ChaCha8Rng) -> Option<Made> {
     let (d, prep) = destination(scene, rng)?;
@@ -347,7 +374,7 @@ fn conditional(scene: &GeneratedScene, _: &World, rng: &mut ChaCha8Rng) -> Optio
     let blocks = scene.visible_blocks();
     let (d, prep) = destination(scene, rng)?;
     let present = *one(&blocks, rng);
-    let absent = ["red", "blue", "green", "yellow", "orange", "purple", "pink", "white", "black"]
+    let absent = ["teal", "maroon", "olive", "navy", "gold", "silver", "lime", "violet", "coral", "beige"]
         .iter()
         .find(|c| !blocks.iter().any(|b| b.name.starts_with(*c)))?;
     let (asked, other, moved) = if rng.random_bool(0.5) {
@@ -386,6 +413,7 @@ pub fn all() -> Vec<Template> {
         Template { name: "by-size", wants: w(4), make: by_size },
         Template { name: "by-side", wants: w(4), make: by_side },
         Template { name: "nearest", wants: Wants { button: true, ..w(3) }, make: nearest },
+        Template { name: "stack-by", wants: w(4), make: stack_by },
         Template { name: "on-top", wants: Wants { stack: true, ..w(4) }, make: on_top },
         Template { name: "hidden", wants: Wants { drawer: true, hidden: true, ..w(2) }, make: hidden },
         Template { name: "conditional", wants: w(3), make: conditional },

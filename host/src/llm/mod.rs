@@ -282,7 +282,8 @@ impl LocalModel {
         while reply.ids.len() < self.options.max_tokens {
             if let Some(suffixes) = choices.and_then(|(c, max)| choice_point(&reply.text, c, max)) {
                 let (best, _) = self.most_likely(&logits, &suffixes)?;
-                let tokens = self.tokenizer.encode(&suffixes[best]).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+                let tokens =
+                    self.tokenizer.encode(&suffixes[best]).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
                 reply.extend(&tokens, &self.tokenizer, on_token)?;
                 reply.chosen = Some(suffixes.len());
                 break;
@@ -449,14 +450,20 @@ mod tests {
         let mut choices = Choices::new();
         choices.insert(
             "pick".into(),
-            vec![r#"{"object": "red block", "box": [1, 2, 3, 4]}"#.into(), r#"{"object": "blue block", "box": [5, 6, 7, 8]}"#.into()],
+            vec![
+                r#"{"object": "red block", "box": [1, 2, 3, 4]}"#.into(),
+                r#"{"object": "blue block", "box": [5, 6, 7, 8]}"#.into(),
+            ],
         );
         let head = "Feedback: x\nGoal: y\nParameters: z\n[action]{\"name\": \"pick\", \"arguments\": ";
         let tails = choice_point(head, &choices, 6).unwrap();
         assert_eq!(tails[1], r#"{"object": "blue block", "box": [5, 6, 7, 8]}}[/action]"#);
         // Part of the arguments written already: only the calls that fit, and only their rest.
         assert_eq!(choice_point(&format!("{head}{{\"object\": \"b"), &choices, 6), None, "one fits: nothing to choose");
-        assert_eq!(choice_point(&format!("{head}{{\"object\": \""), &choices, 6).unwrap()[0], r#"red block", "box": [1, 2, 3, 4]}}[/action]"#);
+        assert_eq!(
+            choice_point(&format!("{head}{{\"object\": \""), &choices, 6).unwrap()[0],
+            r#"red block", "box": [1, 2, 3, 4]}}[/action]"#
+        );
         assert_eq!(choice_point(head, &choices, 1), None, "more than the most scored");
         assert_eq!(choice_point("[action]{\"name\": \"put\", \"arguments\": ", &choices, 6), None);
         assert_eq!(choice_point("Feedback: x", &choices, 6), None);

@@ -24,8 +24,10 @@ use std::path::PathBuf;
 
 /// What a model is asked at one step.
 pub struct Request<'a> {
-    /// 1-based step.
+    /// 1-based step (a plan: the step it comes before).
     pub step: usize,
+    /// What the reply is: a step (reasoning and one action) or the plan written first.
+    pub purpose: Purpose,
     /// The chat so far (system first).
     pub messages: &'a [Message],
     /// The functions, OpenAI tools format.
@@ -40,6 +42,17 @@ pub struct Request<'a> {
     /// For `--choose score`: per skill the feasible calls' argument texts, and how few must
     /// remain for the model to choose among them by likelihood; `None`: greedy.
     pub choices: Option<(&'a crate::llm::Choices, usize)>,
+}
+
+/// What a request asks the model to write.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Purpose {
+    /// One planning step: the reasoning lines and one action.
+    #[default]
+    Step,
+    /// The plan, before the first action or after the model asked to re-plan
+    /// (`planner::plan`).
+    Plan,
 }
 
 /// A model's reply.

@@ -1,5 +1,6 @@
 //! `replay:PATH`: the model outputs of a recorded trace, in order. A rerun with the same world
-//! seed is then byte-identical to the recording — what CI uses for planner regression.
+//! seed is then byte-identical to the recording — what CI uses for planner regression. A
+//! recorded plan (`--plan on`) is replayed in its place.
 
 use super::{Model, ModelError, Reply, Request};
 use crate::trace::{self, Event};
@@ -21,6 +22,10 @@ impl ReplayModel {
             .filter_map(|e| match e {
                 Event::ModelOutput { step, text, tokens, prefill_ms, decode_ms, .. } => {
                     Some((step, Reply { text, tokens, prefill_ms, decode_ms, constraint: None }))
+                }
+                // A plan is a model output too, in its place in the sequence.
+                Event::Plan { step, text, prefill_ms, decode_ms, .. } => {
+                    Some((step, Reply { text, tokens: None, prefill_ms, decode_ms, constraint: None }))
                 }
                 _ => None,
             })

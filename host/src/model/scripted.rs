@@ -23,6 +23,30 @@ impl<'a> ScriptedModel<'a> {
     }
 }
 
+impl ScriptedModel<'_> {
+    /// The reference plan as a plan the model writes (the oracle knows it; the worked examples
+    /// of the bank never show it): each step's skill and its object in words.
+    fn plan(&self) -> crate::plan::Plan {
+        let words = |id: &str| id.replace('_', " ");
+        let subgoals = self
+            .task
+            .spec
+            .plan
+            .iter()
+            .map(|step| {
+                let phrase = step
+                    .object
+                    .clone()
+                    .or_else(|| step.target.as_deref().map(words))
+                    .or_else(|| step.site.clone())
+                    .unwrap_or_default();
+                crate::plan::Subgoal { skill: step.skill.clone(), phrase, done: false }
+            })
+            .collect();
+        crate::plan::Plan { subgoals }
+    }
+}
+
 impl Model for ScriptedModel<'_> {
     fn spec(&self) -> String {
         "scripted".into()
@@ -30,6 +54,11 @@ impl Model for ScriptedModel<'_> {
 
     fn generate(&mut self, request: &Request<'_>, on_token: &mut dyn FnMut(&str)) -> Result<Reply, ModelError> {
         let started = std::time::Instant::now();
+        if request.purpose == super::Purpose::Plan {
+            let text = self.plan().text();
+            on_token(&text);
+            return Ok(Reply { text, decode_ms: started.elapsed().as_secs_f64() * 1e3, ..Default::default() });
+        }
         let action = match oracle::next_action(self.task, request.history, self.truth.as_ref()) {
             Ok(Decision::Act(action)) => action,
             Ok(Decision::Done) => return Err(ModelError::GaveUp("the reference plan is complete".into())),

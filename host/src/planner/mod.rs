@@ -20,11 +20,18 @@ use crate::memory::{self, Memory, MemoryMode, StepRecord};
 use crate::model::chat::{ChatTemplate, Message, TemplateError};
 use crate::model::{Model, ModelError, Request};
 use crate::outcome::{Cause, Outcome};
+use crate::plan;
 use crate::robot::{Robot, WorldError};
 use crate::task::Task;
 use crate::trace::{self, Event, PhaseTimes, TraceWriter};
 use serde::Serialize;
 use std::time::Instant;
+
+/// Most candidate calls `--choose score` scores by default (`--choose-max`).
+pub const DEFAULT_CHOOSE_MAX: usize = 6;
+
+/// Whether a plan is written first by default (`--plan`).
+pub const DEFAULT_PLAN: bool = false;
 
 /// Worked examples per task by default (`--examples`).
 pub const DEFAULT_EXAMPLES: usize = 2;
@@ -77,6 +84,8 @@ pub struct RunOptions {
     /// that skill's feasible calls remain, the rest of the call is the most likely of them;
     /// 0: greedy (`--choose greedy`).
     pub choose_max: usize,
+    /// Write a plan before the first action and show it, ticked, in memory (`--plan on`).
+    pub plan: bool,
 }
 
 impl RunOptions {
@@ -102,6 +111,7 @@ impl RunOptions {
             constrain: grammar::Constrain::Full,
             feasible_only: true,
             choose_max: 0,
+            plan: DEFAULT_PLAN,
         }
     }
 }
@@ -242,6 +252,10 @@ pub struct Planner<'a> {
     system: String,
     /// The task's worked examples as the user turn shows them (empty: none).
     examples: String,
+    /// The plan the model wrote, with its ticks (`--plan on`).
+    plan: Option<plan::Plan>,
+    /// Plans written so far this run (the first and re-plans).
+    plans_written: usize,
 }
 
 impl<'a> Planner<'a> {
@@ -258,7 +272,18 @@ impl<'a> Planner<'a> {
         let system = prompt::system(options.reasoning, one_shot, options.static_skills);
         let all_tools = robot.tools();
         let tools = if options.static_skills { templates::static_tools(&all_tools) } else { all_tools.clone() };
-        Self { robot, task, tools, all_tools, options, trace, system, examples: retrieved }
+        Self {
+            robot,
+            task,
+            tools,
+            all_tools,
+            options,
+            trace,
+            system,
+            examples: retrieved,
+            plan: None,
+            plans_written: 0,
+        }
     }
 
     /// The tool lists again, when the robot's packs were swapped since they were made.
@@ -291,7 +316,11 @@ impl<'a> Planner<'a> {
                     Some(true) => Some(feasibility.tracked.held_label.as_deref().unwrap_or("an object")),
                     None => feasibility.tracked.held_label.as_deref(),
                 };
-                let text = memory.compact_text(self.options.max_steps, held);
+                let mut text = memory.compact_text(self.options.max_steps, held);
+                // After memory, so memory reads as the worked examples' does.
+                if let Some(plan) = &self.plan {
+                    text = format!("{text}\n{}", plan.render().trim_end());
+                }
                 let turn = format!("{}{}", self.examples, prompt::user_turn(instruction, &text));
                 messages.push(Message::new("user", turn));
                 (messages, text)
@@ -337,6 +366,9 @@ impl<'a> Planner<'a> {
         let mut totals = PhaseTimes::default();
         let mut end = (EndReason::StepLimit, Some(format!("the step limit ({}) was reached", self.options.max_steps)));
         let mut steps = 0;
+        if self.options.plan {
+            totals.add(&self.write_plan(1, &memory, model, observer)?);
+        }
         for step in 1..=self.options.max_steps {
             if observer.should_stop() {
                 end = (EndReason::Stopped, Some("stopped by the user".into()));
@@ -350,6 +382,10 @@ impl<'a> Planner<'a> {
                 }
                 Step::Done { record, times } => {
                     totals.add(&times);
+                    if let Some(plan) = &mut self.plan {
+                        plan.tick(&record);
+                    }
+                    let replan = self.plan.is_some() && plan::asks_to_replan(&record.reply);
                     let finished = record.executed
                         && record.outcome.is_success()
                         && record.skill().is_some_and(|s| self.robot.role(s) == Role::Finish);
@@ -362,6 +398,9 @@ impl<'a> Planner<'a> {
                     if invalid_in_row >= self.options.max_invalid {
                         end = (EndReason::InvalidReplies, Some(format!("{invalid_in_row} invalid replies in a row")));
                         break;
+                    }
+                    if replan && self.plans_written < plan::MAX_PLANS && step < self.options.max_steps {
+                        totals.add(&self.write_plan(step + 1, &memory, model, observer)?);
                     }
                 }
             }
@@ -449,6 +488,7 @@ impl<'a> Planner<'a> {
         let choices = (grammar.is_some() && self.options.choose_max > 0).then(|| self.choices(memory));
         let request = Request {
             step,
+            purpose: crate::model::Purpose::Step,
             messages: &messages,
             tools: &self.tools,
             rendered: &rendered,
@@ -571,6 +611,58 @@ impl<'a> Planner<'a> {
     }
 
     /// The grammar of the next reply, for a model that decodes under one.
+    /// Ask the model for the plan before `step` (`--plan on`): the step's own prompt with the
+    /// plan request at the end of memory, under the plan grammar for a local model. A reply
+    /// without a plan leaves the run as it was (no plan, or the previous one).
+    fn write_plan(
+        &mut self,
+        step: usize,
+        memory: &Memory,
+        model: &mut dyn Model,
+        observer: &mut dyn Observer,
+    ) -> Result<PhaseTimes, PlanError> {
+        let skills = self.robot.skill_names();
+        let Some(finish) = skills.iter().find(|s| self.robot.role(s) == Role::Finish).cloned() else {
+            tracing::warn!("no finishing skill: a plan could not end, none is written");
+            return Ok(PhaseTimes::default());
+        };
+        self.plans_written += 1;
+        let previous = self.plan.take();
+        let (mut messages, _) = self.messages(memory);
+        if let Some(turn) = messages.last_mut() {
+            turn.content = format!("{}\n{}", turn.content, plan::REQUEST);
+        }
+        let rendered = self.options.template.render(&messages, &self.tools)?;
+        let constrained = self.options.constrain != grammar::Constrain::Off && model.constrains();
+        let grammar = constrained.then(|| plan::grammar(&skills, &finish));
+        let request = Request {
+            step,
+            purpose: crate::model::Purpose::Plan,
+            messages: &messages,
+            tools: &self.tools,
+            rendered: &rendered,
+            history: memory.records(),
+            grammar: grammar.as_deref(),
+            choices: None,
+        };
+        let reply = match model.generate(&request, &mut |t| observer.token(t)) {
+            Ok(reply) => reply,
+            Err(err) => {
+                tracing::warn!(error = %err, "the model wrote no plan");
+                self.plan = previous;
+                return Ok(PhaseTimes::default());
+            }
+        };
+        let written = plan::Plan::parse(&reply.text, &skills);
+        let subgoals = written.as_ref().map_or(0, |p| p.subgoals.len());
+        self.plan = written.or(previous);
+        let times = PhaseTimes { prefill_ms: reply.prefill_ms, decode_ms: reply.decode_ms, ..Default::default() };
+        let event =
+            Event::Plan { step, text: reply.text, subgoals, prefill_ms: reply.prefill_ms, decode_ms: reply.decode_ms };
+        self.emit(observer, event)?;
+        Ok(times)
+    }
+
     fn grammar(&self, model: &dyn Model, memory: &Memory) -> Option<String> {
         if self.options.constrain == grammar::Constrain::Off || !model.constrains() {
             return None;
@@ -621,7 +713,10 @@ impl Planner<'_> {
                 continue;
             }
             let mut calls = Vec::new();
-            for c in candidates.iter().filter(|c| feasibility.allows(name, Some(&c.label)).is_ok() || !self.options.feasible_only) {
+            for c in candidates
+                .iter()
+                .filter(|c| feasibility.allows(name, Some(&c.label)).is_ok() || !self.options.feasible_only)
+            {
                 let mut args = serde_json::Map::new();
                 if names.contains(&"object1") {
                     args.insert("object1".into(), held.clone().into());

@@ -109,7 +109,11 @@ fn choosing_by_likelihood_takes_the_call_a_plain_prefill_scores_highest() {
             let probs = candle_nn::ops::log_softmax(&logits.flatten_all().unwrap(), candle_core::D::Minus1).unwrap();
             plain += f64::from(probs.to_vec1::<f32>().unwrap()[tokens[k] as usize]);
         }
-        assert!((plain - scores[i]).abs() < 0.05 * plain.abs().max(1.0), "suffix {i}: batched {} against plain {plain}", scores[i]);
+        assert!(
+            (plain - scores[i]).abs() < 0.05 * plain.abs().max(1.0),
+            "suffix {i}: batched {} against plain {plain}",
+            scores[i]
+        );
     }
     let argmax = scores.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).unwrap().0;
     assert_eq!(best, argmax);

@@ -290,3 +290,28 @@ fn the_step_grammar_offers_no_infeasible_call_in_any_state_the_oracle_passes_thr
     assert!(refused > 50, "only {refused} infeasible calls were tried");
     assert!(offered > 20, "only {offered} feasible probes were offered: the probe's calls are misspelt");
 }
+
+#[test]
+fn the_oracles_plans_follow_the_plan_grammar_and_are_ticked_off_on_every_shipped_task() {
+    let mut plans = 0;
+    for task in task::builtin().unwrap().into_iter().filter(|t| t.robot() == "ur3-tabletop") {
+        let robot = task.sim_robot("ur3-tabletop", 1).unwrap();
+        let mut model = Checked { inner: ScriptedModel::new(&task, Box::new(SimTruth(&robot))), steps: 0 };
+        let mut opts = options(&task, MemoryMode::Compact);
+        opts.seed = 1;
+        opts.plan = true;
+        let mut recorder = Recorder::default();
+        let summary = Planner::new(&robot, &task, opts, None).run(&mut model, &mut recorder).unwrap();
+        assert!(summary.success, "{}: {summary:?}", task.name());
+        let written =
+            recorder.events.iter().filter(|e| matches!(e, Event::Plan { subgoals, .. } if *subgoals > 0)).count();
+        assert_eq!(written, 1, "{}: one plan, before step 1", task.name());
+        // Before the finishing call every subgoal but the finish is ticked.
+        let last = recorder.memory_at(summary.steps);
+        let open: Vec<&str> = last.lines().filter(|l| l.contains(". [ ] ")).collect();
+        assert_eq!(open.len(), 1, "{}: {last}", task.name());
+        assert!(open[0].contains("taskFinish  <- next"), "{}: {last}", task.name());
+        plans += 1;
+    }
+    assert!(plans >= 10, "only {plans} tasks planned");
+}

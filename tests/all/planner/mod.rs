@@ -6,6 +6,7 @@ mod grammar;
 mod loop_;
 mod memory;
 pub(crate) mod openai;
+mod plan;
 
 pub use crate::support::repo_root;
 use lightplanner::Robot;

@@ -78,7 +78,16 @@ fn ask(model: &mut OpenAiModel) -> (Result<String, ModelError>, String) {
     let messages = [Message::new("system", "sys"), Message::new("user", "Task goal: x")];
     let tools =
         [serde_json::json!({"type": "function", "function": {"name": "taskFinish", "parameters": {"type": "object"}}})];
-    let request = Request { step: 1, messages: &messages, tools: &tools, rendered: "", history: &[], grammar: None, choices: None };
+    let request = Request {
+        step: 1,
+        purpose: Default::default(),
+        messages: &messages,
+        tools: &tools,
+        rendered: "",
+        history: &[],
+        grammar: None,
+        choices: None,
+    };
     let mut streamed = String::new();
     let reply = model.generate(&request, &mut |t| streamed.push_str(t)).map(|r| r.text);
     (reply, streamed)
