@@ -46,13 +46,18 @@ pub struct StepRecord {
     pub outcome: Outcome,
     /// Whether the call ran (a skill was invoked); `false`: refused before anything moved.
     pub executed: bool,
+    /// The box of the object the gripper took with this call (it was empty before and holds
+    /// something after, as the arm reports): that object has moved, so the boxes earlier
+    /// detections gave it no longer show where it is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub took: Option<[f64; 4]>,
 }
 
 impl StepRecord {
     /// A call that ran, with no model text around it (the oracle's steps).
     pub fn call(step: usize, skill: &str, arguments: Value, outcome: Outcome) -> Self {
         let action = ParsedAction { name: skill.to_string(), arguments, dialect: Dialect::Native, repairs: Vec::new() };
-        Self { step, reply: String::new(), action: Some(action), outcome, executed: true }
+        Self { step, reply: String::new(), action: Some(action), outcome, executed: true, took: None }
     }
 
     /// The skill called, when an action was parsed.
@@ -107,6 +112,11 @@ impl Memory {
         &self.records
     }
 
+    /// Whether the gripper took the object at `bbox` after the detection of step `step`.
+    fn moved_since(&self, step: usize, bbox: &[f64; 4]) -> bool {
+        self.records.iter().any(|r| r.step > step && r.took.as_ref() == Some(bbox))
+    }
+
     /// The compact memory text for the user turn (`Memories: ...`). What changes least comes
     /// first (the latest detection's listing, stable until the next detection) and the step
     /// counter last, so consecutive prompts share a long token prefix and the KV cache reuses it.
@@ -127,11 +137,21 @@ impl Memory {
                 query.unwrap_or("?"),
                 seen.len()
             );
+            let (moved, seen): (Vec<Seen>, Vec<Seen>) =
+                seen.into_iter().partition(|s| self.moved_since(record.step, &s.bbox));
             for s in &seen {
                 let _ = writeln!(out, "- {}", describe(s, self.derived));
             }
             if self.derived && seen.len() > 1 {
                 let _ = write!(out, "{}", orders(&seen));
+            }
+            if !moved.is_empty() {
+                let names: Vec<String> = moved.iter().map(|s| prompt_text(&s.label)).collect();
+                let _ = writeln!(
+                    out,
+                    "Moved since, taken by the gripper (detect again to act on it): {}.",
+                    names.join(", ")
+                );
             }
             // Boxes of earlier detections whose labels the latest did not return are still
             // what a call on those objects must copy (a block detected before the bowl).
@@ -195,6 +215,11 @@ impl Memory {
                 }
                 if !labels_here.contains(&key) {
                     labels_here.push(key);
+                }
+                // Taken by the gripper since: this box, and the older ones of its label, are
+                // where it was.
+                if self.moved_since(record.step, &s.bbox) {
+                    continue;
                 }
                 let candidate = Candidate { label: s.label, bbox: s.bbox, step: record.step, latest: index == 0 };
                 if !out.contains(&candidate) {
@@ -462,5 +487,46 @@ mod tests {
         assert!(prompt_text(&"x".repeat(500)).chars().count() == LABEL_CHARS);
         let seen = Seen { label: label.into(), bbox: [1.0, 2.0, 3.0, 4.0] };
         assert!(!describe(&seen, true).contains('\n'));
+    }
+
+    #[test]
+    fn the_box_of_an_object_the_gripper_took_is_no_longer_offered_or_listed() {
+        let detection = |step: usize| {
+            let result = serde_json::json!([
+                {"label": "green block", "box": [10, 10, 20, 20], "score": 1.0},
+                {"label": "blue block", "box": [30, 30, 50, 50], "score": 1.0},
+            ]);
+            let outcome = Outcome {
+                skill: "2dDetection".into(),
+                status: crate::outcome::Status::Success,
+                result: Some(result),
+                feedback: None,
+                cause: None,
+                violations: vec![],
+            };
+            StepRecord::call(step, "2dDetection", serde_json::json!({"object": "block"}), outcome)
+        };
+        let mut memory = Memory::new(MemoryMode::Compact, true);
+        memory.record(detection(1));
+        let ok = Outcome {
+            skill: "pick".into(),
+            status: crate::outcome::Status::Success,
+            result: None,
+            feedback: None,
+            cause: None,
+            violations: vec![],
+        };
+        let mut pick =
+            StepRecord::call(2, "pick", serde_json::json!({"object": "green block", "box": [10, 10, 20, 20]}), ok);
+        pick.took = Some([10.0, 10.0, 20.0, 20.0]);
+        memory.record(pick);
+        let labels: Vec<String> = memory.candidates().into_iter().map(|c| c.label).collect();
+        assert_eq!(labels, ["blue block"]);
+        let text = memory.compact_text(10, Some("green block"));
+        assert!(!text.contains("- green block"), "{text}");
+        assert!(text.contains("Moved since, taken by the gripper (detect again to act on it): green block."), "{text}");
+        // A detection after the take gives the object a box again.
+        memory.record(detection(3));
+        assert_eq!(memory.candidates().len(), 2);
     }
 }

@@ -68,7 +68,9 @@ fn shorten(memory: &str, previous: &str) -> String {
         text.lines().take_while(boxes).count()
     };
     let n = listing(memory);
-    let same = n > 0 && memory.lines().take(n).eq(previous.lines().take(listing(previous)));
+    // The same listing, or the same less objects taken since (the "Moved since" line says so).
+    let before: Vec<&str> = previous.lines().take(listing(previous)).collect();
+    let same = n > 0 && memory.lines().take(n).all(|l| before.contains(&l));
     if !same {
         return memory.to_string();
     }

@@ -518,6 +518,7 @@ impl<'a> Planner<'a> {
         let t = Instant::now();
         let parsed = action::parse(&reply.text);
         times.parse_ms = ms(t);
+        let mut took = None;
         let (outcome, executed, action) = match parsed {
             Err(err) => {
                 self.emit(
@@ -560,11 +561,20 @@ impl<'a> Planner<'a> {
                         pack: trace::PackProvenance::of(self.robot, &action.name),
                     },
                 )?;
+                let held_before = self.robot.feasibility().holding;
                 let (outcome, executed) = if unsourced.is_empty() {
                     self.execute(&action, valid, observer, &mut times)
                 } else {
                     (Some(Outcome::invalid_args(&action.name, unsourced)), false)
                 };
+                let took_now = executed
+                    && outcome.as_ref().is_some_and(Outcome::is_success)
+                    && held_before == Some(false)
+                    && self.robot.feasibility().holding == Some(true);
+                took = took_now
+                    .then(|| self.robot.detection_sources(&action.name).into_iter().next())
+                    .flatten()
+                    .and_then(|source| crate::robot::feasible::box_of(&action.arguments, &source.field));
                 (outcome, executed, Some(action))
             }
         };
@@ -572,7 +582,7 @@ impl<'a> Planner<'a> {
             return Ok(Step::Ended { end: EndReason::Stopped, detail: "stopped by the operator".into() });
         };
         self.emit(observer, Event::Outcome { step, outcome: outcome.clone(), executed, times })?;
-        let record = Box::new(StepRecord { step, reply: reply.text, action, outcome, executed });
+        let record = Box::new(StepRecord { step, reply: reply.text, action, outcome, executed, took });
         Ok(Step::Done { record, times })
     }
 

@@ -92,7 +92,14 @@ mod tests {
             "result": [{"label": "red block", "box": [1, 2, 3, 4]}, {"label": "red block", "box": [5, 6, 7, 8]}]
         }))
         .unwrap();
-        memory.record(StepRecord { step: 1, reply: String::new(), action: None, outcome: detection, executed: true });
+        memory.record(StepRecord {
+            step: 1,
+            reply: String::new(),
+            action: None,
+            outcome: detection,
+            executed: true,
+            took: None,
+        });
         let mut action = call(json!({"object": "Red block", "box": [9, 9, 9, 9]}));
         fill_box(&mut action, &tools(), &memory);
         assert_eq!(action.arguments["box"], json!([1, 2, 3, 4]), "the first detection of the label wins");

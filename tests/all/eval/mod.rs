@@ -223,7 +223,7 @@ fn an_interrupted_run_resumes_where_it_stopped() {
 #[test]
 fn the_oracle_solves_every_suite_at_seeds_0_to_3() {
     let suites = lightplanner::eval::builtin_suites();
-    assert_eq!(suites, ["lightplan-sim", "lightplan-sim-unseen", "mobile"]);
+    assert_eq!(suites, ["lightplan-sim", "lightplan-sim-unseen", "mobile", "outside-bank"]);
     for suite in suites {
         let dir = tempfile::tempdir().unwrap();
         let robot = if suite == "mobile" { "mobile-manipulator" } else { "ur3-tabletop" };
@@ -233,6 +233,6 @@ fn the_oracle_solves_every_suite_at_seeds_0_to_3() {
         let overall = &json["report"]["overall"];
         assert_eq!(overall["sr"], 100.0, "{suite}: {overall}");
         assert_eq!(json["report"]["refusals"], 0, "{suite}: the oracle made an infeasible call");
-        assert!(overall["episodes"].as_u64().unwrap() >= 4 * 4, "{suite}: {overall}");
+        assert!(overall["episodes"].as_u64().unwrap() >= 4 * 3, "{suite}: {overall}");
     }
 }
