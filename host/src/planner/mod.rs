@@ -686,7 +686,10 @@ impl<'a> Planner<'a> {
         let candidates = memory.candidates();
         let feasibility = self.robot.feasibility();
         let only = self.options.feasible_only;
-        let feasible = |skill: &str, label: Option<&str>| !only || feasibility.allows(skill, label).is_ok();
+        let looping = repeated_detection(memory.records(), |skill| self.robot.role(skill));
+        let feasible = |skill: &str, label: Option<&str>| {
+            looping.as_deref() != Some(skill) && (!only || feasibility.allows(skill, label).is_ok())
+        };
         let inputs = grammar::StepInputs {
             tools: &self.tools,
             sources: &sources,
@@ -697,6 +700,21 @@ impl<'a> Planner<'a> {
         };
         grammar::build(self.options.constrain, style, &inputs)
     }
+}
+
+/// The detection skill the last two steps called with the same arguments, both successful:
+/// a third such call in a row cannot show anything new (nothing moved in between), so the step
+/// grammar leaves that skill out for one step (the 1.5B detected "block" 17 times in a row on
+/// a drawer task). Two in a row stay allowed: a noisy detection may miss an object once.
+fn repeated_detection(records: &[StepRecord], role: impl Fn(&str) -> Role) -> Option<String> {
+    let [.., a, b] = records else { return None };
+    let same = a.executed
+        && b.executed
+        && a.outcome.is_success()
+        && b.outcome.is_success()
+        && a.action.as_ref().map(|x| (&x.name, &x.arguments)) == b.action.as_ref().map(|x| (&x.name, &x.arguments));
+    let skill = b.skill().filter(|s| same && role(s) == Role::Detection)?;
+    Some(skill.to_string())
 }
 
 impl Planner<'_> {

@@ -315,3 +315,41 @@ fn the_oracles_plans_follow_the_plan_grammar_and_are_ticked_off_on_every_shipped
     }
     assert!(plans >= 10, "only {plans} tasks planned");
 }
+
+/// Replies in order, as a constraining model, keeping each step's grammar.
+struct Grammars {
+    replies: Vec<&'static str>,
+    seen: Vec<String>,
+}
+
+impl Model for Grammars {
+    fn spec(&self) -> String {
+        "grammars".into()
+    }
+    fn generate(&mut self, request: &Request<'_>, on_token: &mut dyn FnMut(&str)) -> Result<Reply, ModelError> {
+        self.seen.push(request.grammar.unwrap_or_default().to_string());
+        let text = self.replies.remove(0).to_string();
+        on_token(&text);
+        Ok(Reply { text, ..Default::default() })
+    }
+    fn constrains(&self) -> bool {
+        true
+    }
+}
+
+#[test]
+fn a_third_identical_detection_in_a_row_is_not_offered() {
+    let task = task::Task::load("pick-largest-block").unwrap();
+    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
+    let detect = "Feedback: a.\nGoal: b.\nParameters: c.\n[action]{\"name\": \"2dDetection\", \"arguments\": {\"object\": \"block\"}}[/action]";
+    let finish =
+        "Feedback: a.\nGoal: b.\nParameters: c.\n[action]{\"name\": \"taskFinish\", \"arguments\": {}}[/action]";
+    let mut model = Grammars { replies: vec![detect, detect, finish], seen: vec![] };
+    Planner::new(&robot, &task, options(&task, MemoryMode::Compact), None)
+        .run(&mut model, &mut Recorder::default())
+        .unwrap();
+    let offers = |lark: &str| grammar_accepts(&regex_lite_lift(lark), detect).unwrap();
+    assert!(offers(&model.seen[0]) && offers(&model.seen[1]), "one repeat is allowed");
+    assert!(!offers(&model.seen[2]), "the third identical detection in a row is left out");
+    assert!(grammar_accepts(&regex_lite_lift(&model.seen[2]), finish).unwrap());
+}
