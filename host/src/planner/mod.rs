@@ -561,7 +561,7 @@ impl<'a> Planner<'a> {
                         pack: trace::PackProvenance::of(self.robot, &action.name),
                     },
                 )?;
-                let held_before = self.robot.feasibility().holding;
+                let held_before = self.robot.gripper_holding();
                 let (outcome, executed) = if unsourced.is_empty() {
                     self.execute(&action, valid, observer, &mut times)
                 } else {
@@ -570,7 +570,7 @@ impl<'a> Planner<'a> {
                 let took_now = executed
                     && outcome.as_ref().is_some_and(Outcome::is_success)
                     && held_before == Some(false)
-                    && self.robot.feasibility().holding == Some(true);
+                    && self.robot.gripper_holding() == Some(true);
                 took = took_now
                     .then(|| self.robot.detection_sources(&action.name).into_iter().next())
                     .flatten()

@@ -278,13 +278,19 @@ impl Robot {
     /// What the host knows now for the feasibility check: the annotations, the kind map, the
     /// gripper (asked of the arm) and what earlier calls left.
     pub fn feasibility(&self) -> Feasibility {
-        let holding = self.caps.worker.call(|b| b.gripper()).ok().and_then(Result::ok).map(|g| g.holding);
+        let holding = self.gripper_holding();
         Feasibility {
             annotated: self.annotated(),
             kinds: self.kinds().clone(),
             holding,
             tracked: self.tracked.lock().unwrap_or_else(|e| e.into_inner()).clone(),
         }
+    }
+
+    /// Whether the gripper holds something, as the arm reports it (`None`: no arm, or it did
+    /// not answer): one backend query, without the rest of [`Robot::feasibility`].
+    pub fn gripper_holding(&self) -> Option<bool> {
+        self.caps.worker.call(|b| b.gripper()).ok().and_then(Result::ok).map(|g| g.holding)
     }
 
     /// Check calls for feasibility (the default), or not (the `feasibility` ablation: what a

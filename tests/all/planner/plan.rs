@@ -32,19 +32,25 @@ const DETECT: &str = "Feedback: nothing yet.\nGoal: boxes.\nParameters: block.\n
 const FINISH: &str =
     "Feedback: done.\nGoal: finish.\nParameters: none.\n[action]{\"name\": \"taskFinish\", \"arguments\": {}}[/action]";
 
-#[test]
-fn the_plan_is_written_before_step_one_and_shown_ticked_in_memory() {
+/// `model` on `pick-largest-block` at seed 0 with `--plan on`; every event recorded.
+fn planned(model: &mut Planning) -> Recorder {
     let task = Task::load("pick-largest-block").unwrap();
     let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
+    let mut opts = options(&task, MemoryMode::Compact);
+    opts.plan = true;
+    let mut recorder = Recorder::default();
+    Planner::new(&robot, &task, opts, None).run(model, &mut recorder).unwrap();
+    recorder
+}
+
+#[test]
+fn the_plan_is_written_before_step_one_and_shown_ticked_in_memory() {
     let mut model = Planning {
         plans: vec!["Plan:\n1. 2dDetection block\n2. pick largest block\n3. taskFinish"],
         steps: vec![DETECT, FINISH],
         asked: vec![],
     };
-    let mut opts = options(&task, MemoryMode::Compact);
-    opts.plan = true;
-    let mut recorder = Recorder::default();
-    Planner::new(&robot, &task, opts, None).run(&mut model, &mut recorder).unwrap();
+    let recorder = planned(&mut model);
     assert_eq!(model.asked, [(Purpose::Plan, 1), (Purpose::Step, 1), (Purpose::Step, 2)]);
     let first = recorder.memory_at(1);
     assert!(first.contains("\nPlan ([x] done):\n1. [ ] 2dDetection block  <- next\n"), "{first}");
@@ -54,31 +60,21 @@ fn the_plan_is_written_before_step_one_and_shown_ticked_in_memory() {
 
 #[test]
 fn a_feedback_line_that_asks_to_replan_gets_a_new_plan_before_the_next_step() {
-    let task = Task::load("pick-largest-block").unwrap();
-    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
     let replan = "Feedback: replan: the blocks are not where I thought.\nGoal: boxes.\nParameters: block.\n[action]{\"name\": \"2dDetection\", \"arguments\": {\"object\": \"block\"}}[/action]";
     let mut model = Planning {
         plans: vec!["Plan:\n1. 2dDetection block\n2. taskFinish", "Plan:\n1. pick largest block\n2. taskFinish"],
         steps: vec![replan, FINISH],
         asked: vec![],
     };
-    let mut opts = options(&task, MemoryMode::Compact);
-    opts.plan = true;
-    let mut recorder = Recorder::default();
-    Planner::new(&robot, &task, opts, None).run(&mut model, &mut recorder).unwrap();
+    let recorder = planned(&mut model);
     assert_eq!(model.asked, [(Purpose::Plan, 1), (Purpose::Step, 1), (Purpose::Plan, 2), (Purpose::Step, 2)]);
     assert!(recorder.memory_at(2).contains("\nPlan ([x] done):\n1. [ ] pick largest block  <- next\n"));
 }
 
 #[test]
 fn a_reply_without_a_plan_leaves_the_run_without_one() {
-    let task = Task::load("pick-largest-block").unwrap();
-    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
     let mut model = Planning { plans: vec!["I would rather not."], steps: vec![DETECT, FINISH], asked: vec![] };
-    let mut opts = options(&task, MemoryMode::Compact);
-    opts.plan = true;
-    let mut recorder = Recorder::default();
-    Planner::new(&robot, &task, opts, None).run(&mut model, &mut recorder).unwrap();
+    let recorder = planned(&mut model);
     assert!(!recorder.memory_at(1).contains("Plan ("));
     assert!(recorder.events.iter().any(|e| matches!(e, Event::Plan { subgoals: 0, .. })));
 }
