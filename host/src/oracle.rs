@@ -7,6 +7,8 @@
 //! detections in the history; ground truth only says which object a box belongs to (a planner
 //! must infer that from labels and geometry). When the latest detection missed the target —
 //! perception noise under seeds other than 0 — it detects again, a bounded number of times.
+//! When its own call fails (a missed grasp, a slipped handle: faults the dataset injects), it
+//! detects again and retries once ([`MAX_RETRIES`]); a second failure stops it.
 
 use crate::annotation::Role;
 use crate::capability::sim::SimBackend;
@@ -21,6 +23,9 @@ use serde_json::{Value, json};
 /// Detections repeated for one plan step before the oracle gives up (a 10% miss rate makes
 /// four misses in a row a 1-in-10,000 event).
 pub const MAX_REDETECTIONS: usize = 3;
+/// Failed calls of one plan step's own skill (a missed grasp, a slipped handle) the oracle
+/// recovers from by detecting again and calling once more; the next failure is final.
+pub const MAX_RETRIES: usize = 1;
 
 /// How far outside an object's outline a box centre may land and still count as that object
 /// (metres): the box jitter of noisy perception is about 2 mm on the table.
@@ -132,8 +137,11 @@ struct Progress<'h> {
     cursor: usize,
     /// Calls spent on that step so far.
     tries: usize,
-    /// The step's own call, if it failed (the oracle does not repair physical failures).
+    /// The step's own call, if it failed last: the oracle detects again and retries, up to
+    /// [`MAX_RETRIES`] times.
     failed: Option<&'h StepRecord>,
+    /// How many of the step's own calls failed.
+    failures: usize,
 }
 
 fn query_of(turn: &StepRecord) -> Option<&str> {
@@ -142,16 +150,17 @@ fn query_of(turn: &StepRecord) -> Option<&str> {
 
 fn progress<'h>(task: &Task, history: &'h [StepRecord]) -> Progress<'h> {
     let plan = &task.spec.plan;
-    let mut p = Progress { cursor: 0, tries: 0, failed: None };
+    let mut p = Progress { cursor: 0, tries: 0, failed: None, failures: 0 };
     for turn in executed(history) {
         let Some(step) = plan.get(p.cursor) else { break };
         p.tries += 1;
         let own = turn.skill() == Some(step.skill.as_str())
             && (!step.is_detection() || query_of(turn) == step.object.as_deref());
         if own && turn.outcome.is_success() {
-            p = Progress { cursor: p.cursor + 1, tries: 0, failed: None };
+            p = Progress { cursor: p.cursor + 1, tries: 0, failed: None, failures: 0 };
         } else if own && !step.is_detection() {
             p.failed = Some(turn);
+            p.failures += 1;
         }
     }
     p
@@ -162,7 +171,9 @@ pub fn next_action(task: &Task, history: &[StepRecord], truth: &dyn GroundTruth)
     let p = progress(task, history);
     let Some(step) = task.spec.plan.get(p.cursor) else { return Ok(Decision::Done) };
     let stuck = |reason: String| Stuck { step: p.cursor, skill: step.skill.clone(), reason };
-    if let Some(turn) = p.failed {
+    if let Some(turn) = p.failed
+        && p.failures > MAX_RETRIES
+    {
         let said = turn.outcome.feedback.as_deref().unwrap_or("no feedback");
         return Err(stuck(format!("the skill failed: {said}")));
     }
@@ -206,6 +217,12 @@ pub fn next_action(task: &Task, history: &[StepRecord], truth: &dyn GroundTruth)
     };
     let Some(detection) = latest else { return detect_again(None) };
     let redetect = || detect_again(query_of(detection));
+    // After a failed call the world may have changed (a nudged object, a half-open drawer):
+    // look again before the retry.
+    let at = |record: &StepRecord| history.iter().position(|r| std::ptr::eq(r, record));
+    if p.failed.is_some_and(|f| at(f) > at(detection)) {
+        return redetect();
+    }
     let Some(found) = detection.outcome.result.as_ref().and_then(Value::as_array) else { return redetect() };
     let chosen = found.iter().find(|d| {
         d.get("label").and_then(Value::as_str).is_some_and(|l| l.eq_ignore_ascii_case(&label))

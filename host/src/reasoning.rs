@@ -215,6 +215,7 @@ fn feedback(history: &[StepRecord]) -> String {
         return format!("{skill} failed ({said}); I must try another way.");
     }
     match last.outcome.result.as_ref().and_then(Value::as_array) {
+        Some(found) if found.is_empty() => "the detection found nothing.".into(),
         Some(found) => {
             let labels: Vec<&str> = found.iter().filter_map(|d| d["label"].as_str()).collect();
             format!("the detection succeeded and found {}: {}.", labels.len(), labels.join(", "))

@@ -13,6 +13,7 @@
 
 mod cli;
 mod conformance;
+mod dataset;
 mod eval;
 mod generate;
 mod layers;

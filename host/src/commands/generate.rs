@@ -113,3 +113,101 @@ fn tempfile_dir() -> Result<PathBuf> {
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     Ok(dir)
 }
+
+/// Arguments of `dataset`.
+#[derive(Debug, Args)]
+pub struct DatasetArgs {
+    /// The robot the episodes run on (a built-in profile or a path); its packs must have the
+    /// tabletop skills the generated tasks use.
+    #[arg(long, default_value = "ur3-tabletop")]
+    robot: String,
+    /// Episodes: one generated task each, run once by the oracle through the planner.
+    #[arg(long, default_value_t = 200)]
+    episodes: usize,
+    /// Seed of the tasks, trial seeds and faults: the same seed writes the same file.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Share of the episodes with one injected fault (empty detection, missed grasp, slipped
+    /// handle, refused call), so the model learns to read feedback and recover.
+    #[arg(long, default_value_t = 0.3)]
+    faults: f64,
+    /// Worked examples in each sample's prompt (0: none, the short profile; a model trained on
+    /// it runs with `--examples off`).
+    #[arg(long, default_value_t = 0)]
+    examples: usize,
+    /// The JSONL file to write (OpenAI fine-tuning shape: `messages`, `tools` per line).
+    #[arg(long)]
+    out: PathBuf,
+    /// Print the counts as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// `lightplanner dataset`.
+pub fn dataset(args: DatasetArgs) -> Result<ExitCode> {
+    use lightplanner::generate::dataset::{DatasetOptions, Stats, episodes};
+    use std::io::Write;
+    if !(0.0..=1.0).contains(&args.faults) {
+        anyhow::bail!("--faults {}: a share between 0 and 1 is needed", args.faults);
+    }
+    let options = DatasetOptions {
+        robot: args.robot.clone(),
+        episodes: args.episodes,
+        seed: args.seed,
+        fault_share: args.faults,
+        examples: args.examples,
+    };
+    // Written beside the target and renamed at the end: an interrupted run leaves no half file.
+    let partial = args.out.with_extension("jsonl.partial");
+    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
+    }
+    let file = std::fs::File::create(&partial).with_context(|| format!("cannot write {}", partial.display()))?;
+    let mut writer = std::io::BufWriter::new(file);
+    let work = tempfile_dir()?;
+    eprintln!("generating {} tasks (each proven by the oracle) ...", args.episodes);
+    let bar = indicatif::ProgressBar::new(args.episodes as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} episodes, {elapsed} elapsed, ETA {eta} {msg}")
+            .expect("valid template"),
+    );
+    let mut stats = Stats::default();
+    let mut write_error = None;
+    let made = episodes(&options, &work, |episode| {
+        stats.add(episode);
+        bar.inc(1);
+        bar.set_message(format!("{} samples", stats.samples));
+        if episode.success {
+            for step in &episode.samples {
+                let line = serde_json::to_string(&step.sample).expect("a sample serializes");
+                if let Err(e) = writeln!(writer, "{line}") {
+                    write_error.get_or_insert(e);
+                }
+            }
+        }
+        Ok(())
+    });
+    bar.finish_and_clear();
+    let _ = std::fs::remove_dir_all(&work);
+    made?;
+    if let Some(e) = write_error {
+        return Err(anyhow::anyhow!("cannot write {}: {e}", partial.display()));
+    }
+    writer.flush().with_context(|| format!("cannot write {}", partial.display()))?;
+    drop(writer);
+    std::fs::rename(&partial, &args.out).with_context(|| format!("cannot move the data to {}", args.out.display()))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&stats)?);
+    }
+    let faults: Vec<String> = stats.faults.iter().map(|(k, n)| format!("{n} {k}")).collect();
+    eprintln!(
+        "{} samples ({} after a fault) from {} of {} episodes in {}; faults: {}",
+        stats.samples,
+        stats.recovery_samples,
+        stats.successful,
+        stats.episodes,
+        args.out.display(),
+        if faults.is_empty() { "none".to_string() } else { faults.join(", ") }
+    );
+    Ok(ExitCode::SUCCESS)
+}

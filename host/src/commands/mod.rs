@@ -85,6 +85,14 @@ enum Command {
     /// The bank of worked examples the planner retrieves per task: `bank build`.
     #[command(subcommand)]
     Bank(generate::BankCommand),
+    /// Write a training set for fine-tuning a planner on your robot's skills: generated tasks
+    /// (never the shipped suites) solved by the oracle through the planner, one sample per
+    /// planning step in the exact chat the planner renders, as JSONL in the OpenAI fine-tuning
+    /// shape. A share of the episodes meets an injected fault, so the samples after it teach
+    /// recovery. Deterministic per seed.
+    ///
+    /// Example: lightplanner dataset --robot ur3-tabletop --episodes 200 --out data/train.jsonl
+    Dataset(generate::DatasetArgs),
     /// Local models: pull one into the cache, list what is registered and cached.
     #[command(subcommand)]
     Model(model::ModelCommand),
@@ -163,6 +171,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Model(command) => model::run(command),
         Command::GenerateTasks(args) => generate::generate(args),
         Command::Bank(command) => generate::bank(command),
+        Command::Dataset(args) => generate::dataset(args),
         Command::Bench(command) => bench::run(command),
         Command::Eval(args) => eval::run(*args),
         Command::Build(args) => pack::build(args),

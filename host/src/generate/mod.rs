@@ -4,9 +4,11 @@
 //! generated scene's layout is new, and no generated task has an action order of the unseen
 //! split (`lightplan-sim-unseen`), which stays unseen.
 //!
-//! The worked examples the planner retrieves ([`crate::examples`]) are built from these tasks.
+//! The worked examples the planner retrieves ([`crate::examples`]) are built from these tasks,
+//! and so is the training set of `lightplanner dataset` ([`dataset`]).
 
 pub mod bank;
+pub mod dataset;
 pub mod scene;
 pub mod templates;
 
@@ -39,6 +41,9 @@ pub enum GenerateError {
     /// A shipped suite (what generated tasks must differ from) did not load.
     #[error(transparent)]
     Suite(#[from] SuiteError),
+    /// A generated task's robot did not load.
+    #[error(transparent)]
+    Robot(#[from] crate::robot::LoadError),
 }
 
 /// A task's action order: its plan's skills without the finishing step.

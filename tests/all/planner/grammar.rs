@@ -183,7 +183,7 @@ impl Model for Checked<'_> {
 }
 
 /// `max_tokens=N` raised out of reach (bytes are tokens for the checker).
-fn regex_lite_lift(lark: &str) -> String {
+pub(crate) fn regex_lite_lift(lark: &str) -> String {
     let mut out = String::new();
     let mut rest = lark;
     while let Some(at) = rest.find("max_tokens=") {

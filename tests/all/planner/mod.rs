@@ -2,7 +2,7 @@
 //! malformed model output ending in feedback and recovery, memory bounds, traces and their
 //! replay, and the OpenAI-compatible backend against an in-process mock server.
 
-mod grammar;
+pub(crate) mod grammar;
 mod loop_;
 mod memory;
 pub(crate) mod openai;

@@ -160,10 +160,15 @@ fn a_box_that_is_not_the_target_is_not_used() {
 }
 
 #[test]
-fn a_failed_action_stops_the_oracle() {
+fn a_failed_action_is_retried_after_a_new_detection_once_and_a_second_failure_stops_the_oracle() {
     let task = Task::load("stack-red-on-blue").unwrap();
     let w = world(&task);
-    let history = [detection(&w, "block", |_| true), turn("pick", json!({}), Status::Failed, None)];
+    let mut history = vec![detection(&w, "block", |_| true), turn("pick", json!({}), Status::Failed, None)];
+    let again = act(next_action(&task, &history, &w).unwrap());
+    assert!(again.redetect && again.skill == "2dDetection" && again.args["object"] == "block", "{again:?}");
+    history.push(detection(&w, "block", |_| true));
+    assert_eq!(act(next_action(&task, &history, &w).unwrap()).skill, "pick", "the retry");
+    history.push(turn("pick", json!({}), Status::Failed, None));
     let stuck = next_action(&task, &history, &w).unwrap_err();
     assert_eq!((stuck.step, stuck.skill.as_str()), (1, "pick"));
 }
