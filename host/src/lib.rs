@@ -18,6 +18,7 @@ pub mod conformance;
 pub mod diagnostic;
 pub mod eval;
 pub mod examples;
+pub mod finetune;
 pub mod generate;
 pub mod goal;
 pub mod llm;

@@ -34,6 +34,7 @@ const LAYERS: &[&[&str]] = &[
     &["planner"],
     &["eval", "serve", "check", "conformance"],
     &["generate"],
+    &["finetune"],
 ];
 
 /// A module path inside one crate: `["planner", "grammar"]`; the crate root is empty.

@@ -5,6 +5,7 @@
 
 mod bench;
 mod eval;
+mod finetune;
 mod generate;
 mod inspect;
 mod model;
@@ -93,6 +94,12 @@ enum Command {
     ///
     /// Example: lightplanner dataset --robot ur3-tabletop --episodes 200 --out data/train.jsonl
     Dataset(generate::DatasetArgs),
+    /// Fine-tune a planner: LoRA on a local GGUF base with the samples of `dataset` (loss on
+    /// the replies only, a held-out share, checkpoints to resume), then the adapters merged
+    /// and the model written into the model cache and registered, so `--model NAME` runs it.
+    ///
+    /// Example: lightplanner finetune --model smollm2-135m-instruct --data data/train.jsonl --out smollm2-planner
+    Finetune(Box<finetune::FinetuneArgs>),
     /// Local models: pull one into the cache, list what is registered and cached.
     #[command(subcommand)]
     Model(model::ModelCommand),
@@ -172,6 +179,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::GenerateTasks(args) => generate::generate(args),
         Command::Bank(command) => generate::bank(command),
         Command::Dataset(args) => generate::dataset(args),
+        Command::Finetune(args) => finetune::run(*args),
         Command::Bench(command) => bench::run(command),
         Command::Eval(args) => eval::run(*args),
         Command::Build(args) => pack::build(args),

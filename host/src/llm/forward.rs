@@ -131,31 +131,49 @@ fn meta_f32(content: &candle_core::quantized::gguf_file::Content, key: &str) -> 
     content.metadata.get(key).and_then(|v| v.to_f32().ok())
 }
 
+/// The hyper-parameters of a `llama` or `qwen2` GGUF, its context capped at `max_context`.
+pub fn read_config(content: &candle_core::quantized::gguf_file::Content, max_context: usize) -> Result<Config> {
+    let arch_name = content.metadata.get("general.architecture").and_then(|v| v.to_string().ok()).cloned();
+    let arch = match arch_name.as_deref() {
+        Some("llama") => Arch::Llama,
+        Some("qwen2") => Arch::Qwen2,
+        other => candle_core::bail!("unsupported GGUF architecture {other:?} (supported: llama, qwen2)"),
+    };
+    let p = arch_name.unwrap_or_default();
+    let heads = meta_u32(content, &format!("{p}.attention.head_count"))?;
+    let dim = meta_u32(content, &format!("{p}.embedding_length"))?;
+    Ok(Config {
+        arch,
+        layers: meta_u32(content, &format!("{p}.block_count"))?,
+        heads,
+        kv_heads: meta_u32(content, &format!("{p}.attention.head_count_kv"))?,
+        dim,
+        head_dim: dim / heads,
+        rope_theta: meta_f32(content, &format!("{p}.rope.freq_base")).unwrap_or(10_000.0),
+        eps: meta_f32(content, &format!("{p}.attention.layer_norm_rms_epsilon")).unwrap_or(1e-6) as f64,
+        context: meta_u32(content, &format!("{p}.context_length"))?.min(max_context),
+    })
+}
+
+/// RoPE's cosine and sine tables, `(context, head_dim / 2)`.
+pub fn rope_tables(config: &Config) -> Result<(Tensor, Tensor)> {
+    let device = &Device::Cpu;
+    let half = config.head_dim / 2;
+    let inv: Vec<f32> =
+        (0..half).map(|i| 1.0 / config.rope_theta.powf(2.0 * i as f32 / config.head_dim as f32)).collect();
+    let inv = Tensor::from_vec(inv, (1, half), device)?;
+    let positions =
+        Tensor::arange(0u32, config.context as u32, device)?.to_dtype(DType::F32)?.reshape((config.context, 1))?;
+    let freqs = positions.matmul(&inv)?;
+    Ok((freqs.cos()?, freqs.sin()?))
+}
+
 impl Transformer {
     /// Load the weights of a `llama` or `qwen2` GGUF.
     pub fn load(gguf: &Gguf, layout: WeightLayout, max_context: usize) -> Result<Self> {
         let content = &gguf.content;
-        let device = &Device::Cpu;
-        let arch_name = content.metadata.get("general.architecture").and_then(|v| v.to_string().ok()).cloned();
-        let arch = match arch_name.as_deref() {
-            Some("llama") => Arch::Llama,
-            Some("qwen2") => Arch::Qwen2,
-            other => candle_core::bail!("unsupported GGUF architecture {other:?} (supported: llama, qwen2)"),
-        };
-        let p = arch_name.unwrap();
-        let heads = meta_u32(content, &format!("{p}.attention.head_count"))?;
-        let dim = meta_u32(content, &format!("{p}.embedding_length"))?;
-        let config = Config {
-            arch,
-            layers: meta_u32(content, &format!("{p}.block_count"))?,
-            heads,
-            kv_heads: meta_u32(content, &format!("{p}.attention.head_count_kv"))?,
-            dim,
-            head_dim: dim / heads,
-            rope_theta: meta_f32(content, &format!("{p}.rope.freq_base")).unwrap_or(10_000.0),
-            eps: meta_f32(content, &format!("{p}.attention.layer_norm_rms_epsilon")).unwrap_or(1e-6) as f64,
-            context: meta_u32(content, &format!("{p}.context_length"))?.min(max_context),
-        };
+        let config = read_config(content, max_context)?;
+        let arch = config.arch;
         let linear = |name: &str| Linear::load(gguf, name, layout);
         let embedding = gguf.matrix("token_embd.weight")?;
         let norm = gguf.vector("output_norm.weight")?;
@@ -194,14 +212,8 @@ impl Transformer {
         if layout == WeightLayout::Repacked {
             gguf.release_pages();
         }
-        let half = config.head_dim / 2;
-        let inv: Vec<f32> =
-            (0..half).map(|i| 1.0 / config.rope_theta.powf(2.0 * i as f32 / config.head_dim as f32)).collect();
-        let inv = Tensor::from_vec(inv, (1, half), device)?;
-        let positions =
-            Tensor::arange(0u32, config.context as u32, device)?.to_dtype(DType::F32)?.reshape((config.context, 1))?;
-        let freqs = positions.matmul(&inv)?;
-        Ok(Self { cos: freqs.cos()?, sin: freqs.sin()?, config, embedding, layers, norm, output })
+        let (cos, sin) = rope_tables(&config)?;
+        Ok(Self { cos, sin, config, embedding, layers, norm, output })
     }
 
     /// Width of the logits: the embedding's rows (can exceed the tokenizer's vocabulary, e.g.

@@ -69,9 +69,78 @@ struct Registry {
     models: BTreeMap<String, Entry>,
 }
 
-/// Every registered model, by name.
-pub fn entries() -> BTreeMap<String, Entry> {
+/// The models of the embedded `models.toml`, by name.
+pub fn builtin_entries() -> BTreeMap<String, Entry> {
     toml::from_str::<Registry>(REGISTRY).expect("models.toml is valid (checked by its test)").models
+}
+
+/// The user registry in the model cache (models made here, e.g. by `lightplanner finetune`).
+pub fn user_registry() -> PathBuf {
+    cache_dir().join("registry.toml")
+}
+
+/// The models of the user registry; an unreadable file is warned about and read as empty.
+fn user_entries() -> BTreeMap<String, Entry> {
+    let path = user_registry();
+    let Ok(text) = std::fs::read_to_string(&path) else { return BTreeMap::new() };
+    match toml::from_str::<Registry>(&text) {
+        Ok(r) => r.models,
+        Err(e) => {
+            tracing::warn!("{}: not a model registry, ignored: {e}", path.display());
+            BTreeMap::new()
+        }
+    }
+}
+
+/// Every registered model, by name: the embedded registry, and the user registry's models
+/// under names the embedded one does not use.
+pub fn entries() -> BTreeMap<String, Entry> {
+    let mut all = builtin_entries();
+    for (name, entry) in user_entries() {
+        if all.contains_key(&name) {
+            tracing::warn!("{}: '{name}' is a built-in model's name; the entry is ignored", user_registry().display());
+            continue;
+        }
+        all.insert(name, entry);
+    }
+    all
+}
+
+/// Register `file` (a GGUF in the model cache) as `name` in the user registry, pinned by its
+/// size and sha256. A built-in name is refused; an earlier entry of the same name is replaced.
+pub fn register_local(name: &str, file: &Path, description: &str) -> Result<(), String> {
+    if builtin_entries().contains_key(name) {
+        return Err(format!("'{name}' is a built-in model's name"));
+    }
+    let dir = cache_dir();
+    let Some(file_name) = file.strip_prefix(&dir).ok().and_then(|p| p.to_str()) else {
+        return Err(format!("{} is not in the model cache {}", file.display(), dir.display()));
+    };
+    let bytes = std::fs::metadata(file).map_err(|e| format!("{}: {e}", file.display()))?.len();
+    let sha256 = file_sha256(file).map_err(|e| format!("{}: {e}", file.display()))?;
+    let path = user_registry();
+    let mut doc: toml::Table = match std::fs::read_to_string(&path) {
+        Ok(text) => toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?,
+        Err(_) => toml::Table::new(),
+    };
+    let models = doc.entry("models").or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    let Some(models) = models.as_table_mut() else {
+        return Err(format!("{}: 'models' is not a table", path.display()));
+    };
+    let mut entry = toml::Table::new();
+    entry.insert("description".into(), description.into());
+    entry.insert("file".into(), file_name.into());
+    entry.insert("bytes".into(), toml::Value::Integer(bytes as i64));
+    entry.insert("sha256".into(), sha256.into());
+    models.insert(name.to_string(), toml::Value::Table(entry));
+    let text = format!(
+        "# Models made on this machine (lightplanner finetune), merged with the built-in registry.\n{}",
+        toml::to_string_pretty(&doc).map_err(|e| e.to_string())?
+    );
+    let partial = path.with_extension("toml.partial");
+    std::fs::write(&partial, text)
+        .and_then(|()| std::fs::rename(&partial, &path))
+        .map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// The folder models are cached in: `$LIGHTPLANNER_MODELS`, else `<cache>/models`.

@@ -13,6 +13,7 @@ use std::path::PathBuf;
 use std::sync::{Mutex, OnceLock};
 
 mod constrained;
+mod finetune;
 mod speculative;
 
 const MODEL: &str = "smollm2-135m-instruct";

@@ -1,0 +1,99 @@
+//! `lightplanner finetune` on SmolLM2 (the CI smoke test): a few LoRA steps on a handful of
+//! samples lower their loss, the merged GGUF gives the logits of base + adapter, and it loads
+//! and replies under the step grammar like any other model.
+
+use super::model_path;
+use lightplanner::finetune::lora::{LoraConfig, Target};
+use lightplanner::finetune::{TrainOptions, Trainer, export};
+use lightplanner::generate::dataset::{DatasetOptions, Sample, episodes};
+use lightplanner::llm::LocalModel;
+use lightplanner::llm::weights::WeightLayout;
+
+/// The samples of two generated episodes, with only the first tool listed (a prompt a third
+/// as long: the test is of the pipeline, not of what the data teaches).
+fn samples() -> Vec<Sample> {
+    let dir = tempfile::tempdir().unwrap();
+    let options = DatasetOptions { robot: "ur3-tabletop".into(), episodes: 2, seed: 9, fault_share: 0.0, examples: 0 };
+    let mut out = Vec::new();
+    episodes(&options, dir.path(), |e| {
+        out.extend(e.samples.iter().map(|s| {
+            let mut sample = s.sample.clone();
+            sample.tools.truncate(1);
+            sample
+        }));
+        Ok(())
+    })
+    .unwrap();
+    out
+}
+
+#[test]
+fn a_few_lora_steps_lower_the_loss_and_the_merged_gguf_gives_the_adapted_logits_and_replies() {
+    let samples: Vec<Sample> = samples().into_iter().take(2).collect();
+    assert_eq!(samples.len(), 2);
+    let dir = tempfile::tempdir().unwrap();
+    let options = TrainOptions {
+        lora: LoraConfig { rank: 4, alpha: 8.0, targets: vec![Target::Q, Target::V, Target::Down] },
+        learning_rate: 3e-3,
+        epochs: 3,
+        holdout: 0.0,
+        seed: 1,
+        checkpoint_every: 3,
+        max_steps: 6,
+        max_tokens: 4096,
+    };
+    let base = model_path();
+    let (mut trainer, tokenizer, _) = Trainer::new(&base, &samples, options, dir.path()).unwrap();
+    let loss = |t: &Trainer| -> f64 {
+        let all = t.train_samples();
+        all.iter().map(|s| f64::from(t.model.loss(&s.tokens, s.from).unwrap().to_scalar::<f32>().unwrap())).sum::<f64>()
+            / all.len() as f64
+    };
+    let before = loss(&trainer);
+    trainer.train(&mut NoProgress, &|| false).unwrap();
+    let after = loss(&trainer);
+    assert!(after < before * 0.9, "the loss on the trained samples: {before:.3} -> {after:.3}");
+    assert_eq!(trainer.state.step, 6);
+    assert!(dir.path().join("adapters.safetensors").exists() && dir.path().join("state.json").exists());
+
+    // A resumed trainer reads the same adapters back.
+    let resumed = Trainer::new(&base, &samples, trainer.state.options.clone(), dir.path()).unwrap().0;
+    assert_eq!(resumed.state.step, 6);
+    assert!((loss(&resumed) - after).abs() < 1e-4);
+
+    // The merged file against base + adapter in f32: the same next-token logits within the
+    // noise of 8-bit weights and the kernels' 8-bit activations.
+    let merged = dir.path().join("merged.gguf");
+    export::write_merged(&trainer.model, &base, &merged, "smollm2-test").unwrap();
+    let mut local = LocalModel::load(&merged, "test", 4096, WeightLayout::Mapped).unwrap();
+    let text = "Feedback: nothing has been done yet.\nGoal: Put the red block in the bowl";
+    let tokens = tokenizer.encode(text).unwrap();
+    let reference = trainer.model.logits(&tokens, tokens.len() - 1).unwrap().squeeze(0).unwrap();
+    let reference: Vec<f32> = reference.to_vec1().unwrap();
+    let (got, _) = local.prefill(&tokens[..tokens.len() - 1]).unwrap();
+    let got: Vec<f32> = got.to_vec1().unwrap();
+    let spread = {
+        let mean = reference.iter().sum::<f32>() / reference.len() as f32;
+        (reference.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / reference.len() as f32).sqrt()
+    };
+    let mean_abs = got.iter().zip(&reference).map(|(a, b)| (a - b).abs()).sum::<f32>() / got.len() as f32;
+    assert!(mean_abs < 0.1 * spread, "mean |difference| {mean_abs} against a spread of {spread}");
+    let argmax = |v: &[f32]| v.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).unwrap().0;
+    assert_eq!(argmax(&got), argmax(&reference));
+
+    // It plans under the step grammar: one planner step of the main job's task.
+    let out = crate::support::bin()
+        .args(["run", "--task", "pick-largest-block", "--examples", "off", "--max-steps", "1", "--model"])
+        .arg(format!("gguf:{}", merged.display()))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("[action]") || stdout.contains("2dDetection"),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+struct NoProgress;
+impl lightplanner::finetune::TrainProgress for NoProgress {}
