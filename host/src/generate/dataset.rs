@@ -190,6 +190,20 @@ pub fn run_episode(
     let backend = FaultyBackend::new(Box::new(sim), switch.clone());
     let reference = robot;
     let robot = Robot::open(reference, Backing::Given(Box::new(backend)))?;
+    let missing: Vec<&str> = task.skills().into_iter().filter(|s| robot.pack_of(s).is_none()).collect();
+    if !missing.is_empty() {
+        return Err(Diagnostic::new(
+            &robot.location,
+            "packs",
+            format!(
+                "robot '{}' lacks the skills {} that the generated tasks use (it has {})",
+                robot.profile.name,
+                missing.join(", "),
+                robot.skill_names().join(", ")
+            ),
+        )
+        .into());
+    }
     let plan = match fault {
         FaultChoice::None => None,
         FaultChoice::Random(seed) => choose_fault(&robot, task, seed),
