@@ -52,8 +52,9 @@ pub struct FinetuneArgs {
     /// Optimizer steps between checkpoints and held-out evaluations.
     #[arg(long, default_value_t = 25)]
     checkpoint_every: usize,
-    /// Samples longer than this many tokens are left out.
-    #[arg(long, default_value_t = 2048)]
+    /// Samples longer than this many tokens are left out (SmolLM2's samples of
+    /// `dataset --examples 0` run 1,700 to 3,000 tokens: at 2,048 three in four were left out).
+    #[arg(long, default_value_t = 4096)]
     max_tokens: usize,
     /// Where checkpoints go (default: the model cache's finetune/NAME/); running the same
     /// command again resumes from the last one.
