@@ -78,7 +78,15 @@ impl TrainProgress for Bar {
     fn checkpoint(&mut self, state: &TrainState) {
         if let Some(point) = state.curve.last() {
             let held = point.held_out.map_or(String::new(), |h| format!(", held-out {h:.3}"));
-            self.0.println(format!("step {}: train {:.3}{held}", point.step, point.train.unwrap_or(f64::NAN)));
+            let rate = state.tokens as f64 / state.seconds.max(1e-9);
+            let line = format!(
+                "step {}: train {:.3}{held}, {:.0} s, {rate:.1} reply tok/s",
+                point.step,
+                point.train.unwrap_or(f64::NAN),
+                state.seconds
+            );
+            // A bar on a terminal; a line per checkpoint in a log.
+            if self.0.is_hidden() { eprintln!("{line}") } else { self.0.println(line) }
         }
     }
 }
