@@ -201,26 +201,23 @@ impl LoraModel {
         Ok(Self { config, lora, embedding, output, norm, layers, cos, sin })
     }
 
-    /// Every adapter by the name of the tensor it adapts.
-    pub fn adapters(&self) -> BTreeMap<String, &Adapter> {
-        let mut out = BTreeMap::new();
+    /// The projections with an adapter, by the name of the tensor each adapts.
+    fn adapted(&self) -> Vec<(String, &Proj, &Adapter)> {
+        let mut out = Vec::new();
         for (i, l) in self.layers.iter().enumerate() {
-            let projs = [
-                (Target::Q, &l.q),
-                (Target::K, &l.k),
-                (Target::V, &l.v),
-                (Target::O, &l.o),
-                (Target::Gate, &l.gate),
-                (Target::Up, &l.up),
-                (Target::Down, &l.down),
-            ];
-            for (t, p) in projs {
+            let projs = [&l.q, &l.k, &l.v, &l.o, &l.gate, &l.up, &l.down];
+            for (t, p) in Target::ALL.into_iter().zip(projs) {
                 if let Some(a) = &p.adapter {
-                    out.insert(t.tensor(i), a);
+                    out.push((t.tensor(i), p, a));
                 }
             }
         }
         out
+    }
+
+    /// Every adapter by the name of the tensor it adapts.
+    pub fn adapters(&self) -> BTreeMap<String, &Adapter> {
+        self.adapted().into_iter().map(|(name, _, a)| (name, a)).collect()
     }
 
     /// The trained variables.
@@ -330,27 +327,11 @@ impl LoraModel {
         candle_nn::loss::cross_entropy(&logits, &targets)
     }
 
-    /// The adapted matrix `W + s·B A` of the tensor `name`.
+    /// The adapted matrix `W + s·B A` of the tensor `name` (`None`: it has no adapter).
     pub fn merged(&self, name: &str) -> Result<Option<Tensor>> {
-        for (i, l) in self.layers.iter().enumerate() {
-            for (t, p) in [
-                (Target::Q, &l.q),
-                (Target::K, &l.k),
-                (Target::V, &l.v),
-                (Target::O, &l.o),
-                (Target::Gate, &l.gate),
-                (Target::Up, &l.up),
-                (Target::Down, &l.down),
-            ] {
-                if t.tensor(i) == name
-                    && let Some(a) = &p.adapter
-                {
-                    let delta = (a.b.as_tensor().matmul(a.a.as_tensor())? * self.lora.scale())?;
-                    return Ok(Some((&p.w + delta)?));
-                }
-            }
-        }
-        Ok(None)
+        let Some((_, p, a)) = self.adapted().into_iter().find(|(n, _, _)| n == name) else { return Ok(None) };
+        let delta = (a.b.as_tensor().matmul(a.a.as_tensor())? * self.lora.scale())?;
+        Ok(Some((&p.w + delta)?))
     }
 }
 

@@ -172,10 +172,8 @@ impl Trainer {
     ) -> Result<(Self, Tokenizer, ChatTemplate), FinetuneError> {
         let gguf = Gguf::open(base).map_err(|e| file_error(base, format!("not a readable GGUF file: {e}")))?;
         let tokenizer = Tokenizer::from_gguf(&gguf.content).map_err(|e| file_error(base, e))?;
-        let template = match gguf.content.metadata.get("tokenizer.chat_template").and_then(|v| v.to_string().ok()) {
-            Some(source) => ChatTemplate::new(source, "GGUF metadata").map_err(|e| file_error(base, e))?,
-            None => ChatTemplate::chatml(),
-        };
+        let source = gguf.content.metadata.get("tokenizer.chat_template").and_then(|v| v.to_string().ok());
+        let template = ChatTemplate::from_gguf(source.map(String::as_str)).map_err(|e| file_error(base, e))?;
         let end = ["<|im_end|>", "<|endoftext|>", "</s>"]
             .iter()
             .find_map(|t| tokenizer.token_id(t))

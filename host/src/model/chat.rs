@@ -104,6 +104,15 @@ impl ChatTemplate {
         Self::new(&source, &name)
     }
 
+    /// A GGUF's own template (its `tokenizer.chat_template`), else the built-in ChatML: what
+    /// inference and fine-tuning both render a local model's prompts with.
+    pub fn from_gguf(source: Option<&str>) -> Result<Self, TemplateError> {
+        match source {
+            Some(source) => Self::new(source, "GGUF metadata"),
+            None => Ok(Self::chatml()),
+        }
+    }
+
     /// The built-in ChatML template.
     pub fn chatml() -> Self {
         Self::new(CHATML, "built-in ChatML").expect("the built-in template compiles")

@@ -9,10 +9,7 @@ use crate::llm::{Completion, LocalModel};
 /// The chat template a local model's prompts are rendered with: its own (GGUF metadata), else
 /// the built-in ChatML.
 pub fn template_of(model: &LocalModel) -> Result<ChatTemplate, TemplateError> {
-    match &model.chat_template {
-        Some(source) => ChatTemplate::new(source, "GGUF metadata"),
-        None => Ok(ChatTemplate::chatml()),
-    }
+    ChatTemplate::from_gguf(model.chat_template.as_deref())
 }
 
 impl From<Completion> for Reply {
