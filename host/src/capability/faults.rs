@@ -33,8 +33,8 @@ const MISS_RISE: f64 = 0.08;
 /// Sideways move of an injected handle slip (metres).
 const SLIP_SIDEWAYS: f64 = 0.05;
 
-/// The switch a caller arms a fault with and reads what was injected from (shared with the
-/// backend, which lives on its worker thread).
+/// The switch a caller arms a fault with (shared with the backend, which lives on its worker
+/// thread); a fault no longer armed after the call it was meant for was injected.
 #[derive(Debug, Clone, Default)]
 pub struct FaultSwitch(Arc<Mutex<SwitchState>>);
 
@@ -43,7 +43,6 @@ struct SwitchState {
     armed: Option<Fault>,
     /// A handle slip waits for a close that holds.
     slip_ready: bool,
-    injected: Vec<Fault>,
 }
 
 impl FaultSwitch {
@@ -61,11 +60,6 @@ impl FaultSwitch {
         s.armed.take()
     }
 
-    /// The faults injected so far, in order.
-    pub fn injected(&self) -> Vec<Fault> {
-        self.lock().injected.clone()
-    }
-
     fn lock(&self) -> std::sync::MutexGuard<'_, SwitchState> {
         self.0.lock().unwrap_or_else(|e| e.into_inner())
     }
@@ -76,7 +70,6 @@ impl FaultSwitch {
         if s.armed == Some(fault) {
             s.armed = None;
             s.slip_ready = false;
-            s.injected.push(fault);
             true
         } else {
             false

@@ -287,11 +287,20 @@ impl Trainer {
         }
         let total = self.total_steps();
         let (mut since, mut sum) = (0usize, 0.0f64);
-        while self.state.step < total && !stop() {
-            // Sample order: a fresh shuffle per epoch, the same for the same seed and epoch.
-            let epoch = self.state.step / self.train.len();
+        // Sample order: a fresh shuffle per epoch, the same for the same seed and epoch (so a
+        // resumed run goes on where it stopped).
+        let shuffled = |epoch: usize| {
             let mut order: Vec<usize> = (0..self.train.len()).collect();
             order.shuffle(&mut ChaCha8Rng::seed_from_u64(o.seed.wrapping_add(epoch as u64 + 1)));
+            order
+        };
+        let mut epoch = self.state.step / self.train.len();
+        let mut order = shuffled(epoch);
+        while self.state.step < total && !stop() {
+            if self.state.step / self.train.len() != epoch {
+                epoch = self.state.step / self.train.len();
+                order = shuffled(epoch);
+            }
             let t = &self.train[order[self.state.step % self.train.len()]];
             let started = std::time::Instant::now();
             let loss = self.model.loss(&t.tokens, t.from)?;
