@@ -40,7 +40,11 @@ pub struct FinetuneArgs {
     /// Passes over the training samples.
     #[arg(long, default_value_t = 1)]
     epochs: usize,
-    /// Stop after this many optimizer steps (one sample each); 0: the epochs decide.
+    /// Samples per optimizer step, their gradients averaged. The prompt they share (the system
+    /// text and the tools) is fed once per step, so a batch of 8 costs far less than 8 steps.
+    #[arg(long, default_value_t = 8)]
+    batch: usize,
+    /// Stop after this many optimizer steps (--batch samples each); 0: the epochs decide.
     #[arg(long, default_value_t = 0)]
     max_steps: usize,
     /// Share of the samples held out for the held-out loss.
@@ -72,7 +76,7 @@ impl TrainProgress for Bar {
     fn step(&mut self, loss: f64, state: &TrainState) {
         self.0.set_position(state.step as u64);
         let rate = state.tokens as f64 / state.seconds.max(1e-9);
-        self.0.set_message(format!("loss {loss:.3}, {rate:.0} reply tok/s"));
+        self.0.set_message(format!("loss {loss:.3}, {} samples, {rate:.0} reply tok/s", state.seen));
     }
 
     fn checkpoint(&mut self, state: &TrainState) {
@@ -80,8 +84,9 @@ impl TrainProgress for Bar {
             let held = point.held_out.map_or(String::new(), |h| format!(", held-out {h:.3}"));
             let rate = state.tokens as f64 / state.seconds.max(1e-9);
             let line = format!(
-                "step {}: train {:.3}{held}, {:.0} s, {rate:.1} reply tok/s",
+                "step {} ({} samples): train {:.3}{held}, {:.0} s, {rate:.1} reply tok/s",
                 point.step,
+                state.seen,
                 point.train.unwrap_or(f64::NAN),
                 state.seconds
             );
@@ -98,6 +103,9 @@ pub fn run(args: FinetuneArgs) -> Result<ExitCode> {
     }
     if !(0.0..1.0).contains(&args.holdout) {
         bail!("--holdout {}: a share in [0, 1) is needed", args.holdout);
+    }
+    if args.batch == 0 {
+        bail!("--batch must be at least 1");
     }
     if args.rank == 0 || args.targets.is_empty() {
         bail!("--rank must be at least 1 and --targets must name a projection");
@@ -119,6 +127,7 @@ pub fn run(args: FinetuneArgs) -> Result<ExitCode> {
         checkpoint_every: args.checkpoint_every,
         max_steps: args.max_steps,
         max_tokens: args.max_tokens,
+        batch: args.batch,
     };
     eprintln!("loading {} and {} samples ...", base.display(), samples.len());
     let (mut trainer, _, _) = Trainer::new(&base, &samples, options, &checkpoints)?;

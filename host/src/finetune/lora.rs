@@ -3,7 +3,8 @@
 //! zero, so training starts at the base model) on the chosen projections as the only trained
 //! variables, and every operation one candle can differentiate (its fused RMSNorm, RoPE and
 //! softmax kernels have no backward pass; the compositions here compute the same functions).
-//! One sequence at a time, no KV cache: a sample is fed whole.
+//! One sequence at a time; samples that start with the same prompt can share its keys and values
+//! ([`Prefix`]).
 
 use crate::llm::forward::{Arch, Config};
 use crate::llm::weights::Gguf;
@@ -132,6 +133,26 @@ struct Layer {
     down: Proj,
 }
 
+/// The keys and values of a token sequence, per layer, with the adapters as they were when it
+/// was made ([`LoraModel::prefix`]).
+#[derive(Default)]
+pub struct Prefix {
+    tokens: Vec<u32>,
+    cache: Vec<(Tensor, Tensor)>,
+}
+
+impl Prefix {
+    /// The tokens it holds.
+    pub fn len(&self) -> usize {
+        self.tokens.len()
+    }
+
+    /// Whether it holds none.
+    pub fn is_empty(&self) -> bool {
+        self.tokens.is_empty()
+    }
+}
+
 /// The model being trained.
 pub struct LoraModel {
     /// Hyper-parameters, as the inference model reads them.
@@ -225,6 +246,18 @@ impl LoraModel {
         self.adapters().values().flat_map(|a| [a.a.clone(), a.b.clone()]).collect()
     }
 
+    /// The keys and values of `tokens`, computed with the adapters detached: the prompt that
+    /// several samples start with, fed once for all of them (the system text and the tools
+    /// are the same in every step of a robot's dataset, about 2,000 tokens of each sample's
+    /// 2,500 on SmolLM2).
+    pub fn prefix(&self, tokens: &[u32]) -> Result<Prefix> {
+        let mut cache = Vec::new();
+        if !tokens.is_empty() {
+            self.pass(tokens, 0, &[], Some(&mut cache), true)?;
+        }
+        Ok(Prefix { tokens: tokens.to_vec(), cache })
+    }
+
     /// Logits (`tokens.len() - from` x vocab) predicting tokens `from..` from the ones before:
     /// the rows a loss on the reply needs.
     ///
@@ -236,17 +269,30 @@ impl LoraModel {
     /// graph of SmolLM2 on one such sample needs over 24 GB for the attention alone, this one
     /// about a twentieth of it, and a third of the arithmetic.
     pub fn logits(&self, tokens: &[u32], from: usize) -> Result<Tensor> {
+        self.logits_after(&Prefix::default(), tokens, from)
+    }
+
+    /// [`Self::logits`] for a sample that starts with `shared`'s tokens: their keys and values
+    /// are taken from it, the rest of the prompt is fed after them. The same logits as
+    /// [`Self::logits`] while the adapters have not changed since `shared` was made.
+    pub fn logits_after(&self, shared: &Prefix, tokens: &[u32], from: usize) -> Result<Tensor> {
         let c = &self.config;
         let seq = tokens.len();
         if from == 0 || from >= seq || seq > c.context {
             candle_core::bail!("logits of {from}.. for {seq} tokens (context {})", c.context);
         }
-        let prefix = from - 1;
-        let mut cache = Vec::new();
-        if prefix > 0 {
-            self.pass(&tokens[..prefix], 0, &[], Some(&mut cache), true)?;
+        let end = from - 1;
+        if shared.tokens.len() > end || !tokens.starts_with(&shared.tokens) {
+            candle_core::bail!("the shared prefix ({} tokens) is not the start of this prompt", shared.tokens.len());
         }
-        let x = self.pass(&tokens[prefix..seq - 1], prefix, &cache, None, false)?;
+        let mut own = Vec::new();
+        let cache = if end > shared.tokens.len() {
+            self.pass(&tokens[shared.tokens.len()..end], shared.tokens.len(), &shared.cache, Some(&mut own), true)?;
+            &own
+        } else {
+            &shared.cache
+        };
+        let x = self.pass(&tokens[end..seq - 1], end, cache, None, false)?;
         let x = rms_norm(&x, &self.norm, c.eps)?;
         x.matmul(&self.output.as_ref().unwrap_or(&self.embedding).t()?)
     }
@@ -322,7 +368,12 @@ impl LoraModel {
 
     /// Mean cross-entropy of `tokens[from..]` given what precedes each.
     pub fn loss(&self, tokens: &[u32], from: usize) -> Result<Tensor> {
-        let logits = self.logits(tokens, from)?;
+        self.loss_after(&Prefix::default(), tokens, from)
+    }
+
+    /// [`Self::loss`] over [`Self::logits_after`]: the prompt's start taken from `shared`.
+    pub fn loss_after(&self, shared: &Prefix, tokens: &[u32], from: usize) -> Result<Tensor> {
+        let logits = self.logits_after(shared, tokens, from)?;
         let targets = Tensor::from_vec(tokens[from..].to_vec(), tokens.len() - from, &Device::Cpu)?;
         candle_nn::loss::cross_entropy(&logits, &targets)
     }

@@ -14,6 +14,7 @@ use crate::generate::dataset::Sample;
 use crate::llm::tokenizer::Tokenizer;
 use crate::llm::weights::Gguf;
 use crate::model::chat::ChatTemplate;
+use candle_core::backprop::GradStore;
 use candle_nn::Optimizer;
 use lora::{LoraConfig, LoraModel};
 use rand::SeedableRng;
@@ -105,6 +106,14 @@ pub struct TrainOptions {
     pub max_steps: usize,
     /// Samples longer than this many tokens are skipped.
     pub max_tokens: usize,
+    /// Samples per optimizer step (their gradients averaged); the prompt they share is fed
+    /// once for all of them, so a larger batch costs less per sample.
+    #[serde(default = "one")]
+    pub batch: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// A point of the loss curves.
@@ -135,6 +144,9 @@ pub struct TrainState {
     pub seconds: f64,
     /// Reply tokens trained on so far.
     pub tokens: usize,
+    /// Training samples fed so far (over every sitting and epoch).
+    #[serde(default)]
+    pub seen: usize,
 }
 
 /// What the caller hears while training.
@@ -203,6 +215,7 @@ impl Trainer {
             samples: (all.len(), held_out.len()),
             seconds: 0.0,
             tokens: 0,
+            seen: 0,
         };
         let mut trainer = Self { model, train: all, held_out, dir: dir.to_path_buf(), state: fresh };
         trainer.resume()?;
@@ -259,16 +272,43 @@ impl Trainer {
         if self.held_out.is_empty() {
             return Ok(None);
         }
+        let all: Vec<&Tokenized> = self.held_out.iter().collect();
+        let shared = self.model.prefix(&all[0].tokens[..shared_prompt(&all)])?;
         let mut sum = 0.0;
         for t in &self.held_out {
-            sum += f64::from(self.model.loss(&t.tokens, t.from)?.detach().to_scalar::<f32>()?);
+            sum += f64::from(self.model.loss_after(&shared, &t.tokens, t.from)?.detach().to_scalar::<f32>()?);
         }
         Ok(Some(sum / self.held_out.len() as f64))
     }
 
+    /// The loss of one optimizer step's samples (their mean) and its gradients on the
+    /// adapters: the prompt the samples share fed once, each sample's graph dropped after its
+    /// backward pass (so memory stays that of one sample).
+    fn batch_gradients(&self, batch: &[&Tokenized]) -> Result<(f64, GradStore), FinetuneError> {
+        let shared = self.model.prefix(&batch[0].tokens[..shared_prompt(batch)])?;
+        let vars = self.model.vars();
+        let mut total = GradStore::default();
+        let mut loss_sum = 0.0;
+        for t in batch {
+            let loss = self.model.loss_after(&shared, &t.tokens, t.from)?;
+            loss_sum += f64::from(loss.to_scalar::<f32>()?);
+            let grads = (loss / batch.len() as f64)?.backward()?;
+            for var in &vars {
+                if let Some(g) = grads.get(var.as_tensor()) {
+                    let sum = match total.get(var.as_tensor()) {
+                        Some(before) => (before + g)?,
+                        None => g.clone(),
+                    };
+                    total.insert(var.as_tensor(), sum);
+                }
+            }
+        }
+        Ok((loss_sum / batch.len() as f64, total))
+    }
+
     /// The total optimizer steps this run makes.
     pub fn total_steps(&self) -> usize {
-        let by_epochs = self.state.options.epochs * self.train.len();
+        let by_epochs = self.state.options.epochs * self.train.len().div_ceil(self.batch_size());
         match self.state.options.max_steps {
             0 => by_epochs,
             n => n.min(by_epochs),
@@ -294,20 +334,25 @@ impl Trainer {
             order.shuffle(&mut ChaCha8Rng::seed_from_u64(o.seed.wrapping_add(epoch as u64 + 1)));
             order
         };
-        let mut epoch = self.state.step / self.train.len();
+        let n = self.train.len();
+        let mut epoch = self.state.seen / n;
         let mut order = shuffled(epoch);
         while self.state.step < total && !stop() {
-            if self.state.step / self.train.len() != epoch {
-                epoch = self.state.step / self.train.len();
+            // The step's samples: the next ones of the epoch's order (a batch does not run
+            // over the end of an epoch).
+            if self.state.seen / n != epoch {
+                epoch = self.state.seen / n;
                 order = shuffled(epoch);
             }
-            let t = &self.train[order[self.state.step % self.train.len()]];
+            let at = self.state.seen % n;
+            let batch: Vec<&Tokenized> =
+                order[at..(at + self.batch_size()).min(n)].iter().map(|&i| &self.train[i]).collect();
             let started = std::time::Instant::now();
-            let loss = self.model.loss(&t.tokens, t.from)?;
-            optimizer.backward_step(&loss)?;
-            let value = f64::from(loss.to_scalar::<f32>()?);
+            let (value, grads) = self.batch_gradients(&batch)?;
+            optimizer.step(&grads)?;
             self.state.step += 1;
-            self.state.tokens += t.tokens.len() - t.from;
+            self.state.seen += batch.len();
+            self.state.tokens += batch.iter().map(|t| t.tokens.len() - t.from).sum::<usize>();
             self.state.seconds += started.elapsed().as_secs_f64();
             since += 1;
             sum += value;
@@ -325,8 +370,23 @@ impl Trainer {
         Ok(())
     }
 
+    /// Samples per optimizer step (at least one).
+    pub fn batch_size(&self) -> usize {
+        self.state.options.batch.max(1)
+    }
+
     /// The training samples, tokenized (for tests and reports).
     pub fn train_samples(&self) -> &[Tokenized] {
         &self.train
     }
+}
+
+/// How many tokens every sample of `samples` starts with before its reply's last prompt
+/// position: what one [`LoraModel::prefix`] can feed for all of them.
+fn shared_prompt(samples: &[&Tokenized]) -> usize {
+    let first = &samples[0].tokens;
+    samples.iter().fold(samples[0].from - 1, |len, t| {
+        let same = first.iter().zip(&t.tokens).take_while(|(a, b)| a == b).count();
+        len.min(same).min(t.from - 1)
+    })
 }

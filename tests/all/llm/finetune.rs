@@ -1,5 +1,5 @@
 //! `lightplanner finetune` on SmolLM2 (the CI smoke test): a few LoRA steps on a handful of
-//! samples lower their loss, the merged GGUF gives the logits of base + adapter, and it loads
+//! samples (two per step, their prompt's start shared) lower their loss, the merged GGUF gives the logits of base + adapter, and it loads
 //! and replies under the step grammar like any other model.
 
 use super::model_path;
@@ -35,12 +35,13 @@ fn a_few_lora_steps_lower_the_loss_and_the_merged_gguf_gives_the_adapted_logits_
     let options = TrainOptions {
         lora: LoraConfig { rank: 4, alpha: 8.0, targets: vec![Target::Q, Target::V, Target::Down] },
         learning_rate: 3e-3,
-        epochs: 3,
+        epochs: 6,
         holdout: 0.0,
         seed: 1,
         checkpoint_every: 3,
         max_steps: 6,
         max_tokens: 4096,
+        batch: 2,
     };
     let base = model_path();
     let (mut trainer, tokenizer, _) = Trainer::new(&base, &samples, options, dir.path()).unwrap();
@@ -53,7 +54,17 @@ fn a_few_lora_steps_lower_the_loss_and_the_merged_gguf_gives_the_adapted_logits_
     trainer.train(&mut NoProgress, &|| false).unwrap();
     let after = loss(&trainer);
     assert!(after < before * 0.9, "the loss on the trained samples: {before:.3} -> {after:.3}");
-    assert_eq!(trainer.state.step, 6);
+    assert_eq!((trainer.state.step, trainer.state.seen), (6, 12), "six steps of both samples");
+
+    // A prompt's start fed once and shared gives the logits of the whole prompt fed alone.
+    let s = &trainer.train_samples()[0];
+    let shared = trainer.model.prefix(&s.tokens[..s.from / 2]).unwrap();
+    let whole: Vec<Vec<f32>> = trainer.model.logits(&s.tokens, s.from).unwrap().to_vec2().unwrap();
+    let after_shared: Vec<Vec<f32>> =
+        trainer.model.logits_after(&shared, &s.tokens, s.from).unwrap().to_vec2().unwrap();
+    let worst =
+        whole.iter().flatten().zip(after_shared.iter().flatten()).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+    assert!(worst < 1e-3, "largest logit difference with a shared prefix: {worst}");
     assert!(dir.path().join("adapters.safetensors").exists() && dir.path().join("state.json").exists());
 
     // A resumed trainer reads the same adapters back.
