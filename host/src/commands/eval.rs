@@ -36,9 +36,10 @@ pub struct EvalArgs {
     /// settings given (examples, feasibility, plan, choice).
     #[arg(long, value_enum)]
     ablate: Option<Ablation>,
-    /// Worked examples shown per task (the K most similar of the bank), or `off`.
-    #[arg(long, default_value_t = super::run::Examples(lightplanner::planner::DEFAULT_EXAMPLES), value_parser = super::run::parse_examples)]
-    examples: super::run::Examples,
+    /// Worked examples shown per task (the K most similar of the bank), or `off`. Default:
+    /// the model's profile in the registry (`off` for a model made by `finetune`), else the planner's default.
+    #[arg(long, value_parser = super::run::parse_examples)]
+    examples: Option<super::run::Examples>,
     /// A bank of worked examples (default: the built-in one).
     #[arg(long)]
     bank: Option<PathBuf>,
@@ -125,7 +126,7 @@ pub fn run(args: EvalArgs) -> Result<ExitCode> {
         "model": args.model,
         "seeds": seeds,
         "ablate": args.ablate,
-        "examples": args.examples.0,
+        "examples": super::run::examples_for(&args.model, args.examples),
         "choose_max": args.local.choose_max(),
         "plan": args.plan == "on",
         "bank": args.bank.as_ref().map(|p| p.display().to_string()),
@@ -219,7 +220,7 @@ fn run_episode(
     let template = replies.template().clone();
     let mut model = replies.for_task(task, &robot)?;
     let mut options = RunOptions::defaults(task, template, seed, &args.robot);
-    options.examples = args.examples.0;
+    options.examples = super::run::examples_for(&args.model, args.examples);
     options.choose_max = args.local.choose_max();
     options.plan = args.plan == "on";
     options.bank = bank.cloned();

@@ -160,13 +160,13 @@ pub fn run(args: FinetuneArgs) -> Result<ExitCode> {
     let out = registry::cache_dir().join(format!("{}.gguf", args.out));
     lightplanner::finetune::export::write_merged(&trainer.model, &base, &out, &args.out)?;
     let description = format!(
-        "{} fine-tuned by lightplanner finetune on {} ({} steps, LoRA rank {}); run it with --examples off",
+        "{} fine-tuned by lightplanner finetune on {} ({} steps, LoRA rank {}); no worked examples in its prompt",
         base.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
         args.data.display(),
         trainer.state.step,
         args.rank
     );
-    registry::register_local(&args.out, &out, &description)
+    registry::register_local(&args.out, &out, &description, Some(0))
         .map_err(|e| anyhow::anyhow!("registering the model: {e}"))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&trainer.state)?);
@@ -182,6 +182,6 @@ pub fn run(args: FinetuneArgs) -> Result<ExitCode> {
         last.map_or("-".into(), |v| format!("{v:.3}")),
         plot.display()
     );
-    eprintln!("wrote {} (registered as '{}': --model {} --examples off)", out.display(), args.out, args.out);
+    eprintln!("wrote {} (registered as '{}': --model {})", out.display(), args.out, args.out);
     Ok(ExitCode::SUCCESS)
 }

@@ -46,9 +46,10 @@ pub struct RunArgs {
     #[arg(long, value_parser = ["on", "off"], default_value = "on")]
     derived: String,
     /// Worked examples of other tasks shown before the task: the K most similar of the bank
-    /// (generated tasks solved by the oracle), or `off`.
-    #[arg(long, default_value_t = Examples(lightplanner::planner::DEFAULT_EXAMPLES), value_parser = parse_examples)]
-    examples: Examples,
+    /// (generated tasks solved by the oracle), or `off`. Default: the model's profile in the
+    /// registry (`off` for a model made by `finetune`, trained without them), else the planner's default.
+    #[arg(long, value_parser = parse_examples)]
+    examples: Option<Examples>,
     /// A bank of worked examples to retrieve from (`lightplanner bank build`; default: the one
     /// built in).
     #[arg(long)]
@@ -111,6 +112,11 @@ impl std::fmt::Display for Examples {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         if self.0 == 0 { f.write_str("off") } else { write!(f, "{}", self.0) }
     }
+}
+
+/// The worked examples a run of `model` shows: `given`, else the model's registry profile.
+pub fn examples_for(model: &str, given: Option<Examples>) -> usize {
+    given.map_or_else(|| lightplanner::llm::registry::default_examples(model), |e| e.0)
 }
 
 /// `off` or a count.
@@ -180,7 +186,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         max_steps: args.max_steps.unwrap_or(defaults.max_steps),
         memory: args.memory,
         derived: args.derived == "on",
-        examples: args.examples.0,
+        examples: examples_for(&args.model, args.examples),
         bank: args.bank.as_deref().map(super::model::open_bank).transpose()?,
         approve: args.approve,
         trace_prompts: args.trace_prompts,

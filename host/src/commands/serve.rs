@@ -46,9 +46,10 @@ pub fn run(args: ServeArgs) -> Result<ExitCode> {
     }
     let (options, constrain) =
         (OpenOptions { local: args.local.options(), ..OpenOptions::default() }, args.local.constrain);
+    let examples = lightplanner::llm::registry::default_examples(&args.model);
     let factory: serve::ModelFactory = Box::new(move || {
         let source = lightplanner::model::open(&spec, &options, &mut super::model::Bar::default())?;
-        Ok(ServeModel { source, constrain })
+        Ok(ServeModel { source, constrain, examples })
     });
     let shared = serve::start(&args.robot, factory)?;
     let app = serve::api::router(shared, args.token);

@@ -51,6 +51,16 @@ pub struct Entry {
     /// The prompt dialect it was trained on (default: none in particular, our own prompt).
     #[serde(default)]
     pub dialect: Dialect,
+    /// Worked examples its prompt carries when `--examples` is not given: a fine-tuned
+    /// model's profile, the prompt it was trained on (none: the planner's default).
+    #[serde(default)]
+    pub examples: Option<usize>,
+}
+
+/// The worked examples a run of `model` (a `--model` value) shows when `--examples` is not
+/// given: its registry entry's profile, else the planner's default.
+pub fn default_examples(model: &str) -> usize {
+    entries().get(model).and_then(|e| e.examples).unwrap_or(crate::planner::DEFAULT_EXAMPLES)
 }
 
 /// How a model was taught to write a planning step.
@@ -107,8 +117,9 @@ pub fn entries() -> BTreeMap<String, Entry> {
 }
 
 /// Register `file` (a GGUF in the model cache) as `name` in the user registry, pinned by its
-/// size and sha256. A built-in name is refused; an earlier entry of the same name is replaced.
-pub fn register_local(name: &str, file: &Path, description: &str) -> Result<(), String> {
+/// size and sha256, with the worked examples its prompt carries (`examples`: its profile).
+/// A built-in name is refused; an earlier entry of the same name is replaced.
+pub fn register_local(name: &str, file: &Path, description: &str, examples: Option<usize>) -> Result<(), String> {
     if builtin_entries().contains_key(name) {
         return Err(format!("'{name}' is a built-in model's name"));
     }
@@ -132,6 +143,9 @@ pub fn register_local(name: &str, file: &Path, description: &str) -> Result<(), 
     entry.insert("file".into(), file_name.into());
     entry.insert("bytes".into(), toml::Value::Integer(bytes as i64));
     entry.insert("sha256".into(), sha256.into());
+    if let Some(n) = examples {
+        entry.insert("examples".into(), toml::Value::Integer(n as i64));
+    }
     models.insert(name.to_string(), toml::Value::Table(entry));
     let text = format!(
         "# Models made on this machine (lightplanner finetune), merged with the built-in registry.\n{}",

@@ -52,6 +52,8 @@ pub struct ServeModel {
     pub source: Source,
     /// `--constrain`.
     pub constrain: Constrain,
+    /// Worked examples per task: the model's profile (a fine-tuned model's is none).
+    pub examples: usize,
 }
 
 /// Builds the model on the worker thread (a model need not be `Send`).
@@ -336,6 +338,7 @@ fn run_one(shared: &Shared, model: &mut ServeModel, record: &TaskRecord) -> Resu
     let mut recorder = Recorder { shared, id: record.id, generation };
     let mut options = RunOptions::defaults(&task, model.source.template().clone(), record.seed, &shared.robot);
     options.constrain = model.constrain;
+    options.examples = model.examples;
     let mut planner_model = model.source.for_task(&task, &robot)?;
     let summary = Planner::new(&robot, &task, options, None).run(planner_model.as_mut(), &mut recorder)?;
     Ok(serde_json::to_value(summary).expect("a summary serializes"))

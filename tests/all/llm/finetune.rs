@@ -108,3 +108,49 @@ fn a_few_lora_steps_lower_the_loss_and_the_merged_gguf_gives_the_adapted_logits_
 
 struct NoProgress;
 impl lightplanner::finetune::TrainProgress for NoProgress {}
+
+/// The `prompt N chars` of a `run`'s first step.
+fn first_prompt_chars(stdout: &str) -> usize {
+    let at = stdout.find("(prompt ").unwrap_or_else(|| panic!("no step header in {stdout}"));
+    stdout[at + 8..].split(' ').next().unwrap().parse().unwrap()
+}
+
+#[test]
+fn the_finetune_command_registers_its_model_and_run_gives_it_the_prompt_it_was_trained_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let models = dir.path().join("models");
+    std::fs::create_dir_all(&models).unwrap();
+    let data = dir.path().join("train.jsonl");
+    let lines: Vec<String> = samples().iter().take(2).map(|s| serde_json::to_string(s).unwrap()).collect();
+    std::fs::write(&data, lines.join("\n") + "\n").unwrap();
+    let base = format!("gguf:{}", model_path().display());
+    let out = crate::support::bin()
+        .env("LIGHTPLANNER_MODELS", &models)
+        .args(["finetune", "--model", &base, "--out", "smollm2-cli-test", "--max-steps", "1", "--holdout", "0"])
+        .args(["--rank", "2", "--targets", "q", "--batch", "2", "--data"])
+        .arg(&data)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(models.join("smollm2-cli-test.gguf").exists(), "{stderr}");
+    let registry = std::fs::read_to_string(models.join("registry.toml")).unwrap();
+    assert!(registry.contains("[models.smollm2-cli-test]") && registry.contains("examples = 0"), "{registry}");
+
+    // `--model NAME` alone runs it with no worked examples, the prompt of its samples; an
+    // explicit `--examples` still wins.
+    let run = |extra: &[&str]| {
+        let out = crate::support::bin()
+            .env("LIGHTPLANNER_MODELS", &models)
+            .args(["run", "--task", "pick-largest-block", "--max-steps", "1", "--model", "smollm2-cli-test"])
+            .args(extra)
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        assert!(stdout.contains("[action]"), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+        first_prompt_chars(&stdout)
+    };
+    let by_profile = run(&[]);
+    assert_eq!(by_profile, run(&["--examples", "off"]));
+    assert!(run(&["--examples", "2"]) > by_profile + 1000, "worked examples lengthen the prompt");
+}

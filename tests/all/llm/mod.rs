@@ -232,6 +232,7 @@ fn entry(bytes: &[u8], sha256: &str) -> registry::Entry {
         hf: Some(registry::HubSource { repo: "test/tiny".into(), file: "tiny.gguf".into() }),
         pypi: Vec::new(),
         dialect: registry::Dialect::Native,
+        examples: None,
     }
 }
 
