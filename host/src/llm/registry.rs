@@ -418,14 +418,17 @@ mod tests {
 
     #[test]
     fn the_registry_parses_and_names_the_four_models() {
-        let names: Vec<String> = entries().into_keys().collect();
+        // The embedded registry only: a machine's own registry (models made by `finetune`)
+        // has entries with no source, and this test must pass there too.
+        let names: Vec<String> = builtin_entries().into_keys().collect();
         for want in
             ["smollm2-135m-instruct", "qwen2.5-coder-0.5b-instruct", "qwen2.5-coder-1.5b-instruct", "lightplanner-1.5b"]
         {
             assert!(names.iter().any(|n| n == want), "{want} missing from {names:?}");
         }
-        for (name, e) in entries() {
+        for (name, e) in builtin_entries() {
             assert!(e.hf.is_some() || !e.pypi.is_empty(), "{name} has no source");
+            assert_eq!(e.examples, None, "{name}: a stock model takes the planner's default examples");
             assert!(e.sha256.is_empty() || e.sha256.len() == 64, "{name}: bad sha256");
             let expected = if name == "lightplanner-1.5b" { Dialect::Reference } else { Dialect::Native };
             assert_eq!(e.dialect, expected, "{name}: only the paper's model speaks the reference dialect");
