@@ -114,9 +114,13 @@ impl std::fmt::Display for Examples {
     }
 }
 
-/// The worked examples a run of `model` shows: `given`, else the model's registry profile.
+/// The worked examples a run of `model` shows: `given`, else the model's registry profile,
+/// else the planner's default.
 pub fn examples_for(model: &str, given: Option<Examples>) -> usize {
-    given.map_or_else(|| lightplanner::llm::registry::default_examples(model), |e| e.0)
+    given
+        .map(|e| e.0)
+        .or_else(|| lightplanner::llm::registry::profile_examples(model))
+        .unwrap_or(lightplanner::planner::DEFAULT_EXAMPLES)
 }
 
 /// `off` or a count.

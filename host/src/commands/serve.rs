@@ -46,7 +46,7 @@ pub fn run(args: ServeArgs) -> Result<ExitCode> {
     }
     let (options, constrain) =
         (OpenOptions { local: args.local.options(), ..OpenOptions::default() }, args.local.constrain);
-    let examples = lightplanner::llm::registry::default_examples(&args.model);
+    let examples = super::run::examples_for(&args.model, None);
     let factory: serve::ModelFactory = Box::new(move || {
         let source = lightplanner::model::open(&spec, &options, &mut super::model::Bar::default())?;
         Ok(ServeModel { source, constrain, examples })

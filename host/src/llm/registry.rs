@@ -57,10 +57,10 @@ pub struct Entry {
     pub examples: Option<usize>,
 }
 
-/// The worked examples a run of `model` (a `--model` value) shows when `--examples` is not
-/// given: its registry entry's profile, else the planner's default.
-pub fn default_examples(model: &str) -> usize {
-    entries().get(model).and_then(|e| e.examples).unwrap_or(crate::planner::DEFAULT_EXAMPLES)
+/// The worked examples the registry entry of `model` (a `--model` value) asks for: its
+/// profile, `None` for a model without one (or not in the registry).
+pub fn profile_examples(model: &str) -> Option<usize> {
+    entries().get(model).and_then(|e| e.examples)
 }
 
 /// How a model was taught to write a planning step.
