@@ -141,18 +141,6 @@ pub struct Prefix {
     cache: Vec<(Tensor, Tensor)>,
 }
 
-impl Prefix {
-    /// The tokens it holds.
-    pub fn len(&self) -> usize {
-        self.tokens.len()
-    }
-
-    /// Whether it holds none.
-    pub fn is_empty(&self) -> bool {
-        self.tokens.is_empty()
-    }
-}
-
 /// The model being trained.
 pub struct LoraModel {
     /// Hyper-parameters, as the inference model reads them.

@@ -1,6 +1,7 @@
 //! `lightplanner finetune` on SmolLM2 (the CI smoke test): a few LoRA steps on a handful of
-//! samples (two per step, their prompt's start shared) lower their loss, the merged GGUF gives the logits of base + adapter, and it loads
-//! and replies under the step grammar like any other model.
+//! samples (two per step, their prompt's start shared) lower their loss, the merged GGUF gives
+//! the logits of base + adapter, and it loads and replies under the step grammar like any
+//! other model.
 
 use super::model_path;
 use lightplanner::finetune::lora::{LoraConfig, Target};
