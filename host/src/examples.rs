@@ -204,13 +204,38 @@ pub fn render(examples: &[&Example]) -> String {
             let lead = if j == 0 { "Memories: " } else { "Next step. Memories: " };
             out.push_str(&format!("{lead}{}\nReply:\n{}\n", step.memory, step.reply));
         }
-        out.push_str("End of example.\n");
+        out.push_str(&EXAMPLE_END[1..]);
     }
     out.push_str("Now your task.\n");
     out
 }
 
+/// How many worked examples a user turn shows: the counterpart of [`render`], so `finetune`
+/// can tell from its data which prompt profile the model was trained on.
+pub fn shown_in(user_turn: &str) -> usize {
+    user_turn.matches(EXAMPLE_END).count()
+}
+
+/// The line that closes each rendered example (a reply's own text never holds it alone).
+const EXAMPLE_END: &str = "\nEnd of example.\n";
+
 /// Whether the catalog holds the default bank (a build without `tasks/bank/` has none).
 pub fn has_builtin() -> bool {
     catalog::builtin_file(DEFAULT_BANK).is_some()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shown_in_counts_the_examples_render_wrote() {
+        let bank = Bank::builtin().expect("the embedded bank loads");
+        for k in 0..=3 {
+            let shown = bank.nearest("put the largest block into the basket", k);
+            assert_eq!(shown.len(), k, "the embedded bank holds at least 3 distinct tasks");
+            let turn = format!("{}Task goal: pick up the red block\nMemories: none", render(&shown));
+            assert_eq!(shown_in(&turn), k);
+        }
+    }
 }

@@ -91,7 +91,9 @@ impl Observer for Interruptible {
 }
 
 /// `lightplanner eval`.
-pub fn run(args: EvalArgs) -> Result<ExitCode> {
+pub fn run(mut args: EvalArgs) -> Result<ExitCode> {
+    // The model's prompt profile, read from the registry once rather than per episode.
+    args.examples = Some(super::run::Examples(super::run::examples_for(&args.model, args.examples)));
     let suite = Suite::load(&args.suite)?;
     let seeds: Vec<u64> = if args.seeds.is_empty() { (1..=args.trials).collect() } else { args.seeds.clone() };
     if seeds.is_empty() {

@@ -159,14 +159,20 @@ pub fn run(args: FinetuneArgs) -> Result<ExitCode> {
     }
     let out = registry::cache_dir().join(format!("{}.gguf", args.out));
     lightplanner::finetune::export::write_merged(&trainer.model, &base, &out, &args.out)?;
+    let examples = trained_examples(&samples);
     let description = format!(
-        "{} fine-tuned by lightplanner finetune on {} ({} steps, LoRA rank {}); no worked examples in its prompt",
+        "{} fine-tuned by lightplanner finetune on {} ({} steps, LoRA rank {}); {} in its prompt",
         base.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
         args.data.display(),
         trainer.state.step,
-        args.rank
+        args.rank,
+        match examples {
+            0 => "no worked examples".to_string(),
+            1 => "1 worked example".to_string(),
+            k => format!("{k} worked examples"),
+        }
     );
-    registry::register_local(&args.out, &out, &description, Some(0))
+    registry::register_local(&args.out, &out, &description, Some(examples))
         .map_err(|e| anyhow::anyhow!("registering the model: {e}"))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&trainer.state)?);
@@ -184,4 +190,15 @@ pub fn run(args: FinetuneArgs) -> Result<ExitCode> {
     );
     eprintln!("wrote {} (registered as '{}': --model {})", out.display(), args.out, args.out);
     Ok(ExitCode::SUCCESS)
+}
+
+/// The worked examples per prompt the samples were made with (`dataset --examples K`): the
+/// profile the registered model is run with, so inference shows what training showed.
+fn trained_examples(samples: &[lightplanner::generate::dataset::Sample]) -> usize {
+    samples
+        .iter()
+        .flat_map(|s| s.messages.iter().filter(|m| m.role == "user"))
+        .map(|m| lightplanner::examples::shown_in(&m.content))
+        .max()
+        .unwrap_or(0)
 }

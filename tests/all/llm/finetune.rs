@@ -13,8 +13,13 @@ use lightplanner::llm::weights::WeightLayout;
 /// The samples of two generated episodes, with only the first tool listed (a prompt a third
 /// as long: the test is of the pipeline, not of what the data teaches).
 fn samples() -> Vec<Sample> {
+    samples_with_examples(0)
+}
+
+/// [`samples`] with `examples` worked examples in each prompt (`dataset --examples K`).
+fn samples_with_examples(examples: usize) -> Vec<Sample> {
     let dir = tempfile::tempdir().unwrap();
-    let options = DatasetOptions { robot: "ur3-tabletop".into(), episodes: 2, seed: 9, fault_share: 0.0, examples: 0 };
+    let options = DatasetOptions { robot: "ur3-tabletop".into(), episodes: 2, seed: 9, fault_share: 0.0, examples };
     let mut out = Vec::new();
     episodes(&options, dir.path(), |e| {
         out.extend(e.samples.iter().map(|s| {
@@ -116,34 +121,51 @@ fn first_prompt_chars(stdout: &str) -> usize {
     stdout[at + 8..].split(' ').next().unwrap().parse().unwrap()
 }
 
+/// `lightplanner finetune` on two samples of `data` into the model cache `models` as `name`;
+/// the registry file it leaves.
+fn finetune_cli(models: &std::path::Path, name: &str, data: &[Sample]) -> String {
+    let file = models.with_file_name(format!("{name}.jsonl"));
+    let lines: Vec<String> = data.iter().take(2).map(|s| serde_json::to_string(s).unwrap()).collect();
+    std::fs::write(&file, lines.join("\n") + "\n").unwrap();
+    let base = format!("gguf:{}", model_path().display());
+    let out = crate::support::bin()
+        .env("LIGHTPLANNER_MODELS", models)
+        .args(["finetune", "--model", &base, "--out", name, "--max-steps", "1", "--holdout", "0"])
+        .args(["--rank", "2", "--targets", "q", "--batch", "2", "--data"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(models.join(format!("{name}.gguf")).exists(), "{stderr}");
+    std::fs::read_to_string(models.join("registry.toml")).unwrap()
+}
+
+/// The registry entry `name` of a registry file.
+fn entry<'a>(registry: &'a str, name: &str) -> &'a str {
+    let head = format!("[models.{name}]\n");
+    let at = registry.find(&head).unwrap_or_else(|| panic!("no {head} in {registry}"));
+    let rest = &registry[at + head.len()..];
+    &rest[..rest.find("\n[").unwrap_or(rest.len())]
+}
+
 #[test]
 fn the_finetune_command_registers_its_model_and_run_gives_it_the_prompt_it_was_trained_on() {
     let dir = tempfile::tempdir().unwrap();
     let models = dir.path().join("models");
     std::fs::create_dir_all(&models).unwrap();
-    let data = dir.path().join("train.jsonl");
-    let lines: Vec<String> = samples().iter().take(2).map(|s| serde_json::to_string(s).unwrap()).collect();
-    std::fs::write(&data, lines.join("\n") + "\n").unwrap();
-    let base = format!("gguf:{}", model_path().display());
-    let out = crate::support::bin()
-        .env("LIGHTPLANNER_MODELS", &models)
-        .args(["finetune", "--model", &base, "--out", "smollm2-cli-test", "--max-steps", "1", "--holdout", "0"])
-        .args(["--rank", "2", "--targets", "q", "--batch", "2", "--data"])
-        .arg(&data)
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
-    assert!(models.join("smollm2-cli-test.gguf").exists(), "{stderr}");
-    let registry = std::fs::read_to_string(models.join("registry.toml")).unwrap();
-    assert!(registry.contains("[models.smollm2-cli-test]") && registry.contains("examples = 0"), "{registry}");
+    let registry = finetune_cli(&models, "smollm2-cli-test", &samples());
+    assert!(entry(&registry, "smollm2-cli-test").contains("examples = 0"), "{registry}");
+    // Samples made with one worked example per prompt give a model registered with one.
+    let registry = finetune_cli(&models, "smollm2-cli-test-1", &samples_with_examples(1));
+    assert!(entry(&registry, "smollm2-cli-test-1").contains("examples = 1"), "{registry}");
 
-    // `--model NAME` alone runs it with no worked examples, the prompt of its samples; an
-    // explicit `--examples` still wins.
-    let run = |extra: &[&str]| {
+    // `--model NAME` alone runs it with the prompt of its samples; an explicit `--examples`
+    // still wins.
+    let run = |model: &str, extra: &[&str]| {
         let out = crate::support::bin()
             .env("LIGHTPLANNER_MODELS", &models)
-            .args(["run", "--task", "pick-largest-block", "--max-steps", "1", "--model", "smollm2-cli-test"])
+            .args(["run", "--task", "pick-largest-block", "--max-steps", "1", "--model", model])
             .args(extra)
             .output()
             .unwrap();
@@ -151,7 +173,8 @@ fn the_finetune_command_registers_its_model_and_run_gives_it_the_prompt_it_was_t
         assert!(stdout.contains("[action]"), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
         first_prompt_chars(&stdout)
     };
-    let by_profile = run(&[]);
-    assert_eq!(by_profile, run(&["--examples", "off"]));
-    assert!(run(&["--examples", "2"]) > by_profile + 1000, "worked examples lengthen the prompt");
+    let by_profile = run("smollm2-cli-test", &[]);
+    assert_eq!(by_profile, run("smollm2-cli-test", &["--examples", "off"]));
+    assert!(run("smollm2-cli-test", &["--examples", "2"]) > by_profile + 1000, "worked examples lengthen the prompt");
+    assert_eq!(run("smollm2-cli-test-1", &[]), run("smollm2-cli-test-1", &["--examples", "1"]));
 }
