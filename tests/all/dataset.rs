@@ -5,15 +5,22 @@
 use crate::planner::grammar::regex_lite_lift;
 use crate::support::bin;
 use lightplanner::capability::faults::Fault;
-use lightplanner::generate::Shipped;
 use lightplanner::generate::dataset::{
     DatasetOptions, Episode, FaultChoice, Injected, Sample, Stats, episodes, run_episode,
 };
+use lightplanner::generate::{Shipped, templates};
 use lightplanner::llm::constrain::grammar_accepts;
 
 fn make(seed: u64, count: usize, fault_share: f64) -> Vec<Episode> {
     let dir = tempfile::tempdir().unwrap();
-    let options = DatasetOptions { robot: "ur3-tabletop".into(), episodes: count, seed, fault_share, examples: 0 };
+    let options = DatasetOptions {
+        robot: "ur3-tabletop".into(),
+        episodes: count,
+        seed,
+        fault_share,
+        examples: 0,
+        templates: templates::training(),
+    };
     let mut out = Vec::new();
     episodes(&options, dir.path(), |e| {
         out.push(e.clone());
@@ -118,4 +125,71 @@ fn the_dataset_command_writes_openai_fine_tuning_lines() {
     let bad = bin().args(["dataset", "--faults", "2", "--out"]).arg(&out).output().unwrap();
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--faults 2"));
+    for (weight, says) in [("two-move=2", "no template named `two-move`"), ("two-moves=x", "a whole number")] {
+        let bad = bin().args(["dataset", "--weight", weight, "--out"]).arg(&out).output().unwrap();
+        assert_eq!(bad.status.code(), Some(2), "--weight {weight}");
+        assert!(String::from_utf8_lossy(&bad.stderr).contains(says), "{}", String::from_utf8_lossy(&bad.stderr));
+    }
+}
+
+/// Episodes of `template` alone, fault-free.
+fn only(template: &str, seed: u64, count: usize) -> Vec<Episode> {
+    let all = templates::training();
+    let weights: Vec<(String, u32)> = all.iter().map(|t| (t.name.to_string(), u32::from(t.name == template))).collect();
+    let dir = tempfile::tempdir().unwrap();
+    let options = DatasetOptions {
+        robot: "ur3-tabletop".into(),
+        episodes: count,
+        seed,
+        fault_share: 0.0,
+        examples: 0,
+        templates: templates::weighted(&weights).unwrap(),
+    };
+    let mut out = Vec::new();
+    episodes(&options, dir.path(), |e| {
+        out.push(e.clone());
+        Ok(())
+    })
+    .unwrap();
+    out
+}
+
+#[test]
+fn two_move_episodes_finish_only_after_both_moves_and_compare_the_sized_block() {
+    let made = only("two-moves", 3, 8);
+    assert_eq!(made.len(), 8);
+    let shipped = Shipped::load().unwrap();
+    let mut compared = 0;
+    for episode in &made {
+        let name = episode.task.name();
+        assert!(episode.success, "{name}: the oracle fails its own task");
+        assert_eq!(shipped.clash(&episode.task), None, "{name}");
+        let replies: Vec<&str> =
+            episode.samples.iter().map(|s| s.sample.messages.last().unwrap().content.as_str()).collect();
+        let action = |r: &str| r.lines().last().unwrap_or("").to_string();
+        let picks = replies.iter().filter(|r| action(r).contains("\"pick\"")).count();
+        let puts = replies.iter().filter(|r| action(r).contains("\"put\"")).count();
+        assert_eq!((picks, puts), (2, 2), "{name}: {replies:#?}");
+        assert!(action(replies.last().unwrap()).contains("taskFinish"), "{name}");
+        assert!(replies[..replies.len() - 1].iter().all(|r| !action(r).contains("taskFinish")), "{name}");
+        let instruction = episode.task.spec.instruction.to_lowercase();
+        for word in ["largest", "smallest"].iter().filter(|w| instruction.contains(*w)) {
+            let line = format!("the {word} (area");
+            assert!(replies.iter().any(|r| r.contains(&line)), "{name}: no comparison for the {word}: {replies:#?}");
+            compared += 1;
+        }
+    }
+    assert!(compared >= 2, "size words in only {compared} of the two-move tasks");
+}
+
+#[test]
+fn template_weights_repeat_a_template_and_an_unknown_name_is_refused() {
+    let rotation = templates::weighted(&[("two-moves".into(), 3), ("press".into(), 0)]).unwrap();
+    let count = |name: &str| rotation.iter().filter(|t| t.name == name).count();
+    assert_eq!((count("two-moves"), count("press"), count("by-size")), (3, 0, 1));
+    assert_eq!(rotation.len(), templates::training().len() - 1 + 2);
+    let refused = templates::weighted(&[("two-move".into(), 2)]).err().unwrap();
+    assert!(refused.contains("`two-move`") && refused.contains("two-moves"), "{refused}");
+    let none: Vec<(String, u32)> = templates::training().iter().map(|t| (t.name.to_string(), 0)).collect();
+    assert!(templates::weighted(&none).is_err());
 }

@@ -135,12 +135,24 @@ pub struct DatasetArgs {
     /// it runs with `--examples off`).
     #[arg(long, default_value_t = 0)]
     examples: usize,
+    /// A template's weight in the rotation episodes are drawn from, as NAME=W (repeatable; the
+    /// others keep 1, 0 leaves one out): e.g. `--weight two-moves=4 --weight by-size=2` for a
+    /// model that fails two-part and comparison tasks. Names: the bank's templates and
+    /// `two-moves`.
+    #[arg(long = "weight", value_name = "NAME=W", value_parser = parse_weight)]
+    weights: Vec<(String, u32)>,
     /// The JSONL file to write (OpenAI fine-tuning shape: `messages`, `tools` per line).
     #[arg(long)]
     out: PathBuf,
     /// Print the counts as JSON on stdout.
     #[arg(long)]
     json: bool,
+}
+
+fn parse_weight(text: &str) -> Result<(String, u32), String> {
+    let (name, weight) = text.split_once('=').ok_or_else(|| format!("`{text}`: NAME=W is needed"))?;
+    let weight = weight.trim().parse().map_err(|_| format!("`{text}`: the weight must be a whole number"))?;
+    Ok((name.trim().to_string(), weight))
 }
 
 /// `lightplanner dataset`.
@@ -156,6 +168,8 @@ pub fn dataset(args: DatasetArgs) -> Result<ExitCode> {
         seed: args.seed,
         fault_share: args.faults,
         examples: args.examples,
+        templates: lightplanner::generate::templates::weighted(&args.weights)
+            .map_err(|e| anyhow::anyhow!("--weight: {e}"))?,
     };
     // Written beside the target and renamed at the end: an interrupted run leaves no half file.
     let partial = args.out.with_extension("jsonl.partial");

@@ -45,6 +45,8 @@ pub struct DatasetOptions {
     /// Worked examples in each sample's prompt (0: none, the short profile a fine-tuned model
     /// runs with `--examples off`).
     pub examples: usize,
+    /// The templates drawn in turn (a weighted rotation from [`super::templates::weighted`]).
+    pub templates: Vec<super::templates::Template>,
 }
 
 /// One training sample: the OpenAI fine-tuning line.
@@ -147,7 +149,7 @@ pub fn episodes(
     work: &Path,
     mut each: impl FnMut(&Episode) -> Result<(), GenerateError>,
 ) -> Result<(), GenerateError> {
-    let generated = super::generate(options.episodes, options.seed, work)?;
+    let generated = super::generate_from(&options.templates, options.episodes, options.seed, work)?;
     for (i, g) in generated.iter().enumerate() {
         let mut rng = ChaCha8Rng::seed_from_u64(options.seed.wrapping_mul(0x9E37_79B9).wrapping_add(i as u64));
         let world_seed = 1 + rng.random_range(0..1_000_000u64);

@@ -107,8 +107,17 @@ impl Shipped {
 /// Generate `count` tasks from `seed` into `out` (task files, and their scenes in
 /// `out/scenes/`); each is proven by the oracle at seeds 0 and 1 before it is kept.
 pub fn generate(count: usize, seed: u64, out: &Path) -> Result<Vec<Generated>, GenerateError> {
+    generate_from(&templates::all(), count, seed, out)
+}
+
+/// [`generate`] drawing from `templates` in turn (a weighted rotation repeats some).
+pub fn generate_from(
+    templates: &[templates::Template],
+    count: usize,
+    seed: u64,
+    out: &Path,
+) -> Result<Vec<Generated>, GenerateError> {
     let shipped = Shipped::load()?;
-    let templates = templates::all();
     let scenes = out.join("scenes");
     std::fs::create_dir_all(&scenes).map_err(|e| Diagnostic::file(scenes.display(), format!("cannot create: {e}")))?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);

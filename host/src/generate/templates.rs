@@ -26,6 +26,7 @@ pub struct Made {
 }
 
 /// A template: what its scene needs, and how it makes a task from one.
+#[derive(Debug, Clone, Copy)]
 pub struct Template {
     /// Its name.
     pub name: &'static str,
@@ -396,11 +397,124 @@ fn conditional(scene: &GeneratedScene, _: &World, rng: &mut ChaCha8Rng) -> Optio
     })
 }
 
+/// One block move inside a two-move task: which block, named or by size, and where it goes.
+struct Move<'a> {
+    block: &'a Placed,
+    /// How the instruction names the block ("green block", "largest block").
+    called: String,
+    /// A container or plate, or the block it is stacked on.
+    onto: &'a Placed,
+    /// "in", "into", "on" or "onto", as the instruction says it.
+    words: &'static str,
+}
+
+impl Move<'_> {
+    fn goal(&self) -> Value {
+        if self.words.starts_with("in") {
+            json!({"in": [self.block.id, self.onto.id]})
+        } else {
+            json!({"on": [self.block.id, self.onto.id]})
+        }
+    }
+}
+
+/// Two blocks moved in one task ("Put the largest block in the bowl, then put the green block
+/// on the plate"): the kind of task a model must not finish half-way. Each block is named or
+/// picked by size (largest, smallest: by box area, which a move does not change); each goes into
+/// a container, onto a plate or (in a task without size words) onto another block. A named
+/// block is never one a size word in the same instruction could pick, so the comparison the
+/// reasoning writes is never misleading.
+fn two_moves(scene: &GeneratedScene, world: &World, rng: &mut ChaCha8Rng) -> Option<Made> {
+    let by_area = ordered(scene, world, area, 600.0)?;
+    if by_area.len() < 3 {
+        return None;
+    }
+    let (smallest, largest) = (by_area[0], by_area[by_area.len() - 1]);
+    // Which size words the task uses: none, one of them, or both (one per move).
+    let sized: Vec<(&Placed, &str)> = match rng.random_range(0..4) {
+        0 => vec![],
+        1 => vec![(largest, "largest block")],
+        2 => vec![(smallest, "smallest block")],
+        _ => vec![(largest, "largest block"), (smallest, "smallest block")],
+    };
+    let extremes = [smallest.id.as_str(), largest.id.as_str()];
+    let mut named: Vec<&Placed> = by_area.iter().copied().filter(|b| !extremes.contains(&b.id.as_str())).collect();
+    if sized.is_empty() {
+        named = by_area.clone();
+    }
+    // Each moved block, with the size word that picks it (none when it is named).
+    let mut picked: Vec<(&Placed, Option<&str>)> = sized.iter().map(|(b, w)| (*b, Some(*w))).collect();
+    while picked.len() < 2 {
+        let free: Vec<&Placed> = named.iter().copied().filter(|b| picked.iter().all(|(p, _)| p.id != b.id)).collect();
+        if free.is_empty() {
+            return None;
+        }
+        picked.push((*one(&free, rng), None));
+    }
+    if rng.random_bool(0.5) {
+        picked.swap(0, 1);
+    }
+    let places: Vec<&Placed> = scene
+        .objects
+        .iter()
+        .filter(|o| matches!(o.category, Category::Bowl | Category::Box | Category::Plate))
+        .collect();
+    let mut moves = Vec::new();
+    for (block, called) in &picked {
+        let called = called.map_or_else(|| block.name.clone(), str::to_string);
+        // A stack base: a named block on the table that no move lifts, at least as wide.
+        let bases: Vec<&Placed> = named
+            .iter()
+            .copied()
+            .filter(|b| picked.iter().all(|(p, _)| p.id != b.id) && b.edge >= block.edge)
+            .filter(|b| moves.iter().all(|m: &Move| m.onto.id != b.id))
+            .collect();
+        // Not when a size word is in play: the writer would rank the base by it too.
+        let stack = sized.is_empty() && !bases.is_empty() && (places.is_empty() || rng.random_bool(0.3));
+        let (onto, words) = if stack {
+            (*one(&bases, rng), *one(&["on", "onto"], rng))
+        } else if places.is_empty() {
+            return None;
+        } else {
+            let d = *one(&places, rng);
+            let words =
+                if d.category == Category::Plate { *one(&["on", "onto"], rng) } else { *one(&["in", "into"], rng) };
+            (d, words)
+        };
+        moves.push(Move { block, called, onto, words });
+    }
+    let clause = |m: &Move| format!("the {} {} the {}", m.called, m.words, m.onto.name);
+    let (a, b) = (clause(&moves[0]), clause(&moves[1]));
+    let phrase = one(&["Put {a}, then put {b}.", "Put {a} and {b}.", "Move {a}, and then {b}."], rng);
+    let mut plan = vec![detect("block")];
+    let mut detected: Vec<&str> = Vec::new();
+    for m in &moves {
+        plan.push(act("pick", &m.block.id));
+        let is_block = m.onto.category == Category::Block;
+        if !is_block && !detected.contains(&m.onto.name.as_str()) {
+            plan.push(detect(&m.onto.name));
+            detected.push(&m.onto.name);
+        }
+        plan.push(put(&m.onto.id, &m.block.id));
+    }
+    plan.push(finish());
+    let mut goal: Vec<Value> = moves.iter().map(Move::goal).collect();
+    goal.push(json!({"holding": null}));
+    Some(Made {
+        category: if sized.is_empty() { "simple" } else { "dynamic" },
+        instruction: phrase.replace("{a}", &a).replace("{b}", &b),
+        goal,
+        plan,
+        template: "two-moves",
+    })
+}
+
 fn article(word: &str) -> &'static str {
     if word.starts_with(['a', 'e', 'i', 'o', 'u']) { "an" } else { "a" }
 }
 
-/// Every template, with what its scenes need.
+/// The templates of the worked-example bank, with what their scenes need (the bank is built
+/// from exactly these, so adding one here changes the committed bank).
 pub fn all() -> Vec<Template> {
     let w = |blocks: usize| Wants { blocks, ..Wants::default() };
     vec![
@@ -418,4 +532,36 @@ pub fn all() -> Vec<Template> {
         Template { name: "hidden", wants: Wants { drawer: true, hidden: true, ..w(2) }, make: hidden },
         Template { name: "conditional", wants: w(3), make: conditional },
     ]
+}
+
+/// The templates training data draws from: the bank's, and the compound ones a fine-tuned model
+/// needs to see finished whole (two blocks moved in one task).
+pub fn training() -> Vec<Template> {
+    let mut out = all();
+    out.push(Template { name: "two-moves", wants: Wants { blocks: 4, ..Wants::default() }, make: two_moves });
+    out
+}
+
+/// The rotation `training()` is drawn in, each template repeated by its weight (`name=w`; the
+/// others keep weight 1, and weight 0 leaves a template out). An unknown name is refused with
+/// the known ones listed.
+pub fn weighted(weights: &[(String, u32)]) -> Result<Vec<Template>, String> {
+    let templates = training();
+    for (name, _) in weights {
+        if !templates.iter().any(|t| t.name == name) {
+            let known: Vec<&str> = templates.iter().map(|t| t.name).collect();
+            return Err(format!("no template named `{name}` (known: {})", known.join(", ")));
+        }
+    }
+    let weight = |t: &Template| weights.iter().rev().find(|(n, _)| n == t.name).map_or(1, |(_, w)| *w);
+    let mut rotation = Vec::new();
+    // Interleaved, not in blocks: round r holds every template whose weight exceeds r.
+    let rounds = templates.iter().map(weight).max().unwrap_or(0);
+    for r in 0..rounds {
+        rotation.extend(templates.iter().filter(|t| weight(t) > r).copied());
+    }
+    if rotation.is_empty() {
+        return Err("every template has weight 0".into());
+    }
+    Ok(rotation)
 }

@@ -19,7 +19,14 @@ fn samples() -> Vec<Sample> {
 /// [`samples`] with `examples` worked examples in each prompt (`dataset --examples K`).
 fn samples_with_examples(examples: usize) -> Vec<Sample> {
     let dir = tempfile::tempdir().unwrap();
-    let options = DatasetOptions { robot: "ur3-tabletop".into(), episodes: 2, seed: 9, fault_share: 0.0, examples };
+    let options = DatasetOptions {
+        robot: "ur3-tabletop".into(),
+        episodes: 2,
+        seed: 9,
+        fault_share: 0.0,
+        examples,
+        templates: lightplanner::generate::templates::training(),
+    };
     let mut out = Vec::new();
     episodes(&options, dir.path(), |e| {
         out.extend(e.samples.iter().map(|s| {
