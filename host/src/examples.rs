@@ -204,7 +204,8 @@ pub fn render(examples: &[&Example]) -> String {
             let lead = if j == 0 { "Memories: " } else { "Next step. Memories: " };
             out.push_str(&format!("{lead}{}\nReply:\n{}\n", step.memory, step.reply));
         }
-        out.push_str(&EXAMPLE_END[1..]);
+        out.push_str(EXAMPLE_END);
+        out.push('\n');
     }
     out.push_str("Now your task.\n");
     out
@@ -213,11 +214,12 @@ pub fn render(examples: &[&Example]) -> String {
 /// How many worked examples a user turn shows: the counterpart of [`render`], so `finetune`
 /// can tell from its data which prompt profile the model was trained on.
 pub fn shown_in(user_turn: &str) -> usize {
-    user_turn.matches(EXAMPLE_END).count()
+    user_turn.lines().filter(|line| *line == EXAMPLE_END).count()
 }
 
-/// The line that closes each rendered example (a reply's own text never holds it alone).
-const EXAMPLE_END: &str = "\nEnd of example.\n";
+/// The line that closes each rendered example (a reply's own text never holds it alone on a
+/// line).
+const EXAMPLE_END: &str = "End of example.";
 
 /// Whether the catalog holds the default bank (a build without `tasks/bank/` has none).
 pub fn has_builtin() -> bool {
