@@ -192,4 +192,18 @@ fn template_weights_repeat_a_template_and_an_unknown_name_is_refused() {
     assert!(refused.contains("`two-move`") && refused.contains("two-moves"), "{refused}");
     let none: Vec<(String, u32)> = templates::training().iter().map(|t| (t.name.to_string(), 0)).collect();
     assert!(templates::weighted(&none).is_err());
+    // The dataset's rotation turns per task made, so the weights are the shares of the tasks
+    // (two full turns of the rotation: each template's weight twice), however often a
+    // template's scene does not suit it.
+    let dir = tempfile::tempdir().unwrap();
+    let made = lightplanner::generate::generate_from(
+        &rotation,
+        lightplanner::generate::Turn::EachTask,
+        2 * rotation.len(),
+        11,
+        dir.path(),
+    )
+    .unwrap();
+    let made_by = |name: &str| made.iter().filter(|g| g.template == name).count();
+    assert_eq!((made_by("two-moves"), made_by("press"), made_by("by-size"), made_by("on-top")), (6, 0, 2, 2));
 }

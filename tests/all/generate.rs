@@ -19,7 +19,14 @@ fn generated_tasks_never_repeat_a_shipped_task_or_an_unseen_action_order() {
     let mut templates = std::collections::BTreeSet::new();
     for seed in [1, 2] {
         let dir = tempfile::tempdir().unwrap();
-        let made = generate::generate_from(&generate::templates::training(), 48, seed, dir.path()).unwrap();
+        let made = generate::generate_from(
+            &generate::templates::training(),
+            generate::Turn::EachAttempt,
+            48,
+            seed,
+            dir.path(),
+        )
+        .unwrap();
         assert!(made.len() >= 40, "seed {seed}: only {} tasks", made.len());
         for g in &made {
             assert_eq!(shipped.clash(&g.task), None, "{}", g.task.name());

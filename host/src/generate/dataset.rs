@@ -149,7 +149,8 @@ pub fn episodes(
     work: &Path,
     mut each: impl FnMut(&Episode) -> Result<(), GenerateError>,
 ) -> Result<(), GenerateError> {
-    let generated = super::generate_from(&options.templates, options.episodes, options.seed, work)?;
+    let generated =
+        super::generate_from(&options.templates, super::Turn::EachTask, options.episodes, options.seed, work)?;
     for (i, g) in generated.iter().enumerate() {
         let mut rng = ChaCha8Rng::seed_from_u64(options.seed.wrapping_mul(0x9E37_79B9).wrapping_add(i as u64));
         let world_seed = 1 + rng.random_range(0..1_000_000u64);
@@ -335,6 +336,15 @@ impl Model for Recording<'_> {
         let after = self.settle();
         let mut reply = self.inner.generate(request, &mut |_| {})?;
         let decided = oracle::next_action(self.task, request.history, &self.truth).ok();
+        // The step grammar leaves out a third identical detection in a row (the planner's loop
+        // guard); the oracle may want one after two noisy misses. Its reply would then be one
+        // no constrained model can write, so the episode ends here and is not written.
+        let banned = crate::planner::repeated_detection(request.history, |skill| self.robot.role(skill));
+        if let (Some(banned), Some(Decision::Act(action))) = (&banned, &decided)
+            && *banned == action.skill
+        {
+            return Err(ModelError::GaveUp(format!("a third {banned} in a row, which the step grammar refuses")));
+        }
         let due = match (self.plan, &decided) {
             (Some(plan), Some(Decision::Act(action))) if self.injected.is_none() && action.step == plan.step => {
                 self.plan = None;

@@ -107,12 +107,24 @@ impl Shipped {
 /// Generate `count` tasks from `seed` into `out` (task files, and their scenes in
 /// `out/scenes/`); each is proven by the oracle at seeds 0 and 1 before it is kept.
 pub fn generate(count: usize, seed: u64, out: &Path) -> Result<Vec<Generated>, GenerateError> {
-    generate_from(&templates::all(), count, seed, out)
+    generate_from(&templates::all(), Turn::EachAttempt, count, seed, out)
+}
+
+/// When the rotation of templates moves on to the next one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Turn {
+    /// After every attempt, made or not (how the committed bank was built: templates that
+    /// often do not suit a scene make fewer tasks).
+    EachAttempt,
+    /// After every task made: the shares of the rotation are the shares of the tasks, so a
+    /// template weighted 4 makes four times the tasks of one weighted 1 (the dataset's mix).
+    EachTask,
 }
 
 /// [`generate`] drawing from `templates` in turn (a weighted rotation repeats some).
 pub fn generate_from(
     templates: &[templates::Template],
+    turn: Turn,
     count: usize,
     seed: u64,
     out: &Path,
@@ -125,7 +137,11 @@ pub fn generate_from(
     let mut attempt = 0u64;
     while made.len() < count && attempt < count as u64 * 40 {
         attempt += 1;
-        let template = &templates[(attempt as usize) % templates.len()];
+        let at = match turn {
+            Turn::EachAttempt => attempt as usize,
+            Turn::EachTask => made.len(),
+        };
+        let template = &templates[at % templates.len()];
         let name = format!("gen-{seed}-{attempt:05}-{}", template.name);
         let Some(scene) = scene::generate(&name, template.wants, seed.wrapping_mul(1_000_003).wrapping_add(attempt))
         else {

@@ -706,7 +706,7 @@ impl<'a> Planner<'a> {
 /// a third such call in a row cannot show anything new (nothing moved in between), so the step
 /// grammar leaves that skill out for one step (the 1.5B detected "block" 17 times in a row on
 /// a drawer task). Two in a row stay allowed: a noisy detection may miss an object once.
-fn repeated_detection(records: &[StepRecord], role: impl Fn(&str) -> Role) -> Option<String> {
+pub fn repeated_detection(records: &[StepRecord], role: impl Fn(&str) -> Role) -> Option<String> {
     let [.., a, b] = records else { return None };
     let same = a.executed
         && b.executed
