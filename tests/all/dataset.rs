@@ -12,15 +12,13 @@ use lightplanner::generate::{Shipped, templates};
 use lightplanner::llm::constrain::grammar_accepts;
 
 fn make(seed: u64, count: usize, fault_share: f64) -> Vec<Episode> {
+    make_from(templates::training(), seed, count, fault_share)
+}
+
+fn make_from(templates: Vec<templates::Template>, seed: u64, count: usize, fault_share: f64) -> Vec<Episode> {
     let dir = tempfile::tempdir().unwrap();
-    let options = DatasetOptions {
-        robot: "ur3-tabletop".into(),
-        episodes: count,
-        seed,
-        fault_share,
-        examples: 0,
-        templates: templates::training(),
-    };
+    let options =
+        DatasetOptions { robot: "ur3-tabletop".into(), episodes: count, seed, fault_share, examples: 0, templates };
     let mut out = Vec::new();
     episodes(&options, dir.path(), |e| {
         out.push(e.clone());
@@ -136,22 +134,7 @@ fn the_dataset_command_writes_openai_fine_tuning_lines() {
 fn only(template: &str, seed: u64, count: usize) -> Vec<Episode> {
     let all = templates::training();
     let weights: Vec<(String, u32)> = all.iter().map(|t| (t.name.to_string(), u32::from(t.name == template))).collect();
-    let dir = tempfile::tempdir().unwrap();
-    let options = DatasetOptions {
-        robot: "ur3-tabletop".into(),
-        episodes: count,
-        seed,
-        fault_share: 0.0,
-        examples: 0,
-        templates: templates::weighted(&weights).unwrap(),
-    };
-    let mut out = Vec::new();
-    episodes(&options, dir.path(), |e| {
-        out.push(e.clone());
-        Ok(())
-    })
-    .unwrap();
-    out
+    make_from(templates::weighted(&weights).unwrap(), seed, count, 0.0)
 }
 
 #[test]

@@ -408,16 +408,6 @@ struct Move<'a> {
     words: &'static str,
 }
 
-impl Move<'_> {
-    fn goal(&self) -> Value {
-        if self.words.starts_with("in") {
-            json!({"in": [self.block.id, self.onto.id]})
-        } else {
-            json!({"on": [self.block.id, self.onto.id]})
-        }
-    }
-}
-
 /// Two blocks moved in one task ("Put the largest block in the bowl, then put the green block
 /// on the plate"): the kind of task a model must not finish half-way. Each block is named or
 /// picked by size (largest, smallest: by box area, which a move does not change); each goes into
@@ -438,10 +428,9 @@ fn two_moves(scene: &GeneratedScene, world: &World, rng: &mut ChaCha8Rng) -> Opt
         _ => vec![(largest, "largest block"), (smallest, "smallest block")],
     };
     let extremes = [smallest.id.as_str(), largest.id.as_str()];
-    let mut named: Vec<&Placed> = by_area.iter().copied().filter(|b| !extremes.contains(&b.id.as_str())).collect();
-    if sized.is_empty() {
-        named = by_area.clone();
-    }
+    // Blocks that may be named: any, unless a size word is in play (then not an extreme).
+    let named: Vec<&Placed> =
+        by_area.iter().copied().filter(|b| sized.is_empty() || !extremes.contains(&b.id.as_str())).collect();
     // Each moved block, with the size word that picks it (none when it is named).
     let mut picked: Vec<(&Placed, Option<&str>)> = sized.iter().map(|(b, w)| (*b, Some(*w))).collect();
     while picked.len() < 2 {
@@ -498,7 +487,10 @@ fn two_moves(scene: &GeneratedScene, world: &World, rng: &mut ChaCha8Rng) -> Opt
         plan.push(put(&m.onto.id, &m.block.id));
     }
     plan.push(finish());
-    let mut goal: Vec<Value> = moves.iter().map(Move::goal).collect();
+    let mut goal: Vec<Value> = moves
+        .iter()
+        .map(|m| goal_for(&m.block.id, m.onto, if m.words.starts_with("in") { "in" } else { "on" }))
+        .collect();
     goal.push(json!({"holding": null}));
     Some(Made {
         category: if sized.is_empty() { "simple" } else { "dynamic" },
