@@ -44,6 +44,16 @@ enum Criterion {
 }
 
 impl Criterion {
+    /// Every criterion, in the order a grounded grammar offers them.
+    const ALL: [Criterion; 6] = [
+        Criterion::Largest,
+        Criterion::Smallest,
+        Criterion::Leftmost,
+        Criterion::Rightmost,
+        Criterion::SecondLeft,
+        Criterion::SecondRight,
+    ];
+
     /// The criteria an instruction names, in the order it names them.
     fn all_in(instruction: &str) -> Vec<Criterion> {
         let text = instruction.to_lowercase();
@@ -135,6 +145,90 @@ impl Criterion {
             box_text(&chosen.0.bbox)
         )
     }
+}
+
+/// The kind of object a label names, its last word ("block" of "red block"): comparisons are
+/// made among the candidates of one kind.
+fn class_of(label: &str) -> &str {
+    label.split_whitespace().last().unwrap_or("object")
+}
+
+/// An object a goal line names, by its label ("red block") or by a property of the boxes memory
+/// holds ("largest block"), with the parameter line the writer gives for it: under
+/// `--constrain grounded` a goal that names it is followed by exactly this line and a call on
+/// this candidate's box, so a model that has said which object it acts on cannot then take
+/// another's box.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GoalPick {
+    /// How the goal line names the object ("red block", "largest block", "second block from
+    /// the left").
+    pub phrase: String,
+    /// The writer's parameter line for it ("the red block's box is [...].", "by area the yellow
+    /// block is the largest (area 18088): box [307, 165, 440, 301].").
+    pub parameters: String,
+    /// The candidate it names.
+    pub chosen: Candidate,
+}
+
+/// Every object a goal line can name among the candidates: each label held by one candidate
+/// alone, then each criterion over each kind with at least two candidates (one alone is named,
+/// not compared), ranked as the writer ranks them.
+pub fn goal_picks(candidates: &[Candidate]) -> Vec<GoalPick> {
+    let mut picks: Vec<GoalPick> = candidates
+        .iter()
+        .filter(|c| candidates.iter().filter(|other| other.label == c.label).count() == 1)
+        .map(|c| GoalPick { phrase: c.label.clone(), parameters: named_line(c), chosen: c.clone() })
+        .collect();
+    let mut classes: Vec<&str> = Vec::new();
+    for candidate in candidates {
+        let class = class_of(&candidate.label);
+        if !classes.contains(&class) {
+            classes.push(class);
+        }
+    }
+    for class in classes {
+        let peers: Vec<&Candidate> = candidates.iter().filter(|c| class_of(&c.label) == class).collect();
+        if peers.len() < 2 {
+            continue;
+        }
+        for criterion in Criterion::ALL {
+            let ranked = criterion.rank(&peers);
+            picks.push(GoalPick {
+                phrase: criterion.phrase(class),
+                parameters: criterion.comparison(&ranked),
+                chosen: ranked[0].0.clone(),
+            });
+        }
+    }
+    picks
+}
+
+/// The parameter line for an object the instruction names: "the red block's box is [...]".
+fn named_line(chosen: &Candidate) -> String {
+    format!("the {}'s box is {}.", chosen.label, box_text(&chosen.bbox))
+}
+
+/// A regular expression of the goal lines the writer writes before calling `skill` on the
+/// object `phrase` names (`goal` below): "<task>; next I pick the largest block." (for `put`
+/// the phrase names the place).
+pub fn goal_pattern(skill: &str, phrase: &str) -> String {
+    let phrase = regex_escape(phrase);
+    match skill {
+        "put" => format!("[^\\n]*; next I put the [^\\n]+ on or into the {phrase}\\."),
+        other => format!("[^\\n]*; next I {} the {phrase}\\.", regex_escape(verb(other))),
+    }
+}
+
+/// `text` with the characters a regular expression gives meaning to escaped.
+fn regex_escape(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        if "\\.+*?()|[]{}^$#&-~/".contains(c) {
+            out.push('\\');
+        }
+        out.push(c);
+    }
+    out
 }
 
 /// "nearest to the blue button (544, 273): orange block 120 < red block 190, so ...", when the
@@ -266,9 +360,8 @@ fn parameters(instruction: &str, action: &ParsedAction, candidates: &[Candidate]
     });
     let Some(chosen) = chosen else { return (format!("the {target}'s box from the detection."), None) };
     // The comparison, when the instruction picks this object by a property.
-    let class = chosen.label.split_whitespace().last().unwrap_or("object").to_string();
-    let peers: Vec<&Candidate> =
-        candidates.iter().filter(|c| c.label.split_whitespace().last() == Some(class.as_str())).collect();
+    let class = class_of(&chosen.label).to_string();
+    let peers: Vec<&Candidate> = candidates.iter().filter(|c| class_of(&c.label) == class).collect();
     if let Some((line, anchor)) = nearest(instruction, chosen, &peers, candidates) {
         return (line, Some(format!("{class} nearest to the {anchor}")));
     }
@@ -287,7 +380,7 @@ fn parameters(instruction: &str, action: &ParsedAction, candidates: &[Candidate]
     if !label_matches(&target, &chosen.label) {
         return (format!("the {} is the {target} here: box {}.", chosen.label, box_text(&chosen.bbox)), None);
     }
-    (format!("the {}'s box is {}.", chosen.label, box_text(&chosen.bbox)), None)
+    (named_line(chosen), None)
 }
 
 /// The three lines before `action`, given the instruction, the steps so far and the boxes

@@ -20,6 +20,7 @@
 //! `<think>...</think>` instead of our headers.
 
 use crate::memory::{Candidate, names_for};
+use crate::reasoning::{GoalPick, goal_pattern, goal_picks};
 use crate::schema::DetectionSource;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -38,6 +39,12 @@ pub enum Constrain {
     /// As `full`, and the parameter line starts with the latest detection's boxes (with centre
     /// and area) written by the host as forced text: the model only compares and chooses.
     Facts,
+    /// As `full`, and a goal line that names the next object, by its label or by a property of
+    /// the boxes memory holds ("...; next I pick the largest block."), is followed by the
+    /// host's parameter line for it (the comparison of those boxes) and a call on its box: the
+    /// model says which object (words it can copy from the instruction), the host does the
+    /// lookup and arithmetic a 135M model gets wrong half the time.
+    Grounded,
 }
 
 /// How the model was taught to write a step.
@@ -104,7 +111,8 @@ pub fn build(constrain: Constrain, style: Style, inputs: &StepInputs<'_>) -> Opt
     };
     let start = match (constrain, style) {
         (Constrain::Off, _) => return None,
-        (Constrain::Full | Constrain::Facts, Style::Native { reasoning: false }) => {
+        (Constrain::Grounded, Style::Native { reasoning: true }) => grounded(inputs),
+        (Constrain::Full | Constrain::Facts | Constrain::Grounded, Style::Native { reasoning: false }) => {
             "start: \"[action]\" call \"[/action]\"".to_string()
         }
         (Constrain::Full | Constrain::Facts, Style::Native { reasoning: true }) => format!(
@@ -113,7 +121,7 @@ pub fn build(constrain: Constrain, style: Style, inputs: &StepInputs<'_>) -> Opt
              goal[max_tokens={line}]: /[^\\n]+/\n\
              parameters[max_tokens={parameters}]: /[^\\n]+/"
         ),
-        (Constrain::Full | Constrain::Facts, Style::Reference) => format!(
+        (Constrain::Full | Constrain::Facts | Constrain::Grounded, Style::Reference) => format!(
             "start: \"<think>\" think call \"[/action]\"\n\
              think[lazy, max_tokens={free}]: /(.|\\n)*<\\/think>[ \\n]*\\[action\\]/"
         ),
@@ -123,6 +131,63 @@ pub fn build(constrain: Constrain, style: Style, inputs: &StepInputs<'_>) -> Opt
         ),
     };
     Some(format!("{start}\n{call}\n"))
+}
+
+/// The grounded step ([`Constrain::Grounded`]): the goal line is either free (any line no pick
+/// below matches) with the `full` step after it, or one of the goal lines the writer gives
+/// before a call on an object it names or picks by a property, and then the writer's parameter
+/// line and that call are the only continuation.
+fn grounded(inputs: &StepInputs<'_>) -> String {
+    let Bounds { line, parameters, .. } = inputs.bounds;
+    let mut rules = vec![
+        "start: \"Feedback: \" feedback \"\\nGoal: \" step".to_string(),
+        format!("feedback[max_tokens={line}]: /[^\\n]+/"),
+        format!("parameters[max_tokens={parameters}]: /[^\\n]+/"),
+    ];
+    let mut steps = vec!["goal \"\\nParameters: \" parameters \"\\n[action]\" call \"[/action]\"".to_string()];
+    let mut patterns = Vec::new();
+    for (index, (pattern, pick, tool)) in grounded_picks(inputs).into_iter().enumerate() {
+        let forced = Value::from(format!("\nParameters: {}\n[action]", pick.parameters));
+        let only = StepInputs {
+            tools: std::slice::from_ref(tool),
+            candidates: std::slice::from_ref(&pick.chosen),
+            facts: None,
+            ..*inputs
+        };
+        steps.push(format!("pick{index} {forced} call{index} \"[/action]\""));
+        rules.push(format!("pick{index}[max_tokens={line}]: PICK{index}"));
+        rules.push(format!("PICK{index}: /{pattern}/"));
+        rules.push(format!("call{index}: %json {}", calls_schema(&only)));
+        patterns.push(format!("(?:{pattern})"));
+    }
+    let free =
+        if patterns.is_empty() { "/[^\\n]+/".to_string() } else { format!("/[^\\n]+/ & ~/{}/", patterns.join("|")) };
+    rules.push(format!("step: {}", steps.join("\n    | ")));
+    rules.push(format!("goal[max_tokens={line}]: GOAL"));
+    rules.push(format!("GOAL: {free}"));
+    rules.join("\n")
+}
+
+/// Each goal pattern with its pick and the tool the goal calls on it: every skill that takes a
+/// detected box, over every pick whose object the skill may act on now.
+fn grounded_picks<'a>(inputs: &StepInputs<'a>) -> Vec<(String, GoalPick, &'a Value)> {
+    let picks = goal_picks(inputs.candidates);
+    let mut out: Vec<(String, GoalPick, &Value)> = Vec::new();
+    for tool in inputs.tools {
+        let function = tool.get("function").unwrap_or(tool);
+        let Some(name) = function.get("name").and_then(Value::as_str) else { continue };
+        if (inputs.sources)(name).is_empty() || !(inputs.feasible)(name, None) {
+            continue;
+        }
+        for pick in &picks {
+            let pattern = goal_pattern(name, &pick.phrase);
+            // A label that reads as a property ("largest block") is offered once.
+            if (inputs.feasible)(name, Some(&pick.chosen.label)) && !out.iter().any(|(p, ..)| *p == pattern) {
+                out.push((pattern, pick.clone(), tool));
+            }
+        }
+    }
+    out
 }
 
 /// One JSON Schema for the call object: a branch per skill (per remembered box for the skills

@@ -74,8 +74,8 @@ fn seen() -> Vec<Candidate> {
 #[test]
 fn every_pack_in_plugins_yields_a_compiling_grammar_in_every_mode() {
     for (pack, tools, sources) in packs() {
-        for constrain in [Constrain::Action, Constrain::Full] {
-            for candidates in [vec![], seen()] {
+        for constrain in [Constrain::Action, Constrain::Full, Constrain::Grounded] {
+            for candidates in [vec![], seen(), blocks()] {
                 let text = lark(&tools, &sources, &candidates, constrain);
                 grammar_accepts(&text, "").unwrap_or_else(|e| panic!("pack {pack}, {constrain:?}: {e}\n{text}"));
             }
@@ -151,6 +151,61 @@ fn the_tabletop_grammar_accepts_valid_steps_and_refuses_everything_else() {
     assert!(!grammar_accepts(&action_only, &format!("Thinking.\n[action]{bad}[/action]")).unwrap());
 }
 
+/// Three blocks and a bowl: the yellow block is the largest and the rightmost, the green one
+/// the smallest, the red one the leftmost.
+fn blocks() -> Vec<Candidate> {
+    let at = |label: &str, bbox: [f64; 4]| Candidate { label: label.into(), bbox, step: 1, latest: true };
+    vec![
+        at("red block", [10.0, 20.0, 40.0, 50.0]),
+        at("yellow block", [300.0, 20.0, 400.0, 120.0]),
+        at("green block", [150.0, 20.0, 170.0, 40.0]),
+        at("bowl", [500.0, 300.0, 580.0, 380.0]),
+    ]
+}
+
+#[test]
+fn the_grounded_grammar_follows_a_goal_that_names_its_object_with_the_writers_line_and_its_box() {
+    let (_, tools, sources) = packs().into_iter().find(|(name, ..)| name == "tabletop").expect("the tabletop pack");
+    let grounded = lark(&tools, &sources, &blocks(), Constrain::Grounded);
+    let accepts = |text: &str| grammar_accepts(&grounded, text).unwrap_or_else(|e| panic!("{e}\n{grounded}"));
+    let step = |goal: &str, parameters: &str, call: &str| {
+        format!("Feedback: the detection succeeded.\nGoal: {goal}\nParameters: {parameters}\n[action]{call}[/action]")
+    };
+    let goal = "Pick up the largest block; next I pick the largest block.";
+    let comparison = "by area the yellow block is the largest (area 10000): box [300, 20, 400, 120].";
+    let yellow = r#"{"name": "pick", "arguments": {"object": "yellow block", "box": [300, 20, 400, 120]}}"#;
+    let red = r#"{"name": "pick", "arguments": {"object": "red block", "box": [10, 20, 40, 50]}}"#;
+    assert!(accepts(&step(goal, comparison, yellow)), "{grounded}");
+    assert!(!accepts(&step(goal, comparison, red)), "another block's box after the comparison");
+    assert!(!accepts(&step(goal, "the red block's box is [10, 20, 40, 50].", red)), "a parameter line of its own");
+    assert!(
+        !accepts(&step(goal, "by area the red block is the largest (area 900): box [10, 20, 40, 50].", red)),
+        "a false comparison"
+    );
+    let smallest = "by area the green block is the smallest (area 400): box [150, 20, 170, 40].";
+    let green = r#"{"name": "pick", "arguments": {"object": "green block", "box": [150, 20, 170, 40]}}"#;
+    assert!(accepts(&step("Pick the smallest block; next I pick the smallest block.", smallest, green)));
+    let second = "from left to right (red block, green block, yellow block) the green block is the second from \
+                  the left (centre x 160): box [150, 20, 170, 40].";
+    assert!(accepts(&step("Pick it; next I pick the second block from the left.", second, green)));
+    // A goal that names its object by its label gets that label's box.
+    let named = "Pick the red block; next I pick the red block.";
+    assert!(accepts(&step(named, "the red block's box is [10, 20, 40, 50].", red)));
+    assert!(!accepts(&step(named, "the red block's box is [300, 20, 400, 120].", yellow)), "another label's box");
+    assert!(!accepts(&step(named, "its box.", red)), "a parameter line of its own");
+    // A goal that names no object the candidates single out is free, and so is what follows.
+    assert!(accepts(&step("Pick a block; next I pick the block.", "the first box.", yellow)));
+    // `put` names the place by the property: the bowl is alone of its kind, so a block is.
+    let put = r#"{"name": "put", "arguments": {"object1": "red block", "object2": "yellow block", "box": [300, 20, 400, 120]}}"#;
+    let stack = "Stack it; next I put the red block on or into the largest block.";
+    assert!(accepts(&step(stack, comparison, put)));
+    assert!(!accepts(&step(stack, "its box.", put)));
+    // With one block there is nothing to compare: the goal line is free.
+    let one = lark(&tools, &sources, &seen(), Constrain::Grounded);
+    let red_pick = r#"{"name": "pick", "arguments": {"object": "red block", "box": [10, 20, 30, 40]}}"#;
+    assert!(grammar_accepts(&one, &step(goal, "its box.", red_pick)).unwrap());
+}
+
 /// The oracle as a constraining model: it checks each of its replies against the grammar the
 /// planner built for that step.
 struct Checked<'a> {
@@ -197,17 +252,28 @@ pub(crate) fn regex_lite_lift(lark: &str) -> String {
 
 #[test]
 fn the_oracles_replies_follow_their_step_grammar_on_every_shipped_task() {
-    let mut steps = 0;
-    for task in task::builtin().unwrap() {
-        let robot = task.sim_robot("ur3-tabletop", 1).unwrap();
-        let mut model = Checked { inner: ScriptedModel::new(&task, Box::new(SimTruth(&robot))), steps: 0 };
-        let mut opts = options(&task, MemoryMode::Compact);
-        opts.seed = 1;
-        let summary = Planner::new(&robot, &task, opts, None).run(&mut model, &mut Recorder::default()).unwrap();
-        assert!(summary.success, "{}: {summary:?}", task.name());
-        steps += model.steps;
+    for constrain in [Constrain::Full, Constrain::Grounded] {
+        let (mut steps, mut compared) = (0, 0);
+        for task in task::builtin().unwrap() {
+            let robot = task.sim_robot("ur3-tabletop", 1).unwrap();
+            let mut model = Checked { inner: ScriptedModel::new(&task, Box::new(SimTruth(&robot))), steps: 0 };
+            let mut opts = options(&task, MemoryMode::Compact);
+            opts.seed = 1;
+            opts.constrain = constrain;
+            let mut recorder = Recorder::default();
+            let summary = Planner::new(&robot, &task, opts, None).run(&mut model, &mut recorder).unwrap();
+            assert!(summary.success, "{constrain:?}, {}: {summary:?}", task.name());
+            steps += model.steps;
+            compared += recorder
+                .events
+                .iter()
+                .filter(|e| matches!(e, Event::ModelOutput { text, .. } if text.contains("Parameters: by area") || text.contains("Parameters: from left to right")))
+                .count();
+        }
+        assert!(steps > 20, "{constrain:?}: only {steps} steps checked");
+        // The grounded alternatives are the ones these replies take.
+        assert!(compared >= 5, "{constrain:?}: only {compared} replies compared boxes");
     }
-    assert!(steps > 20, "only {steps} steps checked");
 }
 
 /// The oracle as a constraining model that also tries, at every step, every call the robot's
