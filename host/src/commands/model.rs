@@ -158,8 +158,9 @@ pub struct LocalArgs {
     /// arguments valid for its skill, boxes only from detections; `action` constrains only the
     /// action; `facts` is `full` with the latest detection's boxes written by the host at the
     /// start of the parameter line; `grounded` is `full` where a goal line that names the next
-    /// object by a property ("next I pick the largest block") is followed by the host's
-    /// comparison of the boxes in memory and the call on the box it picks; `off` lets the
+    /// object by its label or by a property ("next I pick the largest block") is followed by
+    /// the host's parameter line for it (the comparison of the boxes in memory) and the call
+    /// on its box; `off` lets the
     /// model write anything (the parser and validator still check it).
     #[arg(long, value_enum, default_value_t = Constrain::Full)]
     pub constrain: Constrain,
