@@ -250,20 +250,28 @@ pub(crate) fn regex_lite_lift(lark: &str) -> String {
     out
 }
 
+/// The oracle on `task` (seed 1, compact memory, `adjust`ed), every reply checked against its
+/// step's grammar; it must succeed. The summary, the steps checked and the events.
+fn checked_run(task: &task::Task, adjust: impl FnOnce(&mut RunOptions)) -> (Summary, usize, Recorder) {
+    let robot = task.sim_robot("ur3-tabletop", 1).unwrap();
+    let mut model = Checked { inner: ScriptedModel::new(task, Box::new(SimTruth(&robot))), steps: 0 };
+    let mut opts = options(task, MemoryMode::Compact);
+    opts.seed = 1;
+    adjust(&mut opts);
+    let what = format!("{:?}, plan {}", opts.constrain, opts.plan);
+    let mut recorder = Recorder::default();
+    let summary = Planner::new(&robot, task, opts, None).run(&mut model, &mut recorder).unwrap();
+    assert!(summary.success, "{what}, {}: {summary:?}", task.name());
+    (summary, model.steps, recorder)
+}
+
 #[test]
 fn the_oracles_replies_follow_their_step_grammar_on_every_shipped_task() {
     for constrain in [Constrain::Full, Constrain::Grounded] {
         let (mut steps, mut compared) = (0, 0);
         for task in task::builtin().unwrap() {
-            let robot = task.sim_robot("ur3-tabletop", 1).unwrap();
-            let mut model = Checked { inner: ScriptedModel::new(&task, Box::new(SimTruth(&robot))), steps: 0 };
-            let mut opts = options(&task, MemoryMode::Compact);
-            opts.seed = 1;
-            opts.constrain = constrain;
-            let mut recorder = Recorder::default();
-            let summary = Planner::new(&robot, &task, opts, None).run(&mut model, &mut recorder).unwrap();
-            assert!(summary.success, "{constrain:?}, {}: {summary:?}", task.name());
-            steps += model.steps;
+            let (_, checked, recorder) = checked_run(&task, |opts| opts.constrain = constrain);
+            steps += checked;
             compared += recorder
                 .events
                 .iter()
@@ -361,14 +369,7 @@ fn the_step_grammar_offers_no_infeasible_call_in_any_state_the_oracle_passes_thr
 fn the_oracles_plans_follow_the_plan_grammar_and_are_ticked_off_on_every_shipped_task() {
     let mut plans = 0;
     for task in task::builtin().unwrap().into_iter().filter(|t| t.robot() == "ur3-tabletop") {
-        let robot = task.sim_robot("ur3-tabletop", 1).unwrap();
-        let mut model = Checked { inner: ScriptedModel::new(&task, Box::new(SimTruth(&robot))), steps: 0 };
-        let mut opts = options(&task, MemoryMode::Compact);
-        opts.seed = 1;
-        opts.plan = true;
-        let mut recorder = Recorder::default();
-        let summary = Planner::new(&robot, &task, opts, None).run(&mut model, &mut recorder).unwrap();
-        assert!(summary.success, "{}: {summary:?}", task.name());
+        let (summary, _, recorder) = checked_run(&task, |opts| opts.plan = true);
         let written =
             recorder.events.iter().filter(|e| matches!(e, Event::Plan { subgoals, .. } if *subgoals > 0)).count();
         assert_eq!(written, 1, "{}: one plan, before step 1", task.name());
