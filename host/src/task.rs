@@ -251,9 +251,19 @@ impl Task {
 
     /// Load the task file at `location`, with its scene, and check it.
     pub fn load_from(location: &Location) -> Result<Task, Diagnostic> {
+        let text = location.read_text().map_err(|e| Diagnostic {
+            file: location.to_string(),
+            field: "-".into(),
+            reason: format!("cannot read: {e}"),
+        })?;
+        Task::from_text(&text, location)
+    }
+
+    /// A task from its JSON text (a task `serve` was sent inline), said to be at `location`:
+    /// its name must be the file stem, and a scene path resolves against it.
+    pub fn from_text(text: &str, location: &Location) -> Result<Task, Diagnostic> {
         let err = |field: &str, reason: String| Diagnostic { file: location.to_string(), field: field.into(), reason };
-        let text = location.read_text().map_err(|e| err("-", format!("cannot read: {e}")))?;
-        let spec = parse(&text).map_err(|(field, reason)| err(&field, reason))?;
+        let spec = parse(text).map_err(|(field, reason)| err(&field, reason))?;
         let scene_location = if catalog::is_path(&spec.scene) {
             location.sibling(&spec.scene)
         } else {

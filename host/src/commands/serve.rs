@@ -5,6 +5,7 @@ use clap::Args;
 use lightplanner::model::{ModelSpec, OpenOptions};
 use lightplanner::serve::{self, ServeModel};
 use std::net::SocketAddr;
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// Arguments of `lightplanner serve`.
@@ -23,6 +24,24 @@ pub struct ServeArgs {
     /// openai:URL[#model] (an OpenAI-compatible endpoint).
     #[arg(long, default_value = "qwen2.5-coder-1.5b-instruct")]
     model: String,
+    /// A folder clients may name tasks in (`{"task": "mine/sort.json"}`): read inside it only,
+    /// regular files only, symlinks resolved. Without it a client sends a shipped task's name or
+    /// the task itself as JSON, never a path on this machine.
+    #[arg(long, value_name = "DIR")]
+    task_dir: Option<PathBuf>,
+    /// Finished tasks kept in memory (status, events, trace); the oldest is dropped past it.
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(1..))]
+    history: u32,
+    /// Write each task's trace to DIR/serve-START-task-ID.jsonl as it runs, so nothing is lost
+    /// when its record is dropped from memory.
+    #[arg(long, value_name = "DIR")]
+    trace_dir: Option<PathBuf>,
+    /// Connections open at once (event streams included); one past it is closed at once.
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    max_connections: u32,
+    /// Seconds a client has to send a request's headers before its connection is closed.
+    #[arg(long, default_value_t = 10.0)]
+    header_timeout: f64,
     #[command(flatten)]
     local: super::model::LocalArgs,
 }
@@ -51,7 +70,17 @@ pub fn run(args: ServeArgs) -> Result<ExitCode> {
         let source = lightplanner::model::open(&spec, &options, &mut super::model::Bar::default())?;
         Ok(ServeModel { source, constrain, examples })
     });
-    let shared = serve::start(&args.robot, factory)?;
+    if !(args.header_timeout.is_finite() && (0.05..=600.0).contains(&args.header_timeout)) {
+        bail!("--header-timeout {}: give seconds between 0.05 and 600", args.header_timeout);
+    }
+    let rules = serve::submit::SubmitRules::new(args.task_dir.as_deref())
+        .map_err(|e| anyhow::anyhow!("--task-dir {}: {e}", args.task_dir.clone().unwrap_or_default().display()))?;
+    let options = serve::ServeOptions { rules, history: args.history as usize, trace_dir: args.trace_dir };
+    let limits = serve::listen::ConnectionLimits {
+        max_connections: args.max_connections as usize,
+        header_timeout: std::time::Duration::from_secs_f64(args.header_timeout),
+    };
+    let shared = serve::start(&args.robot, factory, options)?;
     let app = serve::api::router(shared, args.token);
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     runtime.block_on(async move {
@@ -61,7 +90,7 @@ pub fn run(args: ServeArgs) -> Result<ExitCode> {
             args.robot,
             listener.local_addr()?
         );
-        axum::serve(listener, app).await?;
+        serve::listen::serve(listener, app, limits).await?;
         Ok::<_, anyhow::Error>(())
     })?;
     Ok(ExitCode::SUCCESS)

@@ -9,12 +9,17 @@
 //! | `GET /packs` | the robot's packs: the version in use, every version kept, the reload log |
 //! | `POST /packs/use` `{"name": N, "version": V}` | select a kept version (a version or a sha256 prefix) |
 //! | `POST /packs/rollback` `{"name": N}` | back to the version in use before the last change |
-//! | `POST /tasks` `{"task": NAME, "seed": N}` | queue a task; `202 {"id": N}` |
+//! | `POST /tasks` `{"task": NAME-OR-TASK, "seed": N}` | queue a shipped task or an inline one; `202 {"id": N}` |
 //! | `GET /tasks` | every task's status |
 //! | `GET /tasks/{id}` | one task's status (and summary when done) |
 //! | `GET /tasks/{id}/events` | server-sent events: `token`, `event` (trace events), `reload`, `end` |
 //! | `GET /tasks/{id}/trace` | the trace events so far, JSON lines |
-//! | `POST /stop` | stop the running task after its step (the arm goes home), cancel the queue |
+//! | `POST /stop` `{}` | stop the running task after its step (the arm goes home), cancel the queue |
+//!
+//! Every POST must say `Content-Type: application/json` (a web page cannot send that without
+//! the browser asking first), and a request from a page of another origin (`Origin` not this
+//! server, or `Sec-Fetch-Site: cross-site`) is refused: no web page can stop the robot
+//! (docs/reliability.md row 17).
 
 use super::{Item, Shared};
 use axum::extract::{Path, Request, State};
@@ -57,6 +62,9 @@ fn error(status: StatusCode, message: impl Into<String>) -> Response {
 }
 
 async fn authorize(State(state): State<AppState>, request: Request, next: Next) -> Response {
+    if let Some(refusal) = cross_site(&request) {
+        return refusal;
+    }
     match &state.token {
         Some(token) => {
             let given = request.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok());
@@ -76,6 +84,37 @@ async fn authorize(State(state): State<AppState>, request: Request, next: Next) 
         }
     }
     next.run(request).await
+}
+
+/// A request a web page of another site could have made: refused before anything else.
+fn cross_site(request: &Request) -> Option<Response> {
+    let headers = request.headers();
+    let text = |name: &str| headers.get(name).and_then(|v| v.to_str().ok()).unwrap_or_default();
+    if text("sec-fetch-site").eq_ignore_ascii_case("cross-site") {
+        return Some(error(StatusCode::FORBIDDEN, "a cross-site request is refused (Sec-Fetch-Site: cross-site)"));
+    }
+    if let Some(origin) = headers.get(header::ORIGIN) {
+        let origin = origin.to_str().unwrap_or_default();
+        let host = text("host");
+        let same = origin
+            .strip_prefix("http://")
+            .or_else(|| origin.strip_prefix("https://"))
+            .is_some_and(|rest| !host.is_empty() && rest.eq_ignore_ascii_case(host));
+        if !same {
+            return Some(error(StatusCode::FORBIDDEN, format!("Origin '{origin}' is not this server ({host})")));
+        }
+    }
+    if request.method() == axum::http::Method::POST {
+        let kind = text("content-type");
+        let json = kind.split(';').next().is_some_and(|k| k.trim().eq_ignore_ascii_case("application/json"));
+        if !json {
+            return Some(error(
+                StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                "a POST carries a JSON body with Content-Type: application/json ({} for /stop)",
+            ));
+        }
+    }
+    None
 }
 
 /// Compare a given token with the secret in time independent of where they differ.
@@ -129,7 +168,7 @@ async fn tasks(State(s): State<AppState>) -> Json<Value> {
 #[derive(serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Submit {
-    task: String,
+    task: Value,
     #[serde(default)]
     seed: u64,
 }
@@ -141,12 +180,18 @@ async fn submit(
     let Json(body) = match body {
         Ok(b) => b,
         Err(e) => {
-            return error(StatusCode::BAD_REQUEST, format!("body: {e} (expected {{\"task\": NAME, \"seed\": N}})"));
+            return error(
+                StatusCode::BAD_REQUEST,
+                format!("body: {e} (expected {{\"task\": NAME or a task object, \"seed\": N}})"),
+            );
         }
     };
-    match s.shared.submit(&body.task, body.seed) {
-        Ok(id) => (StatusCode::ACCEPTED, Json(json!({"id": id}))).into_response(),
-        Err(e) => error(StatusCode::BAD_REQUEST, e.to_string()),
+    // Loading a task reads files: off the thread that answers every other request.
+    let shared = s.shared.clone();
+    match tokio::task::spawn_blocking(move || shared.submit(&body.task, body.seed)).await {
+        Ok(Ok(id)) => (StatusCode::ACCEPTED, Json(json!({"id": id}))).into_response(),
+        Ok(Err(e)) => error(StatusCode::BAD_REQUEST, e.to_string()),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, format!("the submit failed: {e}")),
     }
 }
 
@@ -201,6 +246,9 @@ async fn events(State(s): State<AppState>, Path(id): Path<u64>) -> Response {
     Sse::new(stream).keep_alive(KeepAlive::default()).into_response()
 }
 
-async fn stop(State(s): State<AppState>) -> Json<Value> {
-    Json(json!({"stopped": s.shared.stop()}))
+async fn stop(State(s): State<AppState>, body: Body<serde_json::Map<String, Value>>) -> Response {
+    if body.is_err() {
+        return error(StatusCode::BAD_REQUEST, "body: {} (a JSON object)");
+    }
+    Json(json!({"stopped": s.shared.stop()})).into_response()
 }

@@ -8,17 +8,20 @@
 //! then follows it live. The HTTP side ([`api`]) never blocks on the planner.
 
 pub mod api;
+pub mod listen;
 pub mod packs;
+pub mod submit;
 
 use crate::model::{ModelError, Source};
 use crate::planner::grammar::Constrain;
-use crate::planner::{Observer, Planner, RunOptions};
+use crate::planner::{Observer, PlanError, Planner, RunOptions};
 use crate::robot::Robot;
 use crate::task::Task;
 use crate::trace::Event;
 use serde::Serialize;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, mpsc};
 
@@ -29,6 +32,7 @@ pub enum ServeError {
     /// back to.
     #[error("{0}")]
     Refused(String),
+
     /// The robot, a task's scene or a pack did not load.
     #[error(transparent)]
     Robot(#[from] crate::robot::LoadError),
@@ -56,6 +60,24 @@ pub struct ServeModel {
     pub examples: usize,
 }
 
+/// How the server keeps and takes tasks.
+#[derive(Debug, Clone)]
+pub struct ServeOptions {
+    /// What `POST /tasks` accepts.
+    pub rules: submit::SubmitRules,
+    /// Finished tasks kept in memory (their records, event streams included); the oldest is
+    /// dropped past it (docs/reliability.md row 18). `--trace-dir` keeps every trace on disk.
+    pub history: usize,
+    /// Where each task's trace is written as it runs (`--trace-dir`).
+    pub trace_dir: Option<PathBuf>,
+}
+
+impl Default for ServeOptions {
+    fn default() -> Self {
+        Self { rules: submit::SubmitRules::default(), history: 100, trace_dir: None }
+    }
+}
+
 /// Builds the model on the worker thread (a model need not be `Send`).
 pub type ModelFactory = Box<dyn FnOnce() -> Result<ServeModel, ModelError> + Send>;
 
@@ -78,12 +100,15 @@ pub enum TaskState {
 pub struct TaskRecord {
     /// Server-assigned id.
     pub id: u64,
-    /// The task as submitted (a built-in name or a path).
+    /// The task as submitted: its shipped name, a name in `--task-dir`, or `<inline> NAME`.
     pub task: String,
     /// World seed.
     pub seed: u64,
     /// Where it is.
     pub state: TaskState,
+    /// Where its trace is written (`--trace-dir`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trace_file: Option<String>,
     /// The run's summary, once done.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub summary: Option<Value>,
@@ -103,6 +128,7 @@ impl TaskRecord {
             task: self.task.clone(),
             seed: self.seed,
             state: self.state,
+            trace_file: self.trace_file.clone(),
             summary: self.summary.clone(),
             error: self.error.clone(),
             stream: Vec::new(),
@@ -125,7 +151,11 @@ pub struct Shared {
     changed: tokio::sync::watch::Sender<u64>,
     stop: AtomicBool,
     next_id: AtomicU64,
-    jobs: Mutex<mpsc::Sender<u64>>,
+    jobs: Mutex<mpsc::Sender<(u64, Box<Task>)>>,
+    options: ServeOptions,
+    /// When the server started (seconds since the epoch): names its trace files apart from an
+    /// earlier run's.
+    started_unix: u64,
 }
 
 impl Shared {
@@ -165,23 +195,51 @@ impl Shared {
         self.changed.subscribe()
     }
 
-    /// Queue `task` (checked to load) at `seed`; returns its id.
-    pub fn submit(&self, task: &str, seed: u64) -> Result<u64, ServeError> {
-        Task::load(task).map_err(|e| ServeError::Refused(format!("task '{task}': {e}")))?;
+    /// Queue the task `field` names (a shipped name or inline JSON, under the server's
+    /// [`submit::SubmitRules`]), checked to load, at `seed`; returns its id.
+    pub fn submit(&self, field: &Value, seed: u64) -> Result<u64, ServeError> {
+        let (task, shown) = self.options.rules.resolve(field)?;
+        let mut tasks = self.tasks.lock().unwrap();
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);
+        let trace_file = self
+            .options
+            .trace_dir
+            .as_ref()
+            .map(|dir| dir.join(format!("serve-{}-task-{id}.jsonl", self.started_unix)).display().to_string());
         let record = TaskRecord {
             id,
-            task: task.into(),
+            task: shown,
             seed,
             state: TaskState::Queued,
+            trace_file,
             summary: None,
             error: None,
             stream: Vec::new(),
         };
-        self.tasks.lock().unwrap().insert(id, record);
-        self.jobs.lock().unwrap().send(id).map_err(|_| ServeError::Refused("the worker has stopped".into()))?;
+        tasks.insert(id, record);
+        drop(tasks);
+        self.jobs
+            .lock()
+            .unwrap()
+            .send((id, Box::new(task)))
+            .map_err(|_| ServeError::Refused("the worker has stopped".into()))?;
         self.bump();
         Ok(id)
+    }
+
+    /// Update task `id` for the last time and, under the same lock, drop the oldest finished
+    /// records past the history bound: a client that saw a task end sees the bound kept.
+    fn finish(&self, id: u64, f: impl FnOnce(&mut TaskRecord)) {
+        let mut tasks = self.tasks.lock().unwrap();
+        if let Some(t) = tasks.get_mut(&id) {
+            f(t);
+        }
+        let finished: Vec<u64> = tasks.values().filter(|t| t.finished()).map(|t| t.id).collect();
+        for id in finished.iter().take(finished.len().saturating_sub(self.options.history)) {
+            tasks.remove(id);
+        }
+        drop(tasks);
+        self.bump();
     }
 
     /// Ask the running task to stop after its current step (the arm goes home); queued tasks
@@ -281,7 +339,10 @@ impl Observer for Recorder<'_> {
 }
 
 /// Start the worker for `robot`; the model is built on its thread by `factory`.
-pub fn start(robot: &str, factory: ModelFactory) -> Result<Arc<Shared>, ServeError> {
+pub fn start(robot: &str, factory: ModelFactory, options: ServeOptions) -> Result<Arc<Shared>, ServeError> {
+    if let Some(dir) = &options.trace_dir {
+        std::fs::create_dir_all(dir)?;
+    }
     let location = crate::robot::resolve_robot(robot)?;
     let registry = Arc::new(packs::PackRegistry::load(&location)?);
     registry.watch(std::time::Duration::from_millis(250));
@@ -294,24 +355,29 @@ pub fn start(robot: &str, factory: ModelFactory) -> Result<Arc<Shared>, ServeErr
         stop: AtomicBool::new(false),
         next_id: AtomicU64::new(1),
         jobs: Mutex::new(jobs),
+        options,
+        started_unix: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()),
     });
     let worker = shared.clone();
     std::thread::Builder::new().name("lightplanner-serve".into()).spawn(move || work(&worker, factory, &queue))?;
     Ok(shared)
 }
 
-fn work(shared: &Shared, factory: ModelFactory, queue: &mpsc::Receiver<u64>) {
+fn work(shared: &Shared, factory: ModelFactory, queue: &mpsc::Receiver<(u64, Box<Task>)>) {
     let mut model = factory();
-    for id in queue {
-        let Some(record) = shared.try_start(id) else { continue };
+    for (id, task) in queue {
+        let Some(record) = shared.try_start(id) else {
+            shared.finish(id, |_| {});
+            continue;
+        };
         let result = match &mut model {
-            Ok(model) => run_one(shared, model, &record),
+            Ok(model) => run_one(shared, model, &record, &task),
             Err(e) => Err(ServeError::Refused(format!("the model did not load: {e}"))),
         };
         match result {
             Ok(summary) => {
                 shared.push(id, json!({"type": "end", "summary": summary}));
-                shared.update(id, |t| {
+                shared.finish(id, |t| {
                     t.summary = Some(summary);
                     t.state = TaskState::Done;
                 });
@@ -319,7 +385,7 @@ fn work(shared: &Shared, factory: ModelFactory, queue: &mpsc::Receiver<u64>) {
             Err(e) => {
                 let error = e.to_string();
                 shared.push(id, json!({"type": "end", "error": error}));
-                shared.update(id, |t| {
+                shared.finish(id, |t| {
                     t.error = Some(error);
                     t.state = TaskState::Error;
                 });
@@ -328,18 +394,21 @@ fn work(shared: &Shared, factory: ModelFactory, queue: &mpsc::Receiver<u64>) {
     }
 }
 
-fn run_one(shared: &Shared, model: &mut ServeModel, record: &TaskRecord) -> Result<Value, ServeError> {
-    let task = Task::load(&record.task)?;
+fn run_one(shared: &Shared, model: &mut ServeModel, record: &TaskRecord, task: &Task) -> Result<Value, ServeError> {
     let registry = &shared.packs;
     let backend = crate::capability::sim::SimBackend::new(&task.scene, record.seed)
         .map_err(|e| crate::diagnostic::Diagnostic::file(&task.scene_location, e.to_string()))?;
     let (generation, packs) = registry.current();
     let robot = Robot::with_packs(registry.profile(), registry.location.clone(), packs, Box::new(backend));
     let mut recorder = Recorder { shared, id: record.id, generation };
-    let mut options = RunOptions::defaults(&task, model.source.template().clone(), record.seed, &shared.robot);
+    let mut options = RunOptions::defaults(task, model.source.template().clone(), record.seed, &shared.robot);
     options.constrain = model.constrain;
     options.examples = model.examples;
-    let mut planner_model = model.source.for_task(&task, &robot)?;
-    let summary = Planner::new(&robot, &task, options, None).run(planner_model.as_mut(), &mut recorder)?;
+    let mut planner_model = model.source.for_task(task, &robot)?;
+    let trace = match &record.trace_file {
+        Some(path) => Some(crate::trace::TraceWriter::create(std::path::Path::new(path)).map_err(PlanError::from)?),
+        None => None,
+    };
+    let summary = Planner::new(&robot, task, options, trace).run(planner_model.as_mut(), &mut recorder)?;
     Ok(serde_json::to_value(summary).expect("a summary serializes"))
 }
