@@ -34,19 +34,26 @@ impl Location {
         }
     }
 
-    /// The file's bytes.
+    /// The file's bytes (a component): a regular file of at most [`MAX_COMPONENT_BYTES`].
     pub fn read(&self) -> Result<Vec<u8>, std::io::Error> {
+        self.read_capped(MAX_COMPONENT_BYTES)
+    }
+
+    /// The file's bytes when it is a regular file of at most `cap` bytes (a FIFO would block,
+    /// `/dev/zero` never ends: both are refused before anything is read).
+    pub fn read_capped(&self, cap: u64) -> Result<Vec<u8>, std::io::Error> {
         match self {
             Location::Builtin(path) => builtin_file(path)
                 .map(<[u8]>::to_vec)
                 .ok_or_else(|| std::io::Error::new(std::io::ErrorKind::NotFound, format!("no built-in file {path}"))),
-            Location::Disk(path) => std::fs::read(path),
+            Location::Disk(path) => read_regular(path, cap),
         }
     }
 
-    /// The file's text.
+    /// The file's text (a manifest, profile, schema, task or scene): at most [`MAX_TEXT_BYTES`].
     pub fn read_text(&self) -> Result<String, std::io::Error> {
-        String::from_utf8(self.read()?).map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))
+        String::from_utf8(self.read_capped(MAX_TEXT_BYTES)?)
+            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))
     }
 
     /// The file parsed as TOML into `T` (strict types reject unknown fields); a fault names the
@@ -92,6 +99,32 @@ impl fmt::Display for Location {
             Location::Disk(path) => write!(f, "{}", path.display()),
         }
     }
+}
+
+/// Largest component file read (a shipped component is a few MiB).
+pub const MAX_COMPONENT_BYTES: u64 = 128 << 20;
+/// Largest text file read: manifests, profiles, schemas, tasks, scenes.
+pub const MAX_TEXT_BYTES: u64 = 4 << 20;
+
+/// The bytes of `path` when it is a regular file (after following symlinks) of at most `cap`
+/// bytes; anything else is an error saying why, and nothing past the cap is read.
+pub fn read_regular(path: &Path, cap: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::{Error, ErrorKind, Read};
+    let meta = std::fs::metadata(path)?;
+    if !meta.is_file() {
+        return Err(Error::new(ErrorKind::InvalidInput, "not a regular file"));
+    }
+    let too_big = || Error::new(ErrorKind::InvalidData, format!("larger than the limit of {cap} bytes"));
+    if meta.len() > cap {
+        return Err(too_big());
+    }
+    let file = std::fs::File::open(path)?;
+    let mut bytes = Vec::with_capacity(meta.len() as usize);
+    file.take(cap + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > cap {
+        return Err(too_big());
+    }
+    Ok(bytes)
 }
 
 /// Resolve `a/b/../c` to `a/c` without touching the disk (embedded paths have no disk).
@@ -145,15 +178,12 @@ pub fn builtin_component(name: &str) -> Option<&'static [u8]> {
 }
 
 /// A component file a built-in pack names (`plugins/push/build/push.wasm`): components built
-/// by `lightplanner build` are not embedded, so it is read from the checkout — the current
-/// folder when it is one, else the checkout this binary was built from.
+/// by `lightplanner build` are not embedded, so it is read from the checkout this binary was
+/// built from — never from the current folder, where anyone's file of that name could sit
+/// (docs/reliability.md row 21). A pack on disk (a profile file, `--robot PATH`) names its own.
 pub fn built_component_file(rel: &str) -> Location {
-    let here = PathBuf::from(rel);
-    if here.is_file() {
-        return Location::Disk(here);
-    }
-    let source = Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(|root| root.join(rel));
-    Location::Disk(source.filter(|p| p.is_file()).unwrap_or(here))
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap_or(Path::new("/"));
+    Location::Disk(root.join(rel))
 }
 
 /// Every `plugins/*/pack.toml` under `root`, sorted: the packs of a checkout.

@@ -145,7 +145,7 @@ impl Harness {
         let manifest = PackManifest::load(&Location::Disk(manifest_path.to_path_buf()))?;
         let pack_dir = std::path::absolute(manifest_path.parent().unwrap_or(Path::new(".")))?;
         let spec_path = pack_dir.join("conformance.json");
-        let text = std::fs::read_to_string(&spec_path).map_err(|e| {
+        let text = Location::Disk(spec_path.clone()).read_text().map_err(|e| {
             ConformanceError(format!(
                 "{}: {e}: every pack has one (the cases of the conformance suite)",
                 spec_path.display()

@@ -155,6 +155,56 @@ fn inside_pack(path: &str) -> bool {
         && p.components().all(|c| matches!(c, std::path::Component::Normal(_) | std::path::Component::CurDir))
 }
 
+/// The one rule for every path a pack names (its component, its schema files; checked at load
+/// and again before `check --bless` writes): relative, and — symlinks resolved — inside the pack
+/// folder or inside the catalog root above it, the nearest folder holding `plugins/` and
+/// `schemas/` (shipped packs name `../../schemas/skills/...`). Anything else could make `--bless` write,
+/// or a load read, any file the user can reach (docs/reliability.md row 19).
+pub fn contained(manifest: &Location, rel: &str) -> Result<(), String> {
+    use std::path::{Component, Path, PathBuf};
+    let path = Path::new(rel);
+    if rel.is_empty() || path.has_root() || path.components().any(|c| matches!(c, Component::Prefix(_))) {
+        return Err(format!("'{rel}' must be a path relative to the pack folder (absolute paths are refused)"));
+    }
+    let Location::Disk(file) = manifest else {
+        // Embedded files are the binary's own: a `..` past the catalog root leads nowhere.
+        return Ok(());
+    };
+    let outside =
+        || format!("'{rel}' leads outside the pack folder and outside the catalog that holds plugins/ and schemas/");
+    let folder = file.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let folder = folder.canonicalize().map_err(|e| format!("the pack folder {}: {e}", folder.display()))?;
+    let mut allowed: Vec<PathBuf> = vec![folder.clone()];
+    // The catalog: the nearest folder above the pack holding both plugins/ and schemas/ (a
+    // checkout's root for its packs and its test fixtures alike).
+    if let Some(root) = folder.ancestors().skip(1).find(|a| a.join("plugins").is_dir() && a.join("schemas").is_dir()) {
+        allowed.push(root.to_path_buf());
+    }
+    // Resolve what exists of the path (symlinks included), then the rest by its names.
+    let target = folder.join(path);
+    let mut existing = target.as_path();
+    let mut rest = Vec::new();
+    let resolved = loop {
+        match existing.canonicalize() {
+            Ok(real) => break real,
+            // A link to nowhere would be followed by a write: refused like one leading out.
+            Err(_) if existing.symlink_metadata().is_ok() => return Err(outside()),
+            Err(_) => {
+                rest.push(existing.file_name().ok_or_else(outside)?.to_owned());
+                existing = existing.parent().ok_or_else(outside)?;
+            }
+        }
+    };
+    let mut resolved = resolved;
+    for name in rest.iter().rev() {
+        if name == ".." {
+            return Err(outside());
+        }
+        resolved.push(name);
+    }
+    if allowed.iter().any(|a| resolved.starts_with(a)) { Ok(()) } else { Err(outside()) }
+}
+
 fn default_world() -> String {
     "skill-pack".into()
 }
@@ -207,6 +257,13 @@ impl PackManifest {
         }
         if manifest.skills.is_empty() {
             return Err(Diagnostic::new(location, "skills", "a pack needs at least one skill"));
+        }
+        if let Some(path) = &manifest.component.path {
+            contained(location, path).map_err(|why| Diagnostic::new(location, "component.path", why))?;
+        }
+        for (skill, entry) in &manifest.skills {
+            contained(location, &entry.schema)
+                .map_err(|why| Diagnostic::new(location, format!("skills.{skill}.schema"), why))?;
         }
         if !valid_name(&manifest.name) {
             return Err(Diagnostic::new(location, "name", "use lowercase letters, digits and '-'"));

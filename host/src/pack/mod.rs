@@ -466,19 +466,24 @@ pub fn derived_functions(
         .map_err(|e| Diagnostic::new(&file, "-", root_message(&e)))?;
     let exported = list_skills(&pre).map_err(|reason| Diagnostic::new(&file, "list-skills", reason))?;
     let fallback_dir = manifest.skills.values().next().map_or_else(|| "x.json".into(), |e| e.schema.clone());
-    Ok(exported
+    exported
         .into_iter()
         .map(|skill| {
             let rel = manifest.skills.get(&skill.name).map(|e| e.schema.clone()).unwrap_or_else(|| {
                 let dir = fallback_dir.rsplit_once('/').map(|(d, _)| format!("{d}/")).unwrap_or_default();
                 format!("{dir}{}.json", skill.name)
             });
+            // A skill name the component made up goes through the same rule as the manifest's
+            // paths before `--bless` writes there.
+            manifest::contained(location, &rel).map_err(|why| {
+                Diagnostic::new(location, format!("skills.{}.schema", skill.name), format!("not blessed: {why}"))
+            })?;
             let function = serde_json::json!({
                 "name": skill.name,
                 "description": skill.description,
                 "parameters": skill.parameters,
             });
-            (location.sibling(&rel), function)
+            Ok((location.sibling(&rel), function))
         })
-        .collect())
+        .collect()
 }

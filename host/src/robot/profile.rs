@@ -42,19 +42,45 @@ pub struct RobotProfile {
     pub kinds: KindMap,
 }
 
+/// `schemas/robot.schema.json`, compiled once.
+fn profile_schema() -> &'static jsonschema::Validator {
+    static SCHEMA: std::sync::OnceLock<jsonschema::Validator> = std::sync::OnceLock::new();
+    SCHEMA.get_or_init(|| {
+        let text = catalog::builtin_file("schemas/robot.schema.json").expect("the profile schema is embedded");
+        let schema = serde_json::from_slice(text).expect("the embedded profile schema is JSON");
+        crate::schema::compile(&schema).expect("the embedded profile schema compiles")
+    })
+}
+
 fn default_backend() -> String {
     "sim".into()
 }
 
 impl RobotProfile {
     /// Read and check a robot profile.
+    ///
+    /// Every load applies the same rules as `check` (docs/reliability.md row 20): the file
+    /// against `schemas/robot.schema.json` (its bounds on limits, ranges of exactly two numbers),
+    /// then what a schema cannot say. `call` and `run` cannot run on limits `check` refuses.
     pub fn load(location: &Location) -> Result<Self, Diagnostic> {
+        let value: serde_json::Value = location.read_toml()?;
+        if let Some(v) = crate::schema::violations(profile_schema(), &value).into_iter().next() {
+            return Err(Diagnostic::new(location, if v.pointer.is_empty() { "-".into() } else { v.pointer }, v.reason));
+        }
         let profile: RobotProfile = location.read_toml()?;
         let s = &profile.safety;
         let finite =
             [s.reach, s.x[0], s.x[1], s.y[0], s.y[1], s.z[0], s.z[1], s.max_speed].iter().all(|v| v.is_finite());
         if !finite || s.x[0] >= s.x[1] || s.y[0] >= s.y[1] || s.z[0] >= s.z[1] || s.reach <= 0.0 || s.max_speed <= 0.0 {
             return Err(Diagnostic::new(location, "safety", "ranges must be finite, non-empty [low, high] pairs"));
+        }
+        let widest = [s.x[0], s.x[1], s.y[0], s.y[1]].iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        if widest > s.reach {
+            return Err(Diagnostic::new(
+                location,
+                "safety",
+                format!("the workspace box reaches {widest} m from the base, past the arm's reach of {} m", s.reach),
+            ));
         }
         if !["sim", "mock"].contains(&profile.backend.as_str()) {
             return Err(Diagnostic::new(

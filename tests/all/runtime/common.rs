@@ -60,9 +60,11 @@ impl FixtureRepo {
         std::fs::create_dir_all(pack_dir.join("schemas")).unwrap();
         std::fs::create_dir_all(dir.path().join("robots")).unwrap();
         let skill_lines: String = skills.iter().map(|s| format!("{s} = \"schemas/{s}.json\"\n")).collect();
+        // A pack names its component inside its folder (docs/reliability.md row 19).
+        std::fs::copy(MISBEHAVE_WASM, pack_dir.join("misbehave.wasm")).unwrap();
         let manifest = format!(
             "name = \"misbehave\"\nversion = \"0.1.0\"\ncapabilities = [\"perception\", \"arm\"]\n\n\
-             [component]\npath = {MISBEHAVE_WASM:?}\n\n[skills]\n{skill_lines}"
+             [component]\npath = \"misbehave.wasm\"\n\n[skills]\n{skill_lines}"
         );
         std::fs::write(pack_dir.join("pack.toml"), manifest).unwrap();
         let all: BTreeSet<_> = lightplanner::capability::Capability::ALL.into_iter().collect();

@@ -12,12 +12,11 @@ fn load(repo: &FixtureRepo) -> Result<Robot, LoadError> {
 }
 
 fn set_component(repo: &FixtureRepo, bytes: &[u8]) {
-    let path = repo.path().join("broken.wasm");
-    std::fs::write(&path, bytes).unwrap();
+    std::fs::write(repo.path().join("plugins/misbehave/broken.wasm"), bytes).unwrap();
     let manifest = std::fs::read_to_string(repo.manifest()).unwrap();
     let start = manifest.find("path = ").unwrap();
     let end = start + manifest[start..].find('\n').unwrap();
-    let manifest = format!("{}path = {:?}{}", &manifest[..start], path.display().to_string(), &manifest[end..]);
+    let manifest = format!("{}path = \"broken.wasm\"{}", &manifest[..start], &manifest[end..]);
     std::fs::write(repo.manifest(), manifest).unwrap();
 }
 
