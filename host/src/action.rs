@@ -49,6 +49,10 @@ pub struct ParsedAction {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error, Serialize, Deserialize)]
 #[serde(tag = "kind", content = "detail", rename_all = "kebab-case")]
 pub enum ParseError {
+    /// A reply longer than [`MAX_REPLY_BYTES`]: refused unread (a 2 MB junk reply took
+    /// seconds to scan for blocks).
+    #[error("The reply is {0} bytes long; a reply is at most 32768 bytes. Reply with the three lines and one action.")]
+    TooLong(usize),
     /// No `[action]` or `<tool_call>` block.
     #[error(
         "No action found. End your reply with exactly one [action]{{\"name\": ..., \"arguments\": {{...}}}}[/action]."
@@ -71,8 +75,15 @@ pub enum ParseError {
 const BLOCKS: [(&str, &str, Dialect); 2] =
     [("[action]", "[/action]", Dialect::Native), ("<tool_call>", "</tool_call>", Dialect::ToolCall)];
 
+/// Longest reply the parser reads (bytes): far above what a step needs (a few hundred), low
+/// enough that a runaway or hostile endpoint cannot stall the loop (docs/reliability.md row 23).
+pub const MAX_REPLY_BYTES: usize = 32 * 1024;
+
 /// Parse one model reply.
 pub fn parse(reply: &str) -> Result<ParsedAction, ParseError> {
+    if reply.len() > MAX_REPLY_BYTES {
+        return Err(ParseError::TooLong(reply.len()));
+    }
     let thought_free = strip_think(reply);
     let reference_markers = thought_free.len() != reply.len();
     let mut found: Vec<(&str, Dialect, &str)> = Vec::new();

@@ -21,6 +21,11 @@ const EARLIER: usize = 6;
 pub const RECENT: usize = 1;
 /// Longest feedback text kept per step (characters).
 const FEEDBACK_CHARS: usize = 160;
+/// Longest argument a compact memory line repeats (characters): a made-up 10 MB argument
+/// must not become the next prompt (docs/reliability.md row 23).
+const ARG_CHARS: usize = 80;
+/// Longest feedback the full history repeats per step (characters).
+const FULL_FEEDBACK_CHARS: usize = 2000;
 
 /// How the past is given to the model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -407,7 +412,12 @@ fn step_line(r: &StepRecord) -> String {
                 .arguments
                 .as_object()
                 // The box of a step already taken is no longer needed; the names say what it did.
-                .map(|o| o.iter().filter(|(k, _)| *k != "box").map(|(_, v)| compact_json(v)).collect())
+                .map(|o| {
+                    o.iter()
+                        .filter(|(k, _)| *k != "box")
+                        .map(|(_, v)| shorten_to(&compact_json(v), ARG_CHARS))
+                        .collect()
+                })
                 .unwrap_or_default();
             format!("{}({})", a.name, args.join(", "))
         }
@@ -427,7 +437,7 @@ pub fn result_text(outcome: &Outcome, derived: bool) -> String {
     let status = if outcome.is_success() { "success" } else { "failed" };
     let mut out = format!("[results]{status}");
     if let Some(feedback) = &outcome.feedback {
-        let _ = write!(out, ": {feedback}");
+        let _ = write!(out, ": {}", shorten_to(feedback, FULL_FEEDBACK_CHARS));
     }
     if let Some(seen) = detections(outcome) {
         for s in &seen {
@@ -453,11 +463,16 @@ fn compact_json(v: &Value) -> String {
 }
 
 fn shorten(text: &str) -> String {
+    shorten_to(text, FEEDBACK_CHARS)
+}
+
+/// `text` trimmed, cut at `chars` characters with `...` when longer.
+fn shorten_to(text: &str, chars: usize) -> String {
     let text = text.trim();
-    if text.chars().count() <= FEEDBACK_CHARS {
+    if text.chars().count() <= chars {
         return text.to_string();
     }
-    let cut: String = text.chars().take(FEEDBACK_CHARS).collect();
+    let cut: String = text.chars().take(chars).collect();
     format!("{cut}...")
 }
 

@@ -64,8 +64,70 @@ pub fn compile(schema: &Value) -> Result<Validator, jsonschema::ValidationError<
 pub fn violations(validator: &Validator, instance: &Value) -> Vec<Violation> {
     validator
         .iter_errors(instance)
-        .map(|e| Violation { pointer: e.instance_path().to_string(), reason: e.to_string() })
+        .map(|e| Violation { pointer: e.instance_path().to_string(), reason: bounded_reason(&e) })
         .collect()
+}
+
+/// Longest string argument the host passes to a skill (characters): labels and names are a
+/// few words; a 10 MB argument was echoed into reports, traces and the next prompt
+/// (docs/reliability.md row 23).
+pub const MAX_ARGUMENT_CHARS: usize = 1024;
+
+fn oversized_strings(value: &Value, pointer: &mut String, found: &mut Vec<Violation>) {
+    match value {
+        Value::String(text) => {
+            let chars = text.chars().count();
+            if chars > MAX_ARGUMENT_CHARS {
+                found.push(Violation {
+                    pointer: pointer.clone(),
+                    reason: format!("a string of {chars} characters: the host takes at most {MAX_ARGUMENT_CHARS}"),
+                });
+            }
+        }
+        Value::Array(items) => {
+            for (i, item) in items.iter().enumerate() {
+                let len = pointer.len();
+                pointer.push_str(&format!("/{i}"));
+                oversized_strings(item, pointer, found);
+                pointer.truncate(len);
+            }
+        }
+        Value::Object(map) => {
+            for (key, item) in map {
+                let len = pointer.len();
+                pointer.push('/');
+                pointer.push_str(&key.replace('~', "~0").replace('/', "~1"));
+                oversized_strings(item, pointer, found);
+                pointer.truncate(len);
+            }
+        }
+        _ => {}
+    }
+}
+
+/// Longest instance a violation's reason quotes whole (characters).
+const QUOTED_CHARS: usize = 120;
+
+/// The validator's message with an oversized instance replaced by what it is, so a 10 MB
+/// argument gives a short refusal, not a 10 MB one (docs/reliability.md row 23).
+fn bounded_reason(e: &jsonschema::ValidationError<'_>) -> String {
+    let message = e.to_string();
+    let quoted = e.instance().to_string();
+    if quoted.chars().count() <= QUOTED_CHARS {
+        return message;
+    }
+    let what = match e.instance().as_ref() {
+        Value::String(text) => format!("a string of {} characters", text.chars().count()),
+        Value::Array(items) => format!("an array of {} items", items.len()),
+        Value::Object(map) => format!("an object of {} fields", map.len()),
+        _ => format!("a value of {} characters", quoted.chars().count()),
+    };
+    let message = message.replace(&quoted, &format!("({what})"));
+    if message.chars().count() <= 4 * QUOTED_CHARS {
+        return message;
+    }
+    let cut: String = message.chars().take(4 * QUOTED_CHARS).collect();
+    format!("{cut}...")
 }
 
 /// The compiled function-object schema.
@@ -133,8 +195,14 @@ impl SkillSchema {
         &self.sources
     }
 
-    /// Every violation of `args` against the parameters schema.
+    /// Every violation of `args` against the parameters schema, and every string past the
+    /// host's cap of [`MAX_ARGUMENT_CHARS`] whatever the schema says.
     pub fn validate(&self, args: &Value) -> Vec<Violation> {
+        let mut found = Vec::new();
+        oversized_strings(args, &mut String::new(), &mut found);
+        if !found.is_empty() {
+            return found;
+        }
         violations(&self.validator, args)
     }
 }

@@ -88,9 +88,16 @@ impl OpenAiModel {
         }
         let reader = response.body_mut().as_reader();
         let mut answer = Answer::default();
+        let too_long = || Attempt::Fatal(format!("{}: the answer is longer than {MAX_ANSWER_BYTES} bytes", self.url));
+        let reader = reader.take(MAX_ANSWER_BYTES + 1);
         if self.options.stream {
+            let mut read = 0u64;
             for line in BufReader::new(reader).lines() {
                 let line = line.map_err(|e| Attempt::Retry(format!("{}: reading the stream: {e}", self.url)))?;
+                read += line.len() as u64 + 1;
+                if read > MAX_ANSWER_BYTES {
+                    return Err(too_long());
+                }
                 let Some(data) = line.strip_prefix("data:").map(str::trim) else { continue };
                 if data == "[DONE]" {
                     break;
@@ -104,6 +111,9 @@ impl OpenAiModel {
             BufReader::new(reader)
                 .read_to_string(&mut text)
                 .map_err(|e| Attempt::Retry(format!("{}: reading the answer: {e}", self.url)))?;
+            if text.len() as u64 > MAX_ANSWER_BYTES {
+                return Err(too_long());
+            }
             let value: Value = serde_json::from_str(&text)
                 .map_err(|e| Attempt::Fatal(format!("{}: the answer is not JSON ({e})", self.url)))?;
             let message = &value["choices"][0]["message"];
@@ -117,6 +127,11 @@ impl OpenAiModel {
         Ok(Reply { text, decode_ms: started.elapsed().as_secs_f64() * 1e3, ..Default::default() })
     }
 }
+
+/// Largest answer read from an endpoint (bytes): a step's reply is a few hundred; what a
+/// runaway endpoint sends past this is not read, and the reply is not kept (row 23 of
+/// docs/reliability.md).
+const MAX_ANSWER_BYTES: u64 = 1 << 20;
 
 enum Attempt {
     Retry(String),
