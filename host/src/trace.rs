@@ -180,6 +180,8 @@ impl PackProvenance {
 pub struct TraceWriter {
     file: File,
     path: PathBuf,
+    /// Bytes of whole events written: a failed write is cut back to this, so no torn line.
+    written: u64,
 }
 
 /// A trace that could not be written or read, naming the file and line.
@@ -202,24 +204,44 @@ impl TraceWriter {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(err)?;
         }
-        Ok(Self { file: File::create(path).map_err(err)?, path: path.to_path_buf() })
+        Ok(Self { file: File::create(path).map_err(err)?, path: path.to_path_buf(), written: 0 })
     }
 
-    /// Append one event and flush it to the OS.
+    /// Append one event and flush it to the OS. When the write fails (a full disk), what
+    /// went out of this event is cut off again, so the file stays a readable trace of every
+    /// event before it (docs/reliability.md row 25).
     pub fn write(&mut self, event: &Event) -> Result<(), TraceError> {
         let mut line = serde_json::to_string(event).expect("events serialize");
         line.push('\n');
-        self.file.write_all(line.as_bytes()).and_then(|_| self.file.flush()).map_err(|e| TraceError {
-            path: self.path.display().to_string(),
-            line: None,
-            reason: e.to_string(),
-        })
+        match self.file.write_all(line.as_bytes()).and_then(|_| self.file.flush()) {
+            Ok(()) => {
+                self.written += line.len() as u64;
+                Ok(())
+            }
+            Err(e) => {
+                let kept = match self.file.set_len(self.written) {
+                    Ok(()) => "it holds every event before this one".to_string(),
+                    Err(cut) => format!("its last line may be torn (cutting it failed: {cut})"),
+                };
+                Err(TraceError {
+                    path: self.path.display().to_string(),
+                    line: None,
+                    reason: format!("cannot write the trace ({e}); {kept}"),
+                })
+            }
+        }
     }
 }
 
 /// Read every event of a trace.
 pub fn read(path: &Path) -> Result<Vec<Event>, TraceError> {
     let name = path.display().to_string();
+    // A FIFO or a device would block or never end: a trace is a regular file.
+    let regular =
+        std::fs::metadata(path).map_err(|e| TraceError { path: name.clone(), line: None, reason: e.to_string() })?;
+    if !regular.is_file() {
+        return Err(TraceError { path: name, line: None, reason: "not a regular file".into() });
+    }
     let file = File::open(path).map_err(|e| TraceError { path: name.clone(), line: None, reason: e.to_string() })?;
     let mut events = Vec::new();
     for (i, line) in BufReader::new(file).lines().enumerate() {

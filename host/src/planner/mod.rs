@@ -343,8 +343,26 @@ impl<'a> Planner<'a> {
     }
 
     /// Run to the end. Only infrastructure failures are errors; everything the model does
-    /// wrong ends up in the summary.
+    /// wrong ends up in the summary. A trace that cannot be written stops the run there: an
+    /// action whose outcome would go unrecorded must not be followed by more, so the arm is
+    /// sent home and the error says so (docs/reliability.md row 25).
     pub fn run(&mut self, model: &mut dyn Model, observer: &mut dyn Observer) -> Result<Summary, PlanError> {
+        match self.run_steps(model, observer) {
+            Err(PlanError::Trace(mut e)) => {
+                let homed = self.robot.with_backend(|b| b.home().map_err(|e| e.to_string()));
+                let how = match homed {
+                    Ok(Ok(())) => "the run stopped there and the arm went home".to_string(),
+                    Ok(Err(why)) => format!("the run stopped there; sending the arm home failed: {why}"),
+                    Err(why) => format!("the run stopped there; sending the arm home failed: {why}"),
+                };
+                e.reason = format!("{}; {how}", e.reason);
+                Err(PlanError::Trace(e))
+            }
+            other => other,
+        }
+    }
+
+    fn run_steps(&mut self, model: &mut dyn Model, observer: &mut dyn Observer) -> Result<Summary, PlanError> {
         let started = Instant::now();
         let o = &self.options;
         let start = Event::Start {
