@@ -22,6 +22,9 @@ pub struct Report {
     pub problems: Vec<Diagnostic>,
     /// Schema files rewritten by `--bless`.
     pub blessed: Vec<String>,
+    /// JSON files a folder walk found that are no format `check` knows (a worked-example
+    /// bank), listed so nothing is passed over in silence.
+    pub skipped: Vec<String>,
 }
 
 impl Report {
@@ -68,16 +71,24 @@ fn check_dir(dir: &Path, bless: bool, report: &mut Report) {
     for profile in files(&dir.join("robots"), ".toml", 1) {
         check_profile(&profile, report);
     }
+    for file in files(&dir.join("tasks"), ".json", 3) {
+        check_data_file(&file, true, report);
+    }
     if report.checked.len() == before {
-        // A pack folder itself.
+        // A pack folder itself, or a folder of tasks and scenes.
         let manifest = dir.join("pack.toml");
         if manifest.is_file() {
             check_file(&manifest, bless, report);
-        } else {
+            return;
+        }
+        for file in files(dir, ".json", 3) {
+            check_data_file(&file, true, report);
+        }
+        if report.checked.len() == before {
             report.problems.push(Diagnostic::new(
                 dir.display(),
                 "-",
-                "nothing to check here (no schemas/, plugins/, robots/ or pack.toml)",
+                "nothing to check here (no schemas/, plugins/, robots/, tasks/, pack.toml, task or scene files)",
             ));
         }
     }
@@ -93,10 +104,85 @@ fn check_file(path: &Path, bless: bool, report: &mut Report) {
     } else if name.ends_with(".toml") {
         check_profile(path, report);
     } else if name.ends_with(".json") {
-        check_schema_file(path, report);
+        check_data_file(path, false, report);
     } else {
-        report.problems.push(Diagnostic::new(path.display(), "-", "not a pack.toml, robot profile or JSON schema"));
+        report.problems.push(Diagnostic::new(
+            path.display(),
+            "-",
+            "not a pack.toml, robot profile, task, scene or JSON schema",
+        ));
     }
+}
+
+/// What a JSON file holds, by its `$schema` or, without one, by its fields.
+#[derive(Debug, PartialEq)]
+enum JsonKind {
+    Task,
+    Scene,
+    Schema,
+    Other,
+}
+
+fn json_kind(value: &Value) -> JsonKind {
+    let declared = value.get("$schema").and_then(Value::as_str).unwrap_or_default();
+    if declared.ends_with("task.schema.json") || value.get("instruction").is_some() {
+        JsonKind::Task
+    } else if declared.ends_with("scene.schema.json") || value.get("objects").is_some() {
+        JsonKind::Scene
+    } else if value.get("$schema").is_some() || value.get("parameters").is_some() || value.get("name").is_some() {
+        JsonKind::Schema
+    } else {
+        JsonKind::Other
+    }
+}
+
+/// A JSON file: a task (the task schema, then the Rust rules: its scene, objects that exist,
+/// every acted-on object detected first, a plan ending with the finishing skill), a scene (the
+/// scene schema and the simulator's rules), or a skill or JSON schema. In a folder walk a file
+/// that is none of them is listed as skipped; named alone, it is a problem.
+fn check_data_file(path: &Path, walking: bool, report: &mut Report) {
+    let location = Location::Disk(path.to_path_buf());
+    let value = match schema::read_json(&location) {
+        Ok(v) => v,
+        Err(e) => {
+            report.checked.push(location.to_string());
+            return report.problems.push(e);
+        }
+    };
+    match json_kind(&value) {
+        JsonKind::Task => {
+            report.checked.push(location.to_string());
+            if against_shipped_schema(&location, "task.schema.json", &value, report)
+                && let Err(e) = crate::task::Task::load_from(&location)
+            {
+                report.problems.push(e);
+            }
+        }
+        JsonKind::Scene => {
+            report.checked.push(location.to_string());
+            if against_shipped_schema(&location, "scene.schema.json", &value, report)
+                && let Err(e) = crate::capability::sim::load_scene(&location)
+            {
+                report.problems.push(e);
+            }
+        }
+        JsonKind::Other if walking => report.skipped.push(location.to_string()),
+        JsonKind::Schema | JsonKind::Other => check_schema_file(path, report),
+    }
+}
+
+/// `value` (read from `location`) against the shipped schema `name`; whether it passed.
+fn against_shipped_schema(location: &Location, name: &str, value: &Value, report: &mut Report) -> bool {
+    let Some(bytes) = crate::catalog::builtin_file(&format!("schemas/{name}")) else { return true };
+    let Ok(schema) = serde_json::from_slice::<Value>(bytes) else { return true };
+    let Ok(validator) = schema::compile(&schema) else { return true };
+    let violations = schema::violations(&validator, value);
+    let ok = violations.is_empty();
+    for v in violations {
+        let field = if v.pointer.is_empty() { "-".into() } else { v.pointer };
+        report.problems.push(Diagnostic::new(location, field, v.reason));
+    }
+    ok
 }
 
 /// Files under `dir` (to `depth` levels) whose name ends with `suffix`, sorted.
@@ -139,9 +225,6 @@ fn check_schema_file(path: &Path, report: &mut Report) {
 
 /// Validate a TOML file against one of our JSON Schemas (the same rules editors can use).
 fn check_against_schema(location: &Location, schema_name: &str, report: &mut Report) -> bool {
-    let Some(bytes) = crate::catalog::builtin_file(&format!("schemas/{schema_name}")) else { return true };
-    let Ok(schema) = serde_json::from_slice::<Value>(bytes) else { return true };
-    let Ok(validator) = schema::compile(&schema) else { return true };
     let text = match location.read_text() {
         Ok(t) => t,
         Err(e) => {
@@ -156,13 +239,7 @@ fn check_against_schema(location: &Location, schema_name: &str, report: &mut Rep
             return false;
         }
     };
-    let violations = schema::violations(&validator, &value);
-    let ok = violations.is_empty();
-    for v in violations {
-        let field = if v.pointer.is_empty() { "-".into() } else { v.pointer };
-        report.problems.push(Diagnostic::new(location, field, v.reason));
-    }
-    ok
+    against_shipped_schema(location, schema_name, &value, report)
 }
 
 fn all_capabilities() -> BTreeSet<Capability> {

@@ -118,6 +118,7 @@ pub fn check(args: CheckArgs) -> Result<ExitCode> {
             "checked": report.checked,
             "problems": report.problems,
             "blessed": report.blessed,
+            "skipped": report.skipped,
         });
         println!("{}", serde_json::to_string_pretty(&value)?);
     } else {
@@ -126,6 +127,9 @@ pub fn check(args: CheckArgs) -> Result<ExitCode> {
         }
         for problem in &report.problems {
             println!("{problem}");
+        }
+        for file in &report.skipped {
+            eprintln!("skipped {file}: not a task, scene, schema, pack or profile");
         }
         eprintln!(
             "checked {} files: {}",

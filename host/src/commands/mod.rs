@@ -33,15 +33,18 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Check schemas, packs and robot profiles; exit 1 with `file: field: reason` lines when
-    /// something is wrong. Run it in your CI.
+    /// Check schemas, packs, robot profiles, tasks and scenes; exit 1 with `file: field:
+    /// reason` lines when something is wrong. Run it in your CI.
     ///
-    /// Each PATH is a repository (or a folder with schemas/, plugins/, robots/), a pack folder
-    /// or pack.toml, a robot profile .toml, or a .json schema. Checks: every JSON Schema valid
-    /// against the 2020-12 meta-schema; every skill schema a valid function object; every
-    /// pack's manifest, component exports and schema files consistent, and the schemas the
-    /// component derives from its code equal to the files; every profile granting what its
-    /// packs import.
+    /// Each PATH is a repository (or a folder with schemas/, plugins/, robots/, tasks/), a pack
+    /// folder or pack.toml, a robot profile .toml, a folder of task and scene files, or a .json
+    /// file (a task, a scene or a schema). Checks: every JSON Schema valid against the 2020-12
+    /// meta-schema; every skill schema a valid function object; every pack's manifest,
+    /// component exports and schema files consistent, its paths inside the pack or its
+    /// catalog, and the schemas the component derives from its code equal to the files; every
+    /// profile within its bounds and granting what its packs import; every task and scene
+    /// against its schema and the simulator's rules (objects that exist, each acted-on object
+    /// detected first, the plan's end).
     Check(inspect::CheckArgs),
     /// Print the function list the LLM sees for a robot (JSON array, OpenAI tools format).
     Skills(inspect::SkillsArgs),
