@@ -1,6 +1,7 @@
 //! The `lightplanner` binary as a user runs it: exit codes, output formats, and the checks
 //! the issues name (`check` on the repo and on a drifted copy, `skills`, `call`).
 
+mod hardening;
 mod mobile;
 
 pub use crate::support::{bin, repo_root};
@@ -504,7 +505,7 @@ fn serve_runs_a_submitted_task_and_streams_its_events_to_the_end() {
     assert!(json_lines(&trace).len() > 4, "{trace}");
     let (status, body) = server.request("POST", "/tasks", Some(r#"{"task": "no-such-task"}"#), &[]);
     assert!(status == 400 && body.contains("not a built-in task"), "{status} {body}");
-    let (status, body) = server.request("POST", "/stop", None, &[]);
+    let (status, body) = server.request("POST", "/stop", Some("{}"), &[]);
     assert!(status == 200 && body.contains("\"stopped\":0"), "{body}");
 }
 
