@@ -180,6 +180,22 @@ pub struct LocalArgs {
     /// Tokens the draft proposes per round.
     #[arg(long, default_value_t = 4)]
     pub lookahead: usize,
+    /// Keep the KV cache of long prompt prefixes on disk (lightplanner's cache folder,
+    /// `prefix/`, at most LIGHTPLANNER_PREFIX_CACHE_MIB, 2048 by default): a new process
+    /// restores the system text, tools and examples an earlier one prefilled instead of
+    /// prefilling them again. Entries are keyed by the model file's sha256, template, weight
+    /// layout, kernels and binary.
+    #[arg(long, value_enum, default_value_t = Toggle::On)]
+    pub prefix_cache: Toggle,
+}
+
+/// On or off.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Toggle {
+    /// Enabled.
+    On,
+    /// Disabled.
+    Off,
 }
 
 /// `--choose`.
@@ -205,6 +221,8 @@ impl LocalArgs {
             weights: self.weights,
             draft: self.draft.clone(),
             lookahead: self.lookahead,
+            prefix_cache: (self.prefix_cache == Toggle::On)
+                .then(lightplanner::llm::prefix_store::PrefixStore::default_dir),
             ..LocalOptions::default()
         }
     }
@@ -216,9 +234,11 @@ pub fn open(spec: &ModelSpec, options: &OpenOptions) -> Result<Source> {
     Ok(model::open(spec, options, &mut Bar::default())?)
 }
 
-/// Load a local model by registry name or `gguf:PATH` (what the benches measure directly).
+/// Load a local model by registry name or `gguf:PATH` (what the benches measure directly),
+/// without the prefix store: a bench measures prefill, not a read from disk.
 pub fn open_local(spec: &str, local: &LocalArgs) -> Result<LocalModel> {
-    Ok(model::open_local(&spec.parse()?, &local.options(), &mut Bar::default())?)
+    let options = LocalOptions { prefix_cache: None, ..local.options() };
+    Ok(model::open_local(&spec.parse()?, &options, &mut Bar::default())?)
 }
 
 /// A bank of worked examples from a file (`--bank`).

@@ -106,6 +106,22 @@ impl KvCache {
     pub fn truncate(&mut self, len: usize) {
         self.len = self.len.min(len);
     }
+
+    /// Every position held, in parts: layer by layer, keys then values, each `(kv_heads,
+    /// len, head_dim)` row-major f32 — what the prefix store writes to disk, one part at a
+    /// time (a whole copy of a 1.5B's 2,000-token cache would be 200 MB more memory).
+    pub fn export_part(&self, part: usize) -> Result<Vec<f32>> {
+        let Some(Some((k, v))) = self.layers.get(part / 2) else {
+            candle_core::bail!("part {part} of the cache was never written")
+        };
+        let buf = if part.is_multiple_of(2) { k } else { v };
+        buf.narrow(1, 0, self.len)?.contiguous()?.flatten_all()?.to_vec1::<f32>()
+    }
+
+    /// How many parts [`KvCache::export_part`] has.
+    pub fn parts(&self) -> usize {
+        2 * self.layers.len()
+    }
 }
 
 /// A loaded model.
@@ -225,6 +241,43 @@ impl Transformer {
     /// A cache sized for this model.
     pub fn new_cache(&self) -> KvCache {
         KvCache { layers: vec![None; self.config.layers], len: 0 }
+    }
+
+    /// Floats of one part of [`KvCache::export_part`] for `len` positions of this model.
+    pub fn cache_part_floats(&self, len: usize) -> usize {
+        let c = &self.config;
+        c.kv_heads * len * c.head_dim
+    }
+
+    /// A cache holding the first `keep` of `len` positions, its parts (the layout of
+    /// [`KvCache::export_part`], in order) given by `next_part`, in buffers of the whole
+    /// context as a prefill makes them.
+    pub fn import_cache(
+        &self,
+        len: usize,
+        keep: usize,
+        mut next_part: impl FnMut(usize) -> Result<Vec<f32>>,
+    ) -> Result<KvCache> {
+        let c = &self.config;
+        if keep > len || len > c.context {
+            candle_core::bail!("a stored cache of {len} positions does not fit a context of {}", c.context);
+        }
+        let device = self.cos.device();
+        let mut layers = Vec::with_capacity(c.layers);
+        for _ in 0..c.layers {
+            let mut pair = Vec::with_capacity(2);
+            for _ in 0..2 {
+                let part = next_part(self.cache_part_floats(len))?;
+                let buf = Tensor::zeros((c.kv_heads, c.context, c.head_dim), DType::F32, device)?;
+                let stored = Tensor::from_vec(part, (c.kv_heads, len, c.head_dim), device)?.narrow(1, 0, keep)?;
+                buf.slice_set(&stored.contiguous()?, 1, 0)?;
+                pair.push(buf);
+            }
+            let v = pair.pop().expect("two halves");
+            let k = pair.pop().expect("two halves");
+            layers.push(Some((k, v)));
+        }
+        Ok(KvCache { layers, len: keep })
     }
 
     /// Feed `tokens` after what `cache` holds; returns the logits of the last position.

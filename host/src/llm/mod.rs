@@ -9,6 +9,7 @@
 pub mod constrain;
 pub mod forward;
 pub use lightplanner_kernels as kernels;
+pub mod prefix_store;
 pub mod registry;
 pub mod speculative;
 pub mod tokenizer;
@@ -108,7 +109,15 @@ pub struct LocalModel {
     pub reference_dialect: bool,
     /// Built on the first constrained reply.
     constrainer: Option<Constrainer>,
+    /// Prompt prefixes kept on disk across processes ([`LocalModel::use_prefix_store`]).
+    store: Option<prefix_store::PrefixStore>,
+    restored: usize,
+    layout: WeightLayout,
 }
+
+/// Prefills of at least this many new tokens are stored (when a store is in use): below it the
+/// prefill costs less than writing and reading the entry back is worth.
+const STORE_AFTER: usize = 256;
 
 impl LocalModel {
     /// Load `path` (a GGUF file), with a context of at most `max_context` tokens and the
@@ -132,7 +141,39 @@ impl LocalModel {
             options: GenerateOptions::default(),
             reference_dialect: false,
             constrainer: None,
+            store: None,
+            restored: 0,
+            layout,
         })
+    }
+
+    /// Keep prompt prefixes on disk in `dir` ([`prefix_store`]), at most `max_bytes` of them
+    /// (`None`: `LIGHTPLANNER_PREFIX_CACHE_MIB`, else 2 GiB): a new process restores the
+    /// longest stored share of its prompt instead of prefilling it, and a long prefill is
+    /// stored for the next. Hashes the model file the first time (remembered after).
+    pub fn use_prefix_store(&mut self, dir: &Path, max_bytes: Option<u64>) -> std::io::Result<()> {
+        let template = self.chat_template.clone().unwrap_or_default();
+        let mut store = prefix_store::PrefixStore::open(dir, &self.path, &template, self.layout)?;
+        if let Some(bytes) = max_bytes {
+            store = store.with_max_bytes(bytes);
+        }
+        self.store = Some(store);
+        Ok(())
+    }
+
+    /// The KV cache as the prefix store writes it (every position held): for checking that a
+    /// restored prefix is the one saved, bit for bit.
+    pub fn export_cache(&self) -> Result<Vec<f32>, LlmError> {
+        let mut all = Vec::new();
+        for part in 0..self.cache.parts() {
+            all.extend(self.cache.export_part(part)?);
+        }
+        Ok(all)
+    }
+
+    /// The tokens a store restored on the last prefill (0: none).
+    pub fn restored_tokens(&self) -> usize {
+        self.restored
     }
 
     /// The spec it was opened by (a registry name or `gguf:PATH`), for traces.
@@ -162,12 +203,32 @@ impl LocalModel {
         if tokens.is_empty() {
             return Err(LlmError::Candle(candle_core::Error::Msg("empty prompt".into())));
         }
-        let shared = self.cached.iter().zip(tokens).take_while(|(a, b)| a == b).count();
+        let mut shared = self.cached.iter().zip(tokens).take_while(|(a, b)| a == b).count();
+        self.restored = 0;
+        if let Some(store) = &self.store
+            && shared + STORE_AFTER < tokens.len()
+            && let Some(restored) = store.restore(tokens, &self.transformer, shared, self.options.prefill_chunk)
+            && restored.tokens > shared
+        {
+            tracing::info!("prefix cache: {} of {} prompt tokens restored from disk", restored.tokens, tokens.len());
+            self.cache = restored.cache;
+            self.cached = tokens[..restored.tokens].to_vec();
+            self.restored = restored.tokens;
+            shared = restored.tokens;
+        }
         // At least the last token is fed again, so there are logits to sample from.
         let keep = shared.min(tokens.len() - 1);
         self.cache.truncate(keep);
         self.cached.truncate(keep);
-        Ok((self.feed(&tokens[keep..])?, tokens.len() - keep))
+        let logits = self.feed(&tokens[keep..])?;
+        let fed = tokens.len() - keep;
+        if fed >= STORE_AFTER
+            && let Some(store) = &self.store
+            && let Err(e) = store.store(&self.cached, &self.cache)
+        {
+            tracing::warn!("prefix cache: the prompt's cache was not stored: {e}");
+        }
+        Ok((logits, fed))
     }
 
     /// Feed `tokens` (at least one) after the cache, in chunks; the logits of the last.

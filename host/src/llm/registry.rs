@@ -230,7 +230,8 @@ fn check(path: &Path, entry: &Entry, pinned: &str, remember: bool) -> Result<(),
     Ok(())
 }
 
-fn file_sha256(path: &Path) -> std::io::Result<String> {
+/// The sha256 of a file's contents, hex, read in 1 MiB pieces.
+pub fn file_sha256(path: &Path) -> std::io::Result<String> {
     let mut file = std::fs::File::open(path)?;
     let mut hasher = Sha256::new();
     let mut buf = vec![0u8; 1 << 20];

@@ -199,6 +199,8 @@ pub struct LocalOptions {
     pub lookahead: usize,
     /// Generation settings (reply budget, temperature, seed).
     pub generate: GenerateOptions,
+    /// Where prompt prefixes are kept across processes (`--prefix-cache`); `None`: nowhere.
+    pub prefix_cache: Option<PathBuf>,
 }
 
 impl Default for LocalOptions {
@@ -210,6 +212,7 @@ impl Default for LocalOptions {
             draft: None,
             lookahead: 4,
             generate: GenerateOptions::default(),
+            prefix_cache: None,
         }
     }
 }
@@ -332,5 +335,10 @@ pub fn open_local(
         .map_err(|e| ModelError::Failed(format!("cannot load model '{name}': {e}")))?;
     model.reference_dialect = registry::entries().get(&name).is_some_and(|e| e.dialect == Dialect::Reference);
     model.options = options.generate.clone();
+    if let Some(dir) = &options.prefix_cache
+        && let Err(e) = model.use_prefix_store(dir, None)
+    {
+        tracing::warn!("prefix cache {}: {e}; prompts are prefilled in full", dir.display());
+    }
     Ok(model)
 }

@@ -14,6 +14,7 @@ use std::sync::{Mutex, OnceLock};
 
 mod constrained;
 mod finetune;
+mod prefix_store;
 mod speculative;
 
 const MODEL: &str = "smollm2-135m-instruct";
