@@ -635,3 +635,21 @@ fn serve_reloads_a_changed_pack_refuses_a_broken_one_and_rolls_back() {
     let (_, skills) = server.request("GET", "/skills", None, &[]);
     assert!(!skills.contains("\"push\""), "{skills}");
 }
+
+#[test]
+fn bench_task_times_fresh_runs_from_their_traces() {
+    let (code, out, err) = run(bin().args(["bench", "task", "--model", "scripted", "--runs", "2", "--json"]));
+    assert_eq!(code, 0, "{err}");
+    let report: Value = serde_json::from_str(&out).unwrap();
+    let runs = report["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2);
+    for run in runs {
+        assert_eq!(run["success"], true, "{run}");
+        assert_eq!(run["end"], "finished", "{run}");
+        let skills: Vec<&str> = run["steps"].as_array().unwrap().iter().map(|s| s["skill"].as_str().unwrap()).collect();
+        assert_eq!(skills.len(), 9, "{skills:?}");
+        assert_eq!(skills.last(), Some(&"taskFinish"));
+        assert!(run["wall_s"].as_f64().unwrap() >= run["load_s"].as_f64().unwrap());
+    }
+    assert!(report["median"]["first_token_s"].is_number(), "{report}");
+}

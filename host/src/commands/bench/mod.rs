@@ -7,6 +7,7 @@ mod packs;
 mod reload;
 mod speculative;
 pub mod stats;
+mod task;
 
 use anyhow::Result;
 use clap::Subcommand;
@@ -30,6 +31,10 @@ pub enum BenchCommand {
     /// Live pack reload: swap latency with a warm compile cache, and N swaps during a running
     /// task loop with no failed or lost step.
     Reload(reload::ReloadArgs),
+    /// One task end to end, a fresh `run` process per run: start to exit, loading, the wait for
+    /// the first token, and per step prefill, forced and sampled tokens, decode and skill time;
+    /// medians over `--runs`. Example: lightplanner bench task --runs 3 -- --prefix-cache off
+    Task(task::TaskArgs),
 }
 
 /// Run a `bench` subcommand.
@@ -40,5 +45,6 @@ pub fn run(command: BenchCommand) -> Result<ExitCode> {
         BenchCommand::Speculative(args) => speculative::run(args),
         BenchCommand::Packs(args) => packs::run(args),
         BenchCommand::Reload(args) => reload::run(args),
+        BenchCommand::Task(args) => task::run(args),
     }
 }
