@@ -272,6 +272,7 @@ impl PackManifest {
     }
 }
 
-fn valid_name(name: &str) -> bool {
+/// Whether `name` is a lowercase, digit and '-' name (packs, tasks sent inline to `serve`).
+pub fn valid_name(name: &str) -> bool {
     !name.is_empty() && name.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-')
 }

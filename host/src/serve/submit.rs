@@ -39,7 +39,7 @@ impl SubmitRules {
             Value::String(name) => self.by_name(name).map(|task| (task, name.clone())),
             Value::Object(_) => {
                 let name = field.get("name").and_then(Value::as_str).unwrap_or_default();
-                if !valid_name(name) {
+                if !crate::pack::manifest::valid_name(name) {
                     return Err(refused("an inline task needs a \"name\" of lowercase letters, digits and '-'"));
                 }
                 let scene = field.get("scene").and_then(Value::as_str).unwrap_or_default();
@@ -94,10 +94,6 @@ impl SubmitRules {
 
 fn refused(why: impl Into<String>) -> ServeError {
     ServeError::Refused(why.into())
-}
-
-fn valid_name(name: &str) -> bool {
-    !name.is_empty() && name.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-')
 }
 
 /// `rel` inside `dir` (canonical), symlinks resolved, as a regular file: the path, or why not.
