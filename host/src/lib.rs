@@ -34,6 +34,7 @@ pub mod robot;
 pub mod runtime;
 pub mod schema;
 pub mod serve;
+pub mod serve_llm;
 pub mod shared;
 pub mod task;
 pub mod trace;

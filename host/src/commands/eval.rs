@@ -148,7 +148,11 @@ pub fn run(mut args: EvalArgs) -> Result<ExitCode> {
     // prefix cache across episodes).
     let mut local = args.local.options();
     local.generate.max_tokens = args.max_tokens;
-    let mut replies = super::model::open(&spec, &OpenOptions { local, ..OpenOptions::default() })?;
+    let openai = lightplanner::model::openai::OpenAiOptions {
+        max_tokens: u32::try_from(args.max_tokens).unwrap_or(u32::MAX),
+        ..Default::default()
+    };
+    let mut replies = super::model::open(&spec, &OpenOptions { local, openai, ..OpenOptions::default() })?;
 
     let bank = args.bank.as_deref().map(super::model::open_bank).transpose()?;
     let stop = super::terminal::stop_on_ctrl_c("stopping after this episode; run the same command again to resume");

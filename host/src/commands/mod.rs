@@ -12,6 +12,7 @@ mod model;
 mod pack;
 mod run;
 mod serve;
+mod serve_llm;
 mod terminal;
 
 use anyhow::Result;
@@ -119,6 +120,13 @@ enum Command {
     ///
     /// Example: lightplanner serve --robot ur3-tabletop --model scripted
     Serve(Box<serve::ServeArgs>),
+    /// A local model behind OpenAI's chat-completions API (`POST /v1/chat/completions`, `GET
+    /// /v1/models`), streamed or whole, for the official clients and agent frameworks. A
+    /// request with tools is decoded under a grammar built from them: `tool_calls[].function.
+    /// arguments` always parses and matches its tool's schema. Loopback unless --token is given.
+    ///
+    /// Example: lightplanner serve-llm --model smollm2-135m-instruct --addr 127.0.0.1:8081
+    ServeLlm(Box<serve_llm::ServeLlmArgs>),
     /// The packs of a running `serve`: list (versions kept, reload log), use NAME@VERSION,
     /// rollback NAME. A changed pack on disk is reloaded by the server between steps.
     ///
@@ -187,6 +195,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Eval(args) => eval::run(*args),
         Command::Build(args) => pack::build(args),
         Command::Serve(args) => serve::run(*args),
+        Command::ServeLlm(args) => serve_llm::run(*args),
         Command::New(command) => pack::new(command),
         Command::Conformance(args) => pack::conformance(args),
         Command::Pin(args) => pack::pin(args),

@@ -179,6 +179,10 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     let openai = OpenAiOptions {
         stream: !args.no_stream,
         timeout: std::time::Duration::from_secs(args.timeout),
+        temperature: args.temperature,
+        top_p: args.top_p,
+        seed: args.model_seed,
+        max_tokens: u32::try_from(args.max_tokens).unwrap_or(u32::MAX),
         ..OpenAiOptions::default()
     };
     let options = OpenOptions { local, openai, chat_template: args.chat_template.clone() };

@@ -238,6 +238,11 @@ impl Transformer {
         self.embedding.rows()
     }
 
+    /// The longest context it holds (the GGUF's trained length capped by `--context`).
+    pub fn context(&self) -> usize {
+        self.config.context
+    }
+
     /// A cache sized for this model.
     pub fn new_cache(&self) -> KvCache {
         KvCache { layers: vec![None; self.config.layers], len: 0 }

@@ -21,6 +21,7 @@ use constrain::{ConstrainError, Constrainer, StepConstraint};
 use forward::{KvCache, Transformer};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 use tokenizer::Tokenizer;
 use weights::{Gguf, WeightLayout};
@@ -35,6 +36,8 @@ pub struct Completion {
     pub tokens: usize,
     /// Milliseconds spent on the prompt.
     pub prefill_ms: f64,
+    /// Prompt tokens actually computed (the rest came from the KV cache or the prefix store).
+    pub prefilled: usize,
     /// Milliseconds spent generating.
     pub decode_ms: f64,
     /// How constrained decoding went (with a grammar).
@@ -113,6 +116,9 @@ pub struct LocalModel {
     store: Option<prefix_store::PrefixStore>,
     restored: usize,
     layout: WeightLayout,
+    /// Set by another thread to end the reply being generated after its current token
+    /// ([`LocalModel::set_cancel`]).
+    cancel: Option<Arc<AtomicBool>>,
 }
 
 /// Prefills of at least this many new tokens are stored (when a store is in use): below it the
@@ -144,6 +150,7 @@ impl LocalModel {
             store: None,
             restored: 0,
             layout,
+            cancel: None,
         })
     }
 
@@ -169,6 +176,21 @@ impl LocalModel {
             all.extend(self.cache.export_part(part)?);
         }
         Ok(all)
+    }
+
+    /// A flag that ends the reply being generated once set (after the token in progress): a
+    /// server cancels the decoding of a client that went away. `None`: never cancelled.
+    pub fn set_cancel(&mut self, flag: Option<Arc<AtomicBool>>) {
+        self.cancel = flag;
+    }
+
+    fn cancelled(&self) -> bool {
+        self.cancel.as_ref().is_some_and(|flag| flag.load(Ordering::Relaxed))
+    }
+
+    /// The longest prompt plus reply it holds, in tokens.
+    pub fn context_limit(&self) -> usize {
+        self.transformer.context()
     }
 
     /// The tokens a store restored on the last prefill (0: none).
@@ -329,7 +351,7 @@ impl LocalModel {
         let started = Instant::now();
         let tokens = self.tokenizer.encode(text).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
         let mut constraint = grammar.map(|g| self.constraint(g)).transpose()?;
-        let (mut logits, _prefilled) = self.prefill(&tokens)?;
+        let (mut logits, prefilled) = self.prefill(&tokens)?;
         let prefill_ms = started.elapsed().as_secs_f64() * 1e3;
         let decode_start = Instant::now();
         let sampling = match (self.options.temperature, self.options.top_p) {
@@ -340,7 +362,7 @@ impl LocalModel {
         let mut sampler = LogitsProcessor::from_sampling(self.options.seed, sampling);
         let end_ids = self.end_ids();
         let mut reply = ReplyText::default();
-        while reply.ids.len() < self.options.max_tokens {
+        while reply.ids.len() < self.options.max_tokens && !self.cancelled() {
             if let Some(suffixes) = choices.and_then(|(c, max)| choice_point(&reply.text, c, max)) {
                 let (best, _) = self.most_likely(&logits, &suffixes)?;
                 let tokens =
@@ -376,7 +398,9 @@ impl LocalModel {
             }
             logits = self.step(token)?;
         }
-        Ok(reply.finish(prefill_ms, decode_start, constraint))
+        let mut completion = reply.finish(prefill_ms, decode_start, constraint);
+        completion.prefilled = prefilled;
+        Ok(completion)
     }
 }
 
@@ -491,6 +515,7 @@ impl ReplyText {
             text: self.text,
             tokens: self.ids.len(),
             prefill_ms,
+            prefilled: 0,
             decode_ms: decode_start.elapsed().as_secs_f64() * 1e3,
             constraint: constraint.map(|c| c.stats),
         }

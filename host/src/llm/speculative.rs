@@ -83,7 +83,7 @@ impl Speculative {
         let target = &mut self.target;
         let prompt = target.tokenizer.encode(text).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
         let mut constraint = grammar.map(|g| target.constraint(g)).transpose()?;
-        let (mut logits, _) = target.prefill(&prompt)?;
+        let (mut logits, prefilled) = target.prefill(&prompt)?;
         // The draft reads the prompt too (its own prefix cache makes later steps cheap).
         self.draft.prefill(&prompt)?;
         let prefill_ms = started.elapsed().as_secs_f64() * 1e3;
@@ -184,6 +184,6 @@ impl Speculative {
             target.truncate_cache(sequence.len());
             logits = rows.i(kept)?;
         }
-        Ok(reply.finish(prefill_ms, decode_start, constraint))
+        Ok(super::Completion { prefilled, ..reply.finish(prefill_ms, decode_start, constraint) })
     }
 }

@@ -120,19 +120,32 @@ impl ChatTemplate {
 
     /// Render `messages` with `tools`, ending with the assistant's generation prompt.
     pub fn render(&self, messages: &[Message], tools: &[Value]) -> Result<String, TemplateError> {
+        let messages: Vec<Value> =
+            messages.iter().map(|m| serde_json::json!({"role": m.role, "content": m.content})).collect();
+        self.render_json(&messages, tools)
+    }
+
+    /// Render chat messages as OpenAI's API writes them (`tool` messages, assistant messages
+    /// with `tool_calls`) with `tools`, ending with the assistant's generation prompt: what
+    /// `serve-llm` renders a request with, and through [`ChatTemplate::render`] the planner too,
+    /// so both give a model the same tokens. A call's `arguments` (a JSON string in the API) is
+    /// given to the template as the object it holds, as Hugging Face templates expect; a
+    /// template without tool support sees the tools in the system message and each call as a
+    /// `<tool_call>` block of the assistant's text.
+    pub fn render_json(&self, messages: &[Value], tools: &[Value]) -> Result<String, TemplateError> {
         let template = self.env.get_template("chat").map_err(|e| TemplateError(e.to_string()))?;
-        let mut owned;
-        let mut messages = messages;
+        let mut messages: Vec<Value> = messages.iter().map(|m| self.for_template(m)).collect();
         if !self.uses_tools && !tools.is_empty() {
             // A template without tool support (SmolLM2's): list them in the system message.
-            owned = messages.to_vec();
             let listing: Vec<String> = tools.iter().map(|t| t.to_string()).collect();
             let section = format!("\n\n# Tools\n\n<tools>\n{}\n</tools>", listing.join("\n"));
-            match owned.first_mut().filter(|m| m.role == "system") {
-                Some(system) => system.content.push_str(&section),
-                None => owned.insert(0, Message::new("system", section.trim_start())),
+            match messages.first_mut().filter(|m| m["role"] == "system") {
+                Some(system) => {
+                    let content = format!("{}{section}", system["content"].as_str().unwrap_or_default());
+                    system["content"] = Value::String(content);
+                }
+                None => messages.insert(0, serde_json::json!({"role": "system", "content": section.trim_start()})),
             }
-            messages = &owned;
         }
         template
             .render(context! {
@@ -143,6 +156,34 @@ impl ChatTemplate {
                 eos_token => "<|im_end|>",
             })
             .map_err(|e| TemplateError(format!("{e:#}")))
+    }
+
+    /// One message as the template reads it (see [`ChatTemplate::render_json`]).
+    fn for_template(&self, message: &Value) -> Value {
+        let mut message = message.clone();
+        let Some(calls) = message.get_mut("tool_calls").and_then(Value::as_array_mut) else { return message };
+        for call in calls.iter_mut() {
+            let function = &mut call["function"];
+            if let Some(text) = function["arguments"].as_str()
+                && let Ok(parsed) = serde_json::from_str::<Value>(text)
+            {
+                function["arguments"] = parsed;
+            }
+        }
+        if !self.uses_tools {
+            let blocks: Vec<String> = calls
+                .iter()
+                .map(|c| {
+                    let call =
+                        serde_json::json!({"name": c["function"]["name"], "arguments": c["function"]["arguments"]});
+                    format!("<tool_call>\n{call}\n</tool_call>")
+                })
+                .collect();
+            let text = message["content"].as_str().unwrap_or_default().to_string();
+            let joined = [text.trim_end().to_string(), blocks.join("\n")].join("\n");
+            message["content"] = Value::String(joined.trim_start().to_string());
+        }
+        message
     }
 }
 

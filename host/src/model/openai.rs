@@ -23,13 +23,23 @@ pub struct OpenAiOptions {
     pub temperature: f64,
     /// Sampling seed, sent for servers that honour it.
     pub seed: u64,
+    /// Nucleus sampling mass (with a temperature).
+    pub top_p: Option<f64>,
     /// Longest answer in tokens.
     pub max_tokens: u32,
 }
 
 impl Default for OpenAiOptions {
     fn default() -> Self {
-        Self { stream: true, timeout: Duration::from_secs(120), retries: 2, temperature: 0.0, seed: 0, max_tokens: 512 }
+        Self {
+            stream: true,
+            timeout: Duration::from_secs(120),
+            retries: 2,
+            temperature: 0.0,
+            seed: 0,
+            top_p: None,
+            max_tokens: 512,
+        }
     }
 }
 
@@ -65,15 +75,34 @@ impl OpenAiModel {
             "temperature": self.options.temperature,
             "seed": self.options.seed,
             "max_tokens": self.options.max_tokens,
+            "stop": STOPS,
         });
+        let fields = body.as_object_mut().expect("an object");
         if request.tools.is_empty() {
-            body.as_object_mut().unwrap().remove("tools");
+            fields.remove("tools");
+        }
+        if let Some(p) = self.options.top_p {
+            fields.insert("top_p".into(), json!(p));
         }
         body
     }
 
+    /// One request with a body of the caller's making, no retries: the answer's pieces as they
+    /// came (for `bench tool-calls`, which scores an endpoint's calls as it sent them).
+    pub fn send(&self, body: &Value, on_token: &mut dyn FnMut(&str)) -> Result<Answer, String> {
+        let streamed = body["stream"].as_bool().unwrap_or(false);
+        self.exchange(&body.to_string(), streamed, on_token).map_err(|(Attempt::Retry(why) | Attempt::Fatal(why))| why)
+    }
+
     fn once(&self, body: &str, on_token: &mut dyn FnMut(&str)) -> Result<Reply, Attempt> {
         let started = Instant::now();
+        let answer = self.exchange(body, self.options.stream, on_token)?;
+        let tokens = answer.tokens;
+        let text = answer.into_text(on_token);
+        Ok(Reply { text, tokens, decode_ms: started.elapsed().as_secs_f64() * 1e3, ..Default::default() })
+    }
+
+    fn exchange(&self, body: &str, streamed: bool, on_token: &mut dyn FnMut(&str)) -> Result<Answer, Attempt> {
         let mut call = self.agent.post(&self.url).header("Content-Type", "application/json");
         if let Some(key) = &self.key {
             call = call.header("Authorization", &format!("Bearer {key}"));
@@ -90,7 +119,7 @@ impl OpenAiModel {
         let mut answer = Answer::default();
         let too_long = || Attempt::Fatal(format!("{}: the answer is longer than {MAX_ANSWER_BYTES} bytes", self.url));
         let reader = reader.take(MAX_ANSWER_BYTES + 1);
-        if self.options.stream {
+        if streamed {
             let mut read = 0u64;
             for line in BufReader::new(reader).lines() {
                 let line = line.map_err(|e| Attempt::Retry(format!("{}: reading the stream: {e}", self.url)))?;
@@ -104,7 +133,11 @@ impl OpenAiModel {
                 }
                 let chunk: Value = serde_json::from_str(data)
                     .map_err(|e| Attempt::Fatal(format!("{}: a stream chunk is not JSON ({e}): {data}", self.url)))?;
+                if chunk["error"].is_object() {
+                    return Err(Attempt::Fatal(format!("{}: the stream ended in an error: {data}", self.url)));
+                }
                 answer.absorb(&chunk["choices"][0]["delta"], on_token);
+                answer.finish(&chunk);
             }
         } else {
             let mut text = String::new();
@@ -121,12 +154,16 @@ impl OpenAiModel {
                 return Err(Attempt::Fatal(format!("{}: the answer has no choices[0].message: {text}", self.url)));
             }
             answer.absorb(message, on_token);
-            answer.tokens = value["usage"]["completion_tokens"].as_u64().map(|n| n as usize);
+            answer.finish(&value);
         }
-        let text = answer.into_text(on_token);
-        Ok(Reply { text, decode_ms: started.elapsed().as_secs_f64() * 1e3, ..Default::default() })
+        Ok(answer)
     }
 }
+
+/// Where a step's reply ends: the texts a local model stops at (`GenerateOptions::default`),
+/// sent as `stop` so an endpoint ends where a local run would. OpenAI's API leaves the stop text
+/// out of the answer; [`Answer::into_text`] closes the block it ended.
+const STOPS: [&str; 3] = ["[/action]", "</tool_call>", "<|im_end|>"];
 
 /// Largest answer read from an endpoint (bytes): a step's reply is a few hundred; what a
 /// runaway endpoint sends past this is not read, and the reply is not kept (row 23 of
@@ -139,15 +176,29 @@ enum Attempt {
 }
 
 /// The pieces of an answer: content text and tool calls (streamed in fragments).
-#[derive(Default)]
-struct Answer {
-    content: String,
-    calls: Vec<(String, String)>,
-    tokens: Option<usize>,
+#[derive(Debug, Default)]
+pub struct Answer {
+    /// The text.
+    pub content: String,
+    /// Each call's name and arguments text, in order.
+    pub calls: Vec<(String, String)>,
+    /// Tokens generated, when the endpoint says (`usage`).
+    pub tokens: Option<usize>,
+    /// Prompt tokens taken from the endpoint's cache, when it says
+    /// (`usage.prompt_tokens_details.cached_tokens`).
+    pub cached_tokens: Option<usize>,
+    /// `finish_reason`.
+    pub finish_reason: Option<String>,
+    /// When the first piece of text or of a call arrived.
+    pub first_piece: Option<Instant>,
 }
 
 impl Answer {
     fn absorb(&mut self, delta: &Value, on_token: &mut dyn FnMut(&str)) {
+        let has_call = delta["tool_calls"].as_array().is_some_and(|c| !c.is_empty());
+        if self.first_piece.is_none() && (delta["content"].as_str().is_some_and(|t| !t.is_empty()) || has_call) {
+            self.first_piece = Some(Instant::now());
+        }
         if let Some(text) = delta["content"].as_str() {
             on_token(text);
             self.content.push_str(text);
@@ -163,9 +214,27 @@ impl Answer {
         }
     }
 
+    /// The finish reason and usage of a whole answer or of a stream's chunk that has them.
+    fn finish(&mut self, value: &Value) {
+        if let Some(reason) = value["choices"][0]["finish_reason"].as_str() {
+            self.finish_reason = Some(reason.to_string());
+        }
+        let usage = &value["usage"];
+        if let Some(n) = usage["completion_tokens"].as_u64() {
+            self.tokens = Some(n as usize);
+        }
+        if let Some(n) = usage["prompt_tokens_details"]["cached_tokens"].as_u64() {
+            self.cached_tokens = Some(n as usize);
+        }
+    }
+
     /// Content, then each tool call written as an `[action]` block (parsed like any reply).
     fn into_text(self, on_token: &mut dyn FnMut(&str)) -> String {
         let mut text = self.content;
+        if let Some(close) = unclosed(&text) {
+            on_token(close);
+            text.push_str(close);
+        }
         for (name, arguments) in self.calls {
             let arguments: Value = serde_json::from_str(&arguments).unwrap_or(Value::String(arguments));
             let block = format!("\n[action]{}[/action]", json!({"name": name, "arguments": arguments}));
@@ -174,6 +243,15 @@ impl Answer {
         }
         text
     }
+}
+
+/// The closing tag a reply cut at a stop text lacks: an `[action]` or `<tool_call>` block
+/// opened and not closed (the endpoint removed the stop text that closed it).
+fn unclosed(text: &str) -> Option<&'static str> {
+    [("[action]", "[/action]"), ("<tool_call>", "</tool_call>")].into_iter().find_map(|(open, close)| {
+        let opened = text.rfind(open)?;
+        (!text[opened..].contains(close)).then_some(close)
+    })
 }
 
 impl Model for OpenAiModel {

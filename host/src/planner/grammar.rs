@@ -78,8 +78,9 @@ impl Default for Bounds {
     }
 }
 
-/// The JSON layout the model sees in the example: `{"a": 1, "b": [1, 2]}`.
-fn json_layout() -> Value {
+/// The JSON layout the model sees in the example: `{"a": 1, "b": [1, 2]}` (llguidance's
+/// `x-guidance` options; `serve-llm` writes calls and JSON answers in it too).
+pub fn json_layout() -> Value {
     json!({"whitespace_flexible": false, "item_separator": ", ", "key_separator": ": "})
 }
 
@@ -223,8 +224,9 @@ pub fn calls_schema(inputs: &StepInputs<'_>) -> Value {
     json!({"x-guidance": json_layout(), "anyOf": branches})
 }
 
-/// The call object of skill `name` with `arguments` as its arguments' schema.
-fn branch(name: &str, arguments: Value) -> Value {
+/// The call object of skill `name` with `arguments` as its arguments' schema:
+/// `{"name": NAME, "arguments": {...}}`, the name first.
+pub fn branch(name: &str, arguments: Value) -> Value {
     json!({
         "type": "object",
         "properties": {"name": {"const": name}, "arguments": arguments},

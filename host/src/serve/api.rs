@@ -19,7 +19,7 @@
 //! Every POST must say `Content-Type: application/json` (a web page cannot send that without
 //! the browser asking first), and a request from a page of another origin (`Origin` not this
 //! server, or `Sec-Fetch-Site: cross-site`) is refused: no web page can stop the robot
-//! (docs/reliability.md row 17).
+//! ([`super::guard`], docs/reliability.md row 17).
 
 use super::{Item, Shared};
 use axum::extract::{Path, Request, State};
@@ -62,64 +62,10 @@ fn error(status: StatusCode, message: impl Into<String>) -> Response {
 }
 
 async fn authorize(State(state): State<AppState>, request: Request, next: Next) -> Response {
-    if let Some(refusal) = cross_site(&request) {
-        return refusal;
+    match super::guard::admit(&request, state.token.as_deref()) {
+        Ok(()) => next.run(request).await,
+        Err((status, why)) => error(status, why),
     }
-    match &state.token {
-        Some(token) => {
-            let given = request.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok());
-            let given = given.and_then(|v| v.strip_prefix("Bearer ")).unwrap_or_default();
-            if !same_secret(given.as_bytes(), token.as_bytes()) {
-                return error(StatusCode::UNAUTHORIZED, "missing or wrong token: send Authorization: Bearer TOKEN");
-            }
-        }
-        None => {
-            // Without a token the server is on loopback: accept only loopback host names, so a
-            // web page cannot reach it through DNS rebinding.
-            let host = request.headers().get(header::HOST).and_then(|v| v.to_str().ok()).unwrap_or_default();
-            let name = host.rsplit_once(':').map_or(host, |(name, _)| name);
-            if !["127.0.0.1", "localhost", "[::1]"].contains(&name) {
-                return error(StatusCode::FORBIDDEN, format!("Host '{host}' is not loopback; serve with --token"));
-            }
-        }
-    }
-    next.run(request).await
-}
-
-/// A request a web page of another site could have made: refused before anything else.
-fn cross_site(request: &Request) -> Option<Response> {
-    let headers = request.headers();
-    let text = |name: &str| headers.get(name).and_then(|v| v.to_str().ok()).unwrap_or_default();
-    if text("sec-fetch-site").eq_ignore_ascii_case("cross-site") {
-        return Some(error(StatusCode::FORBIDDEN, "a cross-site request is refused (Sec-Fetch-Site: cross-site)"));
-    }
-    if let Some(origin) = headers.get(header::ORIGIN) {
-        let origin = origin.to_str().unwrap_or_default();
-        let host = text("host");
-        let same = origin
-            .strip_prefix("http://")
-            .or_else(|| origin.strip_prefix("https://"))
-            .is_some_and(|rest| !host.is_empty() && rest.eq_ignore_ascii_case(host));
-        if !same {
-            return Some(error(StatusCode::FORBIDDEN, format!("Origin '{origin}' is not this server ({host})")));
-        }
-    }
-    if request.method() == axum::http::Method::POST {
-        let kind = text("content-type");
-        let json = kind.split(';').next().is_some_and(|k| k.trim().eq_ignore_ascii_case("application/json"));
-        if !json {
-            return Some(error(
-                StatusCode::UNSUPPORTED_MEDIA_TYPE,
-                "a POST carries a JSON body with Content-Type: application/json ({} for /stop)",
-            ));
-        }
-    }
-    None
-}
-
-/// Compare a given token with the secret in time independent of where they differ.
-fn same_secret(given: &[u8], secret: &[u8]) -> bool {
-    given.len() == secret.len() && given.iter().zip(secret).fold(0u8, |acc, (a, b)| acc | (a ^ b)) == 0
 }
 
 async fn health(State(s): State<AppState>) -> Json<Value> {

@@ -8,6 +8,7 @@
 //! then follows it live. The HTTP side ([`api`]) never blocks on the planner.
 
 pub mod api;
+pub mod guard;
 pub mod listen;
 pub mod packs;
 pub mod submit;

@@ -15,6 +15,7 @@ use std::sync::{Mutex, OnceLock};
 mod constrained;
 mod finetune;
 mod prefix_store;
+mod serve_llm;
 mod speculative;
 
 const MODEL: &str = "smollm2-135m-instruct";
@@ -160,13 +161,17 @@ fn mapped_weights_give_the_logits_of_candles_qmatmul() {
 /// `lightplanner run --task pick-largest-block --json --model <the test model> ARGS` with a
 /// trace; its stdout (the summary) and the trace's events. The run must end cleanly (0 or 1).
 fn run_traced(args: &[&str]) -> (String, Vec<Value>) {
+    run_traced_on(&format!("gguf:{}", model_path().display()), args)
+}
+
+/// [`run_traced`] with another `--model` spec (an `openai:` endpoint serving the test model).
+fn run_traced_on(model: &str, args: &[&str]) -> (String, Vec<Value>) {
     let dir = tempfile::tempdir().unwrap();
     let trace = dir.path().join("run.jsonl");
     let output = std::process::Command::new(env!("CARGO_BIN_EXE_lightplanner"))
         .args(["run", "--task", "pick-largest-block", "--json"])
         .args(args)
-        .arg("--model")
-        .arg(format!("gguf:{}", model_path().display()))
+        .args(["--model", model])
         .arg("--trace")
         .arg(&trace)
         .output()

@@ -8,6 +8,7 @@ mod reload;
 mod speculative;
 pub mod stats;
 mod task;
+mod tool_calls;
 
 use anyhow::Result;
 use clap::Subcommand;
@@ -35,6 +36,10 @@ pub enum BenchCommand {
     /// the first token, and per step prefill, forced and sampled tokens, decode and skill time;
     /// medians over `--runs`. Example: lightplanner bench task --runs 3 -- --prefix-cache off
     Task(task::TaskArgs),
+    /// An OpenAI-compatible endpoint's tool calls (ours or a peer's): valid calls of the right
+    /// function, right arguments, text answers where no tool fits, first-piece and total
+    /// latency. Example: lightplanner bench tool-calls --url http://127.0.0.1:8081/v1
+    ToolCalls(tool_calls::ToolCallsArgs),
 }
 
 /// Run a `bench` subcommand.
@@ -46,5 +51,6 @@ pub fn run(command: BenchCommand) -> Result<ExitCode> {
         BenchCommand::Packs(args) => packs::run(args),
         BenchCommand::Reload(args) => reload::run(args),
         BenchCommand::Task(args) => task::run(args),
+        BenchCommand::ToolCalls(args) => tool_calls::run(args),
     }
 }

@@ -1,0 +1,290 @@
+//! A reply's text as the model writes it, turned into what OpenAI's API sends: content deltas,
+//! then (when the model opens a call) the call's name and its `arguments` text in fragments,
+//! and at the end the message. Text that may still turn into the opening tag or a stop text
+//! is held back until it is known not to, so a client never sees half a tag; a stop text ends
+//! the content and is not part of it, as OpenAI's servers do.
+
+use super::grammar::{CLOSE, OPEN};
+use serde_json::Value;
+
+/// One piece of a streamed answer.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Delta {
+    /// More content text.
+    Content(String),
+    /// A call begins: its id and the tool's name.
+    CallStart {
+        /// `call_…`, unique per request.
+        id: String,
+        /// The tool.
+        name: String,
+    },
+    /// More of the call's `arguments` text.
+    Arguments(String),
+}
+
+/// A call the reply made.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Call {
+    /// Its id.
+    pub id: String,
+    /// The tool.
+    pub name: String,
+    /// The arguments, a JSON object as text.
+    pub arguments: String,
+}
+
+/// Why decoding ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ended {
+    /// The model ended the reply, or the grammar accepts nothing more, or a stop text.
+    Stop,
+    /// `max_tokens` was reached.
+    Length,
+}
+
+/// The answer once decoding ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Finished {
+    /// Deltas not yet sent.
+    pub deltas: Vec<Delta>,
+    /// The whole content (`None` when a call came with no text before it).
+    pub content: Option<String>,
+    /// The call, when one was completed.
+    pub call: Option<Call>,
+    /// `stop`, `length` or `tool_calls`.
+    pub finish_reason: &'static str,
+}
+
+/// The reply so far and how much of it was sent.
+#[derive(Debug)]
+pub struct ReplyStream {
+    text: String,
+    calls: bool,
+    stops: Vec<String>,
+    sent: usize,
+    call_at: Option<usize>,
+    args_at: Option<usize>,
+    args_sent: usize,
+    stopped_at: Option<usize>,
+    id: String,
+}
+
+/// How a call's text begins in the grammar's layout, before the name.
+const HEAD: &str = "{\"name\": \"";
+/// What follows the name, before the arguments.
+const AFTER_NAME: &str = "\", \"arguments\": ";
+
+impl ReplyStream {
+    /// A reply that may open a call when `calls`, ended early by any of `stops`; its call, if
+    /// any, is named `id`.
+    pub fn new(calls: bool, stops: Vec<String>, id: String) -> Self {
+        Self {
+            text: String::new(),
+            calls,
+            stops,
+            sent: 0,
+            call_at: None,
+            args_at: None,
+            args_sent: 0,
+            stopped_at: None,
+            id,
+        }
+    }
+
+    /// Whether a stop text ended the reply (decoding should end too).
+    pub fn stopped(&self) -> bool {
+        self.stopped_at.is_some()
+    }
+
+    /// Take the next piece of generated text; the deltas it makes sendable.
+    pub fn push(&mut self, piece: &str) -> Vec<Delta> {
+        let mut out = Vec::new();
+        if self.stopped() {
+            return out;
+        }
+        self.text.push_str(piece);
+        if self.call_at.is_none() {
+            if let Some(at) = self.first_stop() {
+                self.stopped_at = Some(at);
+                self.send_content(at, &mut out);
+                return out;
+            }
+            if self.calls
+                && let Some(at) = self.text.find(OPEN)
+            {
+                self.call_at = Some(at);
+                let end = self.text[..at].trim_end().len();
+                self.send_content(end, &mut out);
+            } else {
+                let safe = self.safe_end();
+                self.send_content(safe, &mut out);
+            }
+        }
+        if self.call_at.is_some() {
+            self.advance_call(&mut out);
+        }
+        out
+    }
+
+    /// The answer, once decoding ended for `why`.
+    pub fn finish(mut self, why: Ended) -> Finished {
+        let mut deltas = Vec::new();
+        let Some(call_at) = self.call_at else {
+            let end = self.stopped_at.unwrap_or(self.text.len());
+            self.send_content(end, &mut deltas);
+            let finish_reason = if why == Ended::Length && !self.stopped() { "length" } else { "stop" };
+            return Finished { deltas, content: Some(self.text[..end].to_string()), call: None, finish_reason };
+        };
+        let content = Some(self.text[..call_at].trim_end().to_string()).filter(|c| !c.is_empty());
+        let call = self.complete_call();
+        if let Some(call) = &call {
+            let start = self.args_at.expect("a complete call has its arguments") + self.args_sent;
+            let rest = &self.text[start..start + (call.arguments.len() - self.args_sent)];
+            if !rest.is_empty() {
+                deltas.push(Delta::Arguments(rest.to_string()));
+            }
+        }
+        let finish_reason = if call.is_some() { "tool_calls" } else { "length" };
+        Finished { deltas, content, call, finish_reason }
+    }
+
+    /// The call, if its text is complete and parses.
+    fn complete_call(&self) -> Option<Call> {
+        let args_at = self.args_at?;
+        let body = self.text[args_at..].trim_end();
+        let body = body.strip_suffix(CLOSE)?.trim_end();
+        let arguments = body.strip_suffix('}')?;
+        let value: Value = serde_json::from_str(arguments).ok()?;
+        let name = self.call_name()?;
+        value.is_object().then(|| Call { id: self.id.clone(), name, arguments: arguments.to_string() })
+    }
+
+    /// The called tool's name, once written.
+    fn call_name(&self) -> Option<String> {
+        let body = self.text[self.call_at? + OPEN.len()..].trim_start();
+        let rest = body.strip_prefix(HEAD)?;
+        let (name, _) = rest.split_once(AFTER_NAME)?;
+        Some(name.to_string())
+    }
+
+    fn advance_call(&mut self, out: &mut Vec<Delta>) {
+        let call_at = self.call_at.expect("in a call");
+        if self.args_at.is_none() {
+            let Some(name) = self.call_name() else { return };
+            let body_at = call_at + OPEN.len();
+            let head = self.text[body_at..].find(AFTER_NAME).expect("the name is written") + AFTER_NAME.len();
+            self.args_at = Some(body_at + head);
+            out.push(Delta::CallStart { id: self.id.clone(), name });
+        }
+        let args_at = self.args_at.expect("just set");
+        // Everything from the last '}' on may be the end of the call object: held back.
+        let region = &self.text[args_at..];
+        let hold = region.rfind('}').unwrap_or(region.len());
+        if hold > self.args_sent {
+            out.push(Delta::Arguments(region[self.args_sent..hold].to_string()));
+            self.args_sent = hold;
+        }
+    }
+
+    fn send_content(&mut self, end: usize, out: &mut Vec<Delta>) {
+        if end > self.sent {
+            out.push(Delta::Content(self.text[self.sent..end].to_string()));
+            self.sent = end;
+        }
+    }
+
+    /// Where the earliest stop text begins.
+    fn first_stop(&self) -> Option<usize> {
+        self.stops.iter().filter_map(|s| self.text.find(s.as_str())).min()
+    }
+
+    /// How far content can be sent: not the trailing whitespace (it is dropped before a call),
+    /// nor a tail that may grow into the opening tag or a stop text.
+    fn safe_end(&self) -> usize {
+        let mut end = self.text.trim_end().len();
+        let mut watch: Vec<&str> = self.stops.iter().map(String::as_str).collect();
+        if self.calls {
+            watch.push(OPEN);
+        }
+        for pattern in watch {
+            for (cut, _) in pattern.char_indices().skip(1) {
+                if self.text.ends_with(&pattern[..cut]) {
+                    end = end.min(self.text.len() - cut);
+                }
+            }
+        }
+        // The space before a held tail is held with it (dropped if the tail opens a call).
+        self.text[..end].trim_end().len().max(self.sent)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn feed(stream: &mut ReplyStream, pieces: &[&str]) -> Vec<Delta> {
+        pieces.iter().flat_map(|p| stream.push(p)).collect()
+    }
+
+    fn content(deltas: &[Delta]) -> String {
+        deltas.iter().filter_map(|d| if let Delta::Content(c) = d { Some(c.as_str()) } else { None }).collect()
+    }
+
+    fn arguments(deltas: &[Delta]) -> String {
+        deltas.iter().filter_map(|d| if let Delta::Arguments(c) = d { Some(c.as_str()) } else { None }).collect()
+    }
+
+    #[test]
+    fn text_then_a_call_streams_content_a_name_and_argument_fragments() {
+        let mut s = ReplyStream::new(true, vec![], "call_1".into());
+        let mut deltas = feed(
+            &mut s,
+            &[
+                "I will ",
+                "add.\n",
+                "<tool",
+                "_call>\n",
+                "{\"name\": \"add\", \"argu",
+                "ments\": {\"a\": 1",
+                ", \"b\": {\"c\": 2}",
+                "}}",
+                "\n</tool_call>",
+            ],
+        );
+        assert_eq!(content(&deltas), "I will add.", "no half tag, no trailing newline");
+        assert!(deltas.contains(&Delta::CallStart { id: "call_1".into(), name: "add".into() }));
+        let done = s.finish(Ended::Stop);
+        deltas.extend(done.deltas.clone());
+        assert_eq!(arguments(&deltas), "{\"a\": 1, \"b\": {\"c\": 2}}");
+        assert_eq!(done.call.unwrap().arguments, "{\"a\": 1, \"b\": {\"c\": 2}}");
+        assert_eq!((done.content.as_deref(), done.finish_reason), (Some("I will add."), "tool_calls"));
+    }
+
+    #[test]
+    fn a_stop_text_ends_the_content_and_is_not_sent() {
+        let mut s = ReplyStream::new(false, vec!["END".into()], "c".into());
+        let deltas = feed(&mut s, &["one two E", "N", "D three"]);
+        assert_eq!(content(&deltas), "one two ");
+        assert!(s.stopped());
+        let done = s.finish(Ended::Stop);
+        assert_eq!((done.content.as_deref(), done.finish_reason), (Some("one two "), "stop"));
+    }
+
+    #[test]
+    fn text_that_only_looks_like_a_tag_is_sent_once_it_is_not_one() {
+        let mut s = ReplyStream::new(true, vec![], "c".into());
+        assert_eq!(content(&feed(&mut s, &["a <tool"])), "a");
+        assert_eq!(content(&feed(&mut s, &["box> b"])), " <toolbox> b");
+        let done = s.finish(Ended::Length);
+        assert_eq!((done.content.as_deref(), done.finish_reason, done.call), (Some("a <toolbox> b"), "length", None));
+    }
+
+    #[test]
+    fn a_call_cut_by_the_token_budget_is_no_call() {
+        let mut s = ReplyStream::new(true, vec![], "c".into());
+        feed(&mut s, &["<tool_call>\n{\"name\": \"add\", \"arguments\": {\"a\": 1"]);
+        let done = s.finish(Ended::Length);
+        assert_eq!((done.call, done.finish_reason, done.content), (None, "length", None));
+    }
+}

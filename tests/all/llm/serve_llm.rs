@@ -1,0 +1,144 @@
+//! `lightplanner serve-llm` serving SmolLM2-135M, driven by clients that are not ours: the
+//! official OpenAI Python client (`tests/clients/openai_client.py`, its packages pinned in
+//! `tests/clients/requirements.txt` and installed by the README's test command), and the
+//! planner over `openai:`, whose greedy replies must equal a local run's. Without Python, the
+//! packages or the model these tests fail and say what is missing.
+
+use super::{model_path, run_traced, run_traced_on};
+use crate::support::{bin, repo_root};
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Stdio};
+use std::sync::{Arc, Mutex};
+
+/// A `serve-llm` process on a free loopback port, killed when dropped.
+struct Server {
+    child: Child,
+    /// `http://127.0.0.1:PORT/v1`.
+    url: String,
+    /// The name it serves the model under.
+    model: String,
+    /// What it wrote to stderr (for a failure's message).
+    log: Arc<Mutex<String>>,
+}
+
+impl Server {
+    fn start() -> Self {
+        let mut child = bin()
+            .args([
+                "serve-llm",
+                "--addr",
+                "127.0.0.1:0",
+                "--prefix-cache",
+                "off",
+                "--context",
+                "4096",
+                "--threads",
+                "2",
+            ])
+            .arg("--model")
+            .arg(format!("gguf:{}", model_path().display()))
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("the lightplanner binary starts");
+        let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+        let log = Arc::new(Mutex::new(String::new()));
+        let (model, url) = loop {
+            let Some(Ok(line)) = lines.next() else {
+                let _ = child.kill();
+                panic!("serve-llm exited before listening:\n{}", log.lock().unwrap());
+            };
+            log.lock().unwrap().push_str(&format!("{line}\n"));
+            if let Some(rest) = line.strip_prefix("lightplanner serve-llm: ")
+                && let Some((model, url)) = rest.rsplit_once(" on ")
+            {
+                break (model.to_string(), url.split_whitespace().next().unwrap().to_string());
+            }
+        };
+        let sink = log.clone();
+        std::thread::spawn(move || {
+            for line in lines.map_while(Result::ok) {
+                sink.lock().unwrap().push_str(&format!("{line}\n"));
+            }
+        });
+        Self { child, url, model, log }
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+#[test]
+fn the_official_openai_client_passes_its_checks() {
+    let server = Server::start();
+    let script = repo_root().join("tests/clients/openai_client.py");
+    let output = std::process::Command::new("python3")
+        .arg(&script)
+        .env("LIGHTPLANNER_BASE_URL", &server.url)
+        .env("LIGHTPLANNER_MODEL", &server.model)
+        .env_remove("OPENAI_BASE_URL")
+        .output()
+        .unwrap_or_else(|e| {
+            panic!("python3 does not run ({e}): install Python 3 and `python3 -m pip install -r tests/clients/requirements.txt`")
+        });
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        output.status.success(),
+        "{} failed (a missing package? `python3 -m pip install -r tests/clients/requirements.txt`):\n{stdout}\n{stderr}\n\
+         --- serve-llm ---\n{}",
+        script.display(),
+        server.log.lock().unwrap()
+    );
+    assert!(stdout.contains("all 8 checks passed"), "{stdout}");
+}
+
+/// The replies a run's trace holds, in order.
+fn replies(events: &[Value]) -> Vec<String> {
+    events
+        .iter()
+        .filter(|e| e["event"] == "model_output" || e["event"] == "plan")
+        .map(|e| e["text"].as_str().unwrap().to_string())
+        .collect()
+}
+
+#[test]
+fn a_planner_over_the_endpoint_replies_as_a_local_run() {
+    let server = Server::start();
+    // The same settings both ways; the local model's KV cache starts as empty as the server's.
+    let args = [
+        "--max-steps",
+        "3",
+        "--max-tokens",
+        "64",
+        "--constrain",
+        "off",
+        "--examples",
+        "1",
+        "--plan",
+        "off",
+        "--prefix-cache",
+        "off",
+        "--threads",
+        "2",
+    ];
+    let (local_summary, local) = run_traced(&args);
+    let (remote_summary, remote) = run_traced_on(&format!("openai:{}", server.url), &args);
+    let (local_replies, remote_replies) = (replies(&local), replies(&remote));
+    assert!(!local_replies.is_empty(), "the local run made no step: {local_summary}");
+    assert_eq!(
+        remote_replies,
+        local_replies,
+        "over the endpoint: {remote_summary}\nlocal: {local_summary}\n--- serve-llm ---\n{}",
+        server.log.lock().unwrap()
+    );
+    let (a, b): (Value, Value) =
+        (serde_json::from_str(local_summary.trim()).unwrap(), serde_json::from_str(remote_summary.trim()).unwrap());
+    assert_eq!(a["steps"], b["steps"], "the same number of steps");
+    assert_eq!(a["success"], b["success"]);
+}
