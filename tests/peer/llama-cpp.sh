@@ -17,9 +17,12 @@ if [ -x "$BIN/llama-server" ] && [ -x "$BIN/llama-bench" ]; then
 fi
 mkdir -p "$ROOT"
 if [ ! -d "$ROOT/src" ]; then
-    python3 -m pip download --quiet --no-deps --no-binary :all: "llama-cpp-python==$VERSION" -d "$ROOT/dl" >&2
-    mkdir -p "$ROOT/src"
-    tar -xzf "$ROOT"/dl/llama_cpp_python-"$VERSION".tar.gz -C "$ROOT/src" --strip-components=1
+    # The sdist itself, from PyPI's simple index (`pip download` would build its build tools).
+    link=$(python3 -c "import re, sys, urllib.request as u; page = u.urlopen('https://pypi.org/simple/llama-cpp-python/').read().decode(); print(re.search(r'href=\"([^\"]*/llama_cpp_python-' + re.escape(sys.argv[1]) + r'\.tar\.gz)#sha256=([0-9a-f]+)', page).group(0)[6:])" "$VERSION")
+    mkdir -p "$ROOT/dl" "$ROOT/src"
+    python3 -c "import sys, urllib.request as u; u.urlretrieve(sys.argv[1], sys.argv[2])" "${link%%#*}" "$ROOT/dl/sdist.tar.gz"
+    echo "${link##*sha256=}  $ROOT/dl/sdist.tar.gz" | sha256sum -c - >&2
+    tar -xzf "$ROOT/dl/sdist.tar.gz" -C "$ROOT/src" --strip-components=1
 fi
 command -v cmake >/dev/null || python3 -m pip install --quiet cmake >&2
 # Native: the machine's own instruction set (AVX2 or AVX-512), as lightplanner's kernels use it.

@@ -81,6 +81,10 @@ impl OpenAiModel {
         if request.tools.is_empty() {
             fields.remove("tools");
         }
+        if self.options.stream {
+            // The token count of a streamed answer comes in a last chunk, when asked for.
+            fields.insert("stream_options".into(), json!({"include_usage": true}));
+        }
         if let Some(p) = self.options.top_p {
             fields.insert("top_p".into(), json!(p));
         }
@@ -236,8 +240,13 @@ impl Answer {
             text.push_str(close);
         }
         for (name, arguments) in self.calls {
-            let arguments: Value = serde_json::from_str(&arguments).unwrap_or(Value::String(arguments));
-            let block = format!("\n[action]{}[/action]", json!({"name": name, "arguments": arguments}));
+            // The arguments as the endpoint wrote them (the layout a local run's reply has),
+            // unless they are not JSON: then as a string, which the validator refuses.
+            let arguments = match serde_json::from_str::<Value>(&arguments) {
+                Ok(_) => arguments,
+                Err(_) => Value::String(arguments).to_string(),
+            };
+            let block = format!("\n[action]{{\"name\": {}, \"arguments\": {arguments}}}[/action]", Value::String(name));
             on_token(&block);
             text.push_str(&block);
         }

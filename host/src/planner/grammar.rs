@@ -224,9 +224,8 @@ pub fn calls_schema(inputs: &StepInputs<'_>) -> Value {
     json!({"x-guidance": json_layout(), "anyOf": branches})
 }
 
-/// The call object of skill `name` with `arguments` as its arguments' schema:
-/// `{"name": NAME, "arguments": {...}}`, the name first.
-pub fn branch(name: &str, arguments: Value) -> Value {
+/// The call object of skill `name` with `arguments` as its arguments' schema.
+fn branch(name: &str, arguments: Value) -> Value {
     json!({
         "type": "object",
         "properties": {"name": {"const": name}, "arguments": arguments},

@@ -1,59 +1,81 @@
 //! The grammar a reply is decoded under, built from the request's own tools and format
 //! (llguidance Lark with embedded JSON Schemas, the same machinery as the planner's step
-//! grammar). A call is written as the Qwen2.5 chat template teaches it:
+//! grammar). A call is one JSON object, `{"name": TOOL, "arguments": {...}}`, written the way
+//! the model writes it: between `<tool_call>` tags as Qwen2.5's chat template teaches, in a
+//! ```` ```json ```` fence, as the planner's `[action]`, or bare (Qwen2.5-Coder-1.5B writes
+//! its calls bare: without recognising that, `auto` got no call from it at all,
+//! docs/serving.md).
 //!
-//! ```text
-//! <tool_call>
-//! {"name": "get_weather", "arguments": {"city": "Paris"}}
-//! </tool_call>
-//! ```
-//!
-//! - `tool_choice: auto`: free text that never contains `<tool_call>` and ends the reply, or
-//!   free text up to `<tool_call>` followed by one call (the model chooses by writing, or not
-//!   writing, the opening tag; once written, only a valid call of a given tool can follow).
-//! - `required` / a named function: the call alone, of any tool / of that tool.
-//! - `none`: the free text alone (the tag cannot be written).
+//! - `tool_choice: auto`: free text that never contains the head of a call object
+//!   (`{"name": "`), or free text up to that head followed by one call and, optionally, the
+//!   closing tag or fence. The model chooses by writing, or not writing, a call object; once it
+//!   has begun one, only a call of a given tool whose arguments validate can follow, and the
+//!   reply ends after it.
+//! - `required` / a named function: `<tool_call>` and the call alone, of any tool / of that tool.
+//! - `none`: the free text alone (no call object can be begun).
 //! - `response_format`: JSON valid for the schema (`json_object`: any object).
 //!
 //! A request with none of these decodes unconstrained.
 
 use super::request::{ChatRequest, ResponseFormat, ToolChoice};
-use crate::planner::grammar::{branch, json_layout};
+use crate::planner::grammar::json_layout;
 use serde_json::{Value, json};
 
-/// The tag that opens a call.
+/// The tag a chat template teaches to open a call with.
 pub const OPEN: &str = "<tool_call>";
-/// The tag that closes a call.
-pub const CLOSE: &str = "</tool_call>";
+/// How a call object begins, before the tool's name, when the grammar writes it.
+const HEAD: &str = "{\"name\": \"";
+/// What may close a call after its object: the tag, the fence, the planner's `[/action]`
+/// (any whitespace before the first two).
+pub const CLOSERS: [&str; 3] = ["\n</tool_call>", "\n```", "[/action]"];
 
-/// Free text without the opening tag, and free text ending with it (lazy: it ends at the tag).
-const TEXT: &str = "TEXT: /(.|\\n)*/ & ~/(.|\\n)*<tool_call>(.|\\n)*/\n\
-                    before[lazy]: /(.|\\n)*<tool_call>\\n/";
+/// Free text without a call's head (`{"name": "`, any whitespace between its parts), and free
+/// text ending with one (lazy: it ends there).
+const TEXT: &str = "TEXT: /(.|\\n)*/ & ~/(.|\\n)*\\{\\s*\"name\"\\s*:\\s*\"(.|\\n)*/\n\
+                    before[lazy]: /(.|\\n)*\\{\\s*\"name\"\\s*:\\s*\"/";
 
 /// The Lark grammar for `request`; `None`: no constraint.
 pub fn build(request: &ChatRequest) -> Option<String> {
     let tools = !request.parameters.is_empty();
-    let calls = |only: Option<&str>| {
-        let branches: Vec<Value> = request
-            .parameters
-            .iter()
-            .filter(|(name, _)| only.is_none_or(|o| o == name.as_str()))
-            .map(|(name, parameters)| branch(name, parameters.clone()))
-            .collect();
-        format!("call: %json {}", json!({"x-guidance": json_layout(), "anyOf": branches}))
-    };
-    let close = format!("\"\\n{CLOSE}\"");
+    let close = "/\\s*<\\/tool_call>/ | /\\s*```/ | \"[/action]\"";
+    let head = lark_string(&format!("{OPEN}\n{HEAD}"));
+    let tag = lark_string("\n</tool_call>");
     match (&request.tool_choice, &request.response_format) {
         (ToolChoice::Auto, _) if tools => {
-            Some(format!("start: text | before call {close}\ntext: TEXT\n{TEXT}\n{}\n", calls(None)))
+            Some(format!("start: text | before tail ({close})?\ntext: TEXT\n{TEXT}\n{}", tails(request, None)))
         }
-        (ToolChoice::Required, _) if tools => Some(format!("start: \"{OPEN}\\n\" call {close}\n{}\n", calls(None))),
-        (ToolChoice::Named(name), _) => Some(format!("start: \"{OPEN}\\n\" call {close}\n{}\n", calls(Some(name)))),
+        (ToolChoice::Required, _) if tools => Some(format!("start: {head} tail {tag}\n{}", tails(request, None))),
+        (ToolChoice::Named(name), _) => Some(format!("start: {head} tail {tag}\n{}", tails(request, Some(name)))),
         (_, ResponseFormat::JsonObject) => Some(json_answer(&json!({"type": "object"}))),
         (_, ResponseFormat::JsonSchema(schema)) => Some(json_answer(schema)),
         (ToolChoice::None, ResponseFormat::Text) if tools => Some(format!("start: text\ntext: TEXT\n{TEXT}\n")),
         _ => None,
     }
+}
+
+/// The rest of a call after its head, one alternative per tool (or only `only`): the name,
+/// then arguments valid for the tool's schema, then the closing brace.
+fn tails(request: &ChatRequest, only: Option<&str>) -> String {
+    let mut alternatives = Vec::new();
+    let mut rules = String::new();
+    for (i, (name, parameters)) in
+        request.parameters.iter().filter(|(name, _)| only.is_none_or(|o| o == name.as_str())).enumerate()
+    {
+        // Tool names are letters, digits, '_' and '-' (request.rs): nothing to escape.
+        alternatives.push(format!("/{name}\"\\s*,\\s*\"arguments\"\\s*:\\s*/ args_{i} /\\s*\\}}/"));
+        let mut schema = parameters.clone();
+        if let Some(object) = schema.as_object_mut() {
+            // The model's own layout (compact or pretty-printed) is its to choose.
+            object.insert("x-guidance".into(), json!({"whitespace_flexible": true}));
+        }
+        rules.push_str(&format!("args_{i}: %json {schema}\n"));
+    }
+    format!("tail: {}\n{rules}", alternatives.join(" | "))
+}
+
+/// `text` as a Lark string literal.
+fn lark_string(text: &str) -> String {
+    serde_json::to_string(text).expect("a string serializes")
 }
 
 /// An answer that is one JSON value of `schema`, in the compact layout.
@@ -100,6 +122,15 @@ mod tests {
         assert!(!grammar_accepts(&g, &CALL.replace("\"b\": 2", "\"b\": \"2\"")).unwrap(), "b is an integer");
         assert!(!grammar_accepts(&g, &CALL.replace("add", "mul")).unwrap(), "no such tool");
         assert!(!grammar_accepts(&g, &format!("{CALL} and more")).unwrap(), "nothing after the call");
+        let bare = "{\"name\": \"add\", \"arguments\": {\"a\": 1, \"b\": 2}}";
+        assert!(grammar_accepts(&g, bare).unwrap(), "a bare call");
+        assert!(grammar_accepts(&g, &format!("Here:\n```json\n{bare}\n```")).unwrap(), "a fenced call");
+        assert!(!grammar_accepts(&g, &bare.replace("1", "\"one\"")).unwrap(), "a bare call is checked too");
+        assert!(grammar_accepts(&g, "```json\n{\"city\": \"Oslo\"}\n```").unwrap(), "other JSON is text");
+        assert!(grammar_accepts(&g, &format!("Goal: add.\n[action]{bare}[/action]")).unwrap(), "the planner's form");
+        let pretty = "```json\n{\n  \"name\": \"add\",\n  \"arguments\": {\n    \"a\": 1,\n    \"b\": 2\n  }\n}\n```";
+        assert!(grammar_accepts(&g, pretty).unwrap(), "pretty-printed");
+        assert!(!grammar_accepts(&g, &pretty.replace("add", "sub")).unwrap(), "pretty-printed, checked");
     }
 
     #[test]

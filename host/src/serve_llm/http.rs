@@ -4,7 +4,7 @@
 //! |---|---|
 //! | `POST /v1/chat/completions` | a chat completion, or with `"stream": true` server-sent `chat.completion.chunk`s ending in `data: [DONE]` |
 //! | `GET /v1/models` | the one served model |
-//! | `GET /health` | `{"ok": true, "model": ...}` |
+//! | `GET /health` | `{"ok": true, "model": ..., "requests": {"answered", "failed", "cancelled"}}` |
 //!
 //! The token, Host and Origin rules are `serve`'s ([`crate::serve::guard`]); every error is
 //! `{"error": {"message", "type", "param", "code"}}` with its status (400 bad request, 401, 403,
@@ -68,7 +68,7 @@ async fn authorize(State(state): State<AppState>, request: Request, next: Next) 
 }
 
 async fn health(State(s): State<AppState>) -> Json<Value> {
-    Json(json!({"ok": true, "model": s.server.model}))
+    Json(json!({"ok": true, "model": s.server.model, "requests": s.server.counts.body()}))
 }
 
 async fn models(State(s): State<AppState>) -> Json<Value> {

@@ -126,6 +126,31 @@ pub struct LlmServer {
     pub created: u64,
     jobs: SyncSender<Job>,
     next_id: AtomicU64,
+    /// What the worker did, for `GET /health`.
+    pub counts: Arc<Counts>,
+}
+
+/// Requests by how they ended, counted by the worker: what an operator (and a test) reads to
+/// see that a client that went away stopped its decoding.
+#[derive(Debug, Default)]
+pub struct Counts {
+    /// Answered in full.
+    pub answered: AtomicU64,
+    /// Refused by the worker (context, grammar) or failed.
+    pub failed: AtomicU64,
+    /// Decoding stopped because the client went away (or never decoded: gone while queued).
+    pub cancelled: AtomicU64,
+}
+
+impl Counts {
+    /// As JSON.
+    pub fn body(&self) -> Value {
+        json!({
+            "answered": self.answered.load(Ordering::Relaxed),
+            "failed": self.failed.load(Ordering::Relaxed),
+            "cancelled": self.cancelled.load(Ordering::Relaxed),
+        })
+    }
 }
 
 /// Why a request was not queued.
@@ -172,6 +197,8 @@ pub fn start(
     let (jobs, queued) = mpsc::sync_channel::<Job>(queue.max(1));
     let (ready, loaded) = mpsc::channel::<Result<String, ModelError>>();
     let spec = spec.clone();
+    let counts = Arc::new(Counts::default());
+    let worker_counts = counts.clone();
     std::thread::Builder::new()
         .name("serve-llm worker".into())
         .spawn(move || {
@@ -193,25 +220,38 @@ pub fn start(
             drop(progress);
             for job in queued {
                 if job.events.is_closed() {
+                    worker_counts.cancelled.fetch_add(1, Ordering::Relaxed);
                     continue;
                 }
-                answer(&mut model, &template, job);
+                let counter = match answer(&mut model, &template, job) {
+                    Outcome::Answered => &worker_counts.answered,
+                    Outcome::Failed => &worker_counts.failed,
+                    Outcome::Cancelled => &worker_counts.cancelled,
+                };
+                counter.fetch_add(1, Ordering::Relaxed);
             }
         })
         .map_err(|e| ModelError::Failed(format!("the serve-llm worker: {e}")))?;
     let model = loaded.recv().map_err(|_| ModelError::Failed("the serve-llm worker died while loading".into()))??;
     let created = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
-    Ok(Arc::new(LlmServer { model, created, jobs, next_id: AtomicU64::new(0) }))
+    Ok(Arc::new(LlmServer { model, created, jobs, next_id: AtomicU64::new(0), counts }))
+}
+
+/// How the worker's part of a request ended.
+enum Outcome {
+    Answered,
+    Failed,
+    Cancelled,
 }
 
 /// Decode one request's answer, sending its events.
-fn answer(model: &mut LocalModel, template: &ChatTemplate, job: Job) {
+fn answer(model: &mut LocalModel, template: &ChatTemplate, job: Job) -> Outcome {
     let events = job.events.clone();
-    let event = match decode(model, template, job) {
-        Ok(done) => Event::Done(Box::new(done)),
-        Err(e) => Event::Failed(e),
+    let (event, outcome) = match decode(model, template, job) {
+        Ok(done) => (Event::Done(Box::new(done)), Outcome::Answered),
+        Err(e) => (Event::Failed(e), Outcome::Failed),
     };
-    let _ = events.send(event);
+    if events.send(event).is_err() { Outcome::Cancelled } else { outcome }
 }
 
 fn decode(model: &mut LocalModel, template: &ChatTemplate, job: Job) -> Result<Done, ApiError> {

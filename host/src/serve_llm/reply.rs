@@ -4,7 +4,7 @@
 //! is held back until it is known not to, so a client never sees half a tag; a stop text ends
 //! the content and is not part of it, as OpenAI's servers do.
 
-use super::grammar::{CLOSE, OPEN};
+use super::grammar::CLOSERS;
 use serde_json::Value;
 
 /// One piece of a streamed answer.
@@ -70,10 +70,9 @@ pub struct ReplyStream {
     id: String,
 }
 
-/// How a call's text begins in the grammar's layout, before the name.
-const HEAD: &str = "{\"name\": \"";
-/// What follows the name, before the arguments.
-const AFTER_NAME: &str = "\", \"arguments\": ";
+/// What may stand right before a call's object and is not content: the tag, a fence, the
+/// planner's `[action]`.
+const OPENERS: [&str; 4] = ["<tool_call>\n", "```json\n", "```\n", "[action]"];
 
 impl ReplyStream {
     /// A reply that may open a call when `calls`, ended early by any of `stops`; its call, if
@@ -111,10 +110,10 @@ impl ReplyStream {
                 return out;
             }
             if self.calls
-                && let Some(at) = self.text.find(OPEN)
+                && let Some(at) = find_head(&self.text)
             {
                 self.call_at = Some(at);
-                let end = self.text[..at].trim_end().len();
+                let end = content_end(&self.text[..at]);
                 self.send_content(end, &mut out);
             } else {
                 let safe = self.safe_end();
@@ -136,7 +135,7 @@ impl ReplyStream {
             let finish_reason = if why == Ended::Length && !self.stopped() { "length" } else { "stop" };
             return Finished { deltas, content: Some(self.text[..end].to_string()), call: None, finish_reason };
         };
-        let content = Some(self.text[..call_at].trim_end().to_string()).filter(|c| !c.is_empty());
+        let content = Some(self.text[..content_end(&self.text[..call_at])].to_string()).filter(|c| !c.is_empty());
         let call = self.complete_call();
         if let Some(call) = &call {
             let start = self.args_at.expect("a complete call has its arguments") + self.args_sent;
@@ -153,34 +152,48 @@ impl ReplyStream {
     fn complete_call(&self) -> Option<Call> {
         let args_at = self.args_at?;
         let body = self.text[args_at..].trim_end();
-        let body = body.strip_suffix(CLOSE)?.trim_end();
+        let body = CLOSERS.iter().find_map(|c| body.strip_suffix(c.trim_start())).unwrap_or(body).trim_end();
         let arguments = body.strip_suffix('}')?;
         let value: Value = serde_json::from_str(arguments).ok()?;
-        let name = self.call_name()?;
+        let (name, _) = self.call_name()?;
+        let arguments = arguments.trim_end();
         value.is_object().then(|| Call { id: self.id.clone(), name, arguments: arguments.to_string() })
     }
 
-    /// The called tool's name, once written.
-    fn call_name(&self) -> Option<String> {
-        let body = self.text[self.call_at? + OPEN.len()..].trim_start();
-        let rest = body.strip_prefix(HEAD)?;
-        let (name, _) = rest.split_once(AFTER_NAME)?;
-        Some(name.to_string())
+    /// The called tool's name and where its arguments begin, once both are written.
+    fn call_name(&self) -> Option<(String, usize)> {
+        let call_at = self.call_at?;
+        let name_at = call_at + head_len(&self.text[call_at..])?;
+        let (name, _) = self.text[name_at..].split_once('"')?;
+        let after = name_at + name.len() + 1;
+        let args = after
+            + matched(
+                &self.text[after..],
+                &[
+                    Skip::Space,
+                    Skip::Text(","),
+                    Skip::Space,
+                    Skip::Text("\"arguments\""),
+                    Skip::Space,
+                    Skip::Text(":"),
+                    Skip::Space,
+                ],
+            )?;
+        // The arguments have begun only once their first character is written.
+        (args < self.text.len()).then(|| (name.to_string(), args))
     }
 
     fn advance_call(&mut self, out: &mut Vec<Delta>) {
-        let call_at = self.call_at.expect("in a call");
         if self.args_at.is_none() {
-            let Some(name) = self.call_name() else { return };
-            let body_at = call_at + OPEN.len();
-            let head = self.text[body_at..].find(AFTER_NAME).expect("the name is written") + AFTER_NAME.len();
-            self.args_at = Some(body_at + head);
+            let Some((name, args_at)) = self.call_name() else { return };
+            self.args_at = Some(args_at);
             out.push(Delta::CallStart { id: self.id.clone(), name });
         }
         let args_at = self.args_at.expect("just set");
-        // Everything from the last '}' on may be the end of the call object: held back.
+        // Everything from the last '}' on (and the space before it) may be the end of the call
+        // object: held back.
         let region = &self.text[args_at..];
-        let hold = region.rfind('}').unwrap_or(region.len());
+        let hold = region.rfind('}').map_or(region.len(), |brace| region[..brace].trim_end().len());
         if hold > self.args_sent {
             out.push(Delta::Arguments(region[self.args_sent..hold].to_string()));
             self.args_sent = hold;
@@ -203,20 +216,88 @@ impl ReplyStream {
     /// nor a tail that may grow into the opening tag or a stop text.
     fn safe_end(&self) -> usize {
         let mut end = self.text.trim_end().len();
-        let mut watch: Vec<&str> = self.stops.iter().map(String::as_str).collect();
+        let mut watch: Vec<String> = self.stops.clone();
         if self.calls {
-            watch.push(OPEN);
+            watch.extend(OPENERS.iter().map(|o| format!("{o}{{")));
         }
-        for pattern in watch {
+        for pattern in &watch {
             for (cut, _) in pattern.char_indices().skip(1) {
                 if self.text.ends_with(&pattern[..cut]) {
                     end = end.min(self.text.len() - cut);
                 }
             }
         }
+        // From a '{' that may still become a call's head on (with the opener before it).
+        if self.calls
+            && let Some(brace) = self.text.rfind('{')
+            && could_be_head(&self.text[brace..])
+        {
+            end = end.min(content_end(&self.text[..brace]));
+        }
         // The space before a held tail is held with it (dropped if the tail opens a call).
         self.text[..end].trim_end().len().max(self.sent)
     }
+}
+
+/// One step of matching a call's head.
+#[derive(Clone, Copy)]
+enum Skip {
+    /// Any whitespace, none included.
+    Space,
+    /// This text exactly.
+    Text(&'static str),
+}
+
+/// The head of a call object, `{"name": "` with any whitespace between its parts.
+const HEAD: [Skip; 7] =
+    [Skip::Text("{"), Skip::Space, Skip::Text("\"name\""), Skip::Space, Skip::Text(":"), Skip::Space, Skip::Text("\"")];
+
+/// How much of `text` the steps match from its start (`None`: it does not match them all).
+fn matched(text: &str, steps: &[Skip]) -> Option<usize> {
+    partial(text, steps).filter(|&(_, whole)| whole).map(|(n, _)| n)
+}
+
+/// How far `text` matches `steps`, and whether all of them matched; `None`: a mismatch.
+fn partial(text: &str, steps: &[Skip]) -> Option<(usize, bool)> {
+    let mut at = 0;
+    for step in steps {
+        match step {
+            Skip::Space => at += text[at..].len() - text[at..].trim_start().len(),
+            Skip::Text(t) => {
+                let rest = &text[at..];
+                if rest.len() < t.len() {
+                    return t.starts_with(rest).then_some((text.len(), false));
+                }
+                if !rest.starts_with(t) {
+                    return None;
+                }
+                at += t.len();
+            }
+        }
+    }
+    Some((at, true))
+}
+
+/// The length of the call head `text` begins with, if it does.
+fn head_len(text: &str) -> Option<usize> {
+    matched(text, &HEAD)
+}
+
+/// Where the first call head in `text` begins.
+fn find_head(text: &str) -> Option<usize> {
+    text.match_indices('{').map(|(i, _)| i).find(|&i| head_len(&text[i..]).is_some())
+}
+
+/// Whether `text` (from a '{') may still grow into a call head.
+fn could_be_head(text: &str) -> bool {
+    partial(text, &HEAD).is_some()
+}
+
+/// Where the content before a call ends: without the tag or fence that opens the call, and
+/// without the space before it.
+fn content_end(before: &str) -> usize {
+    let before = before.trim_end();
+    OPENERS.iter().find_map(|o| before.strip_suffix(o.trim_end())).unwrap_or(before).trim_end().len()
 }
 
 #[cfg(test)]
@@ -278,6 +359,32 @@ mod tests {
         assert_eq!(content(&feed(&mut s, &["box> b"])), " <toolbox> b");
         let done = s.finish(Ended::Length);
         assert_eq!((done.content.as_deref(), done.finish_reason, done.call), (Some("a <toolbox> b"), "length", None));
+    }
+
+    #[test]
+    fn a_bare_or_fenced_call_is_a_call() {
+        let mut s = ReplyStream::new(true, vec![], "c".into());
+        feed(&mut s, &["{\"name\": \"add\", \"arguments\": {\"a\": 1}}"]);
+        let done = s.finish(Ended::Stop);
+        assert_eq!((done.content, done.call.unwrap().arguments), (None, "{\"a\": 1}".to_string()));
+        let mut s = ReplyStream::new(true, vec![], "c".into());
+        let deltas = feed(&mut s, &["Sure.\n```js", "on\n{\"na", "me\": \"add\", \"arguments\": {}}\n```"]);
+        assert_eq!(content(&deltas), "Sure.", "the fence is not content");
+        let done = s.finish(Ended::Stop);
+        assert_eq!((done.content.as_deref(), done.call.unwrap().arguments), (Some("Sure."), "{}".to_string()));
+    }
+
+    #[test]
+    fn a_pretty_printed_call_is_a_call_and_its_head_is_held_back() {
+        let mut s = ReplyStream::new(true, vec![], "c".into());
+        let deltas =
+            feed(&mut s, &["```json\n{\n  \"na", "me\": \"add\",\n  \"arguments\": {\n    \"a\": 1\n  }\n}\n```"]);
+        assert_eq!(content(&deltas), "");
+        let done = s.finish(Ended::Stop);
+        assert_eq!(done.call.unwrap().arguments, "{\n    \"a\": 1\n  }");
+        let mut s = ReplyStream::new(true, vec![], "c".into());
+        assert_eq!(content(&feed(&mut s, &["x = {\"na"])), "x =");
+        assert_eq!(content(&feed(&mut s, &["p\": 1}"])), " {\"nap\": 1}", "not a head after all");
     }
 
     #[test]

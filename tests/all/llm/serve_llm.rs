@@ -142,3 +142,82 @@ fn a_planner_over_the_endpoint_replies_as_a_local_run() {
     assert_eq!(a["steps"], b["steps"], "the same number of steps");
     assert_eq!(a["success"], b["success"]);
 }
+
+/// `host:port` of a server URL.
+fn authority(url: &str) -> &str {
+    url.trim_start_matches("http://").trim_end_matches("/v1")
+}
+
+/// Send a raw HTTP/1.1 request; the open connection.
+fn send(authority: &str, method: &str, path: &str, body: &str) -> std::net::TcpStream {
+    use std::io::Write;
+    let mut conn = std::net::TcpStream::connect(authority).unwrap();
+    let head = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {authority}\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\
+         Connection: close\r\n\r\n",
+        body.len()
+    );
+    conn.write_all(head.as_bytes()).and_then(|_| conn.write_all(body.as_bytes())).unwrap();
+    conn
+}
+
+/// The worker's request counts (`GET /health`).
+fn counts(authority: &str) -> Value {
+    use std::io::Read;
+    let mut text = String::new();
+    send(authority, "GET", "/health", "").read_to_string(&mut text).unwrap();
+    let body = text.split_once("\r\n\r\n").map_or("", |(_, b)| b);
+    serde_json::from_str::<Value>(body).unwrap_or_else(|e| panic!("{e}: {text}"))["requests"].clone()
+}
+
+/// Wait until the worker has finished `n` requests one way or another; its counts.
+fn settled(authority: &str, n: u64) -> Value {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(300);
+    loop {
+        let c = counts(authority);
+        let done = ["answered", "failed", "cancelled"].iter().map(|k| c[k].as_u64().unwrap()).sum::<u64>();
+        if done >= n || std::time::Instant::now() > deadline {
+            return c;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn a_client_that_goes_away_stops_its_decoding() {
+    let server = Server::start();
+    let at = authority(&server.url);
+    let ask = |stream: bool| {
+        serde_json::json!({
+            "model": "default",
+            "messages": [{"role": "user", "content": "Count from 1 to 2000, one number per line."}],
+            "max_tokens": 3000, "temperature": 0, "stream": stream,
+        })
+        .to_string()
+    };
+    // Streamed: gone after the first content chunk.
+    let conn = send(at, "POST", "/v1/chat/completions", &ask(true));
+    let mut lines = BufReader::new(conn).lines();
+    let mut contents = 0;
+    while contents < 2 {
+        let line = lines.next().expect("the stream goes on").unwrap();
+        contents += usize::from(
+            line.starts_with("data: ") && line.contains("\"content\":\"") && !line.contains("\"content\":\"\""),
+        );
+    }
+    drop(lines);
+    let c = settled(at, 1);
+    assert_eq!(c["cancelled"], 1, "the streamed request was decoded to its end after its client left: {c}");
+    // Whole: gone while it decodes.
+    let conn = send(at, "POST", "/v1/chat/completions", &ask(false));
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    drop(conn);
+    let c = settled(at, 2);
+    assert_eq!(c["cancelled"], 2, "the whole-answer request was decoded to its end after its client left: {c}");
+    // And the server serves on.
+    let short = r#"{"model": "default", "messages": [{"role": "user", "content": "Hi"}], "max_tokens": 4}"#;
+    let mut answer = String::new();
+    std::io::Read::read_to_string(&mut send(at, "POST", "/v1/chat/completions", short), &mut answer).unwrap();
+    assert!(answer.starts_with("HTTP/1.1 200"), "{answer}");
+    assert_eq!(counts(at)["answered"], 1);
+}

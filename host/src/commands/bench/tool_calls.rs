@@ -48,7 +48,7 @@ pub struct ToolCallsArgs {
     json: bool,
     /// Also print each prompt's outcome.
     #[arg(long)]
-    verbose: bool,
+    per_prompt: bool,
 }
 
 /// One prompt of the file.
@@ -93,14 +93,16 @@ struct Score {
     right_arguments: bool,
     /// No `tool_calls` entry, but the expected call written as JSON in the text.
     right_in_text: bool,
-    /// Where no tool fits: answered in text, no call.
+    /// Where no tool fits: answered in text, with no call (in `tool_calls` or in the text).
     text_answer: bool,
 }
 
 fn score(prompt: &Prompt, answer: &Answer) -> Score {
     let mut score = Score::default();
     let Some((name, expected)) = &prompt.expect else {
-        score.text_answer = answer.calls.is_empty();
+        // A call written into the text is a call too (what a client that digs calls out of
+        // the text would make of it).
+        score.text_answer = answer.calls.is_empty() && call_in_text(&answer.content).is_none();
         return score;
     };
     if let Some((called, arguments)) = answer.calls.first() {
@@ -189,13 +191,13 @@ pub fn run(args: ToolCallsArgs) -> Result<ExitCode> {
                     cached.push(n as f64);
                 }
                 let s = score(prompt, &answer);
-                if args.verbose {
-                    bar.println(format!("{} {s:?} calls {:?} text {:?}", prompt.id, answer.calls, answer.content));
+                if args.per_prompt {
+                    bar.suspend(|| eprintln!("{} {s:?} calls {:?} text {:?}", prompt.id, answer.calls, answer.content));
                 }
                 scores.push((prompt.expect.is_some(), s));
             }
             Err(why) => {
-                bar.println(format!("{}: {why}", prompt.id));
+                bar.suspend(|| eprintln!("{}: {why}", prompt.id));
                 failures.push(json!({"id": prompt.id, "error": why}));
                 scores.push((prompt.expect.is_some(), Score::default()));
             }
