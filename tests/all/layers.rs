@@ -33,7 +33,7 @@ const LAYERS: &[&[&str]] = &[
     &["model"],
     &["planner"],
     &["eval", "serve", "check", "conformance"],
-    &["generate"],
+    &["generate", "serve_llm"],
     &["finetune"],
 ];
 

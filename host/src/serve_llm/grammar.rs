@@ -37,7 +37,7 @@ const TEXT: &str = "TEXT: /(.|\\n)*/ & ~/(.|\\n)*\\{\\s*\"name\"\\s*:\\s*\"(.|\\
 /// The Lark grammar for `request`; `None`: no constraint.
 pub fn build(request: &ChatRequest) -> Option<String> {
     let tools = !request.parameters.is_empty();
-    let close = "/\\s*<\\/tool_call>/ | /\\s*```/ | \"[/action]\"";
+    let close = format!("/{GAP}<\\/tool_call>/ | /{GAP}```/ | \"[/action]\"");
     let head = lark_string(&format!("{OPEN}\n{HEAD}"));
     let tag = lark_string("\n</tool_call>");
     match (&request.tool_choice, &request.response_format) {
@@ -53,6 +53,17 @@ pub fn build(request: &ChatRequest) -> Option<String> {
     }
 }
 
+/// The whitespace a call may have between two of its parts: none, a space, or a line break and
+/// an indent: the model's own layout, compact or pretty-printed, but never a run of blank
+/// space (a small model, let write any whitespace, can write nothing else until its budget).
+const GAP: &str = "( |\\n {0,24})?";
+
+/// The layout of a call's arguments (llguidance's `x-guidance`): between any two tokens a
+/// [`GAP`].
+fn call_layout() -> Value {
+    json!({"whitespace_pattern": "( |\n {0,24})", "item_separator": ",", "key_separator": ":"})
+}
+
 /// The rest of a call after its head, one alternative per tool (or only `only`): the name,
 /// then arguments valid for the tool's schema, then the closing brace.
 fn tails(request: &ChatRequest, only: Option<&str>) -> String {
@@ -62,11 +73,10 @@ fn tails(request: &ChatRequest, only: Option<&str>) -> String {
         request.parameters.iter().filter(|(name, _)| only.is_none_or(|o| o == name.as_str())).enumerate()
     {
         // Tool names are letters, digits, '_' and '-' (request.rs): nothing to escape.
-        alternatives.push(format!("/{name}\"\\s*,\\s*\"arguments\"\\s*:\\s*/ args_{i} /\\s*\\}}/"));
+        alternatives.push(format!("/{name}\"{GAP},{GAP}\"arguments\"{GAP}:{GAP}/ args_{i} /{GAP}\\}}/"));
         let mut schema = parameters.clone();
         if let Some(object) = schema.as_object_mut() {
-            // The model's own layout (compact or pretty-printed) is its to choose.
-            object.insert("x-guidance".into(), json!({"whitespace_flexible": true}));
+            object.insert("x-guidance".into(), call_layout());
         }
         rules.push_str(&format!("args_{i}: %json {schema}\n"));
     }
@@ -128,6 +138,10 @@ mod tests {
         assert!(!grammar_accepts(&g, &bare.replace("1", "\"one\"")).unwrap(), "a bare call is checked too");
         assert!(grammar_accepts(&g, "```json\n{\"city\": \"Oslo\"}\n```").unwrap(), "other JSON is text");
         assert!(grammar_accepts(&g, &format!("Goal: add.\n[action]{bare}[/action]")).unwrap(), "the planner's form");
+        let tight = "{\"name\":\"add\",\"arguments\":{\"a\":1,\"b\":2}}";
+        assert!(grammar_accepts(&g, tight).unwrap(), "no spaces");
+        let runaway = format!("{{\"name\": \"add\", \"arguments\": {{\"a\": 1,{}\"b\": 2}}}}", " ".repeat(40));
+        assert!(!grammar_accepts(&g, &runaway).unwrap(), "no run of blank space");
         let pretty = "```json\n{\n  \"name\": \"add\",\n  \"arguments\": {\n    \"a\": 1,\n    \"b\": 2\n  }\n}\n```";
         assert!(grammar_accepts(&g, pretty).unwrap(), "pretty-printed");
         assert!(!grammar_accepts(&g, &pretty.replace("add", "sub")).unwrap(), "pretty-printed, checked");

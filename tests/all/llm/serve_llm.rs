@@ -219,5 +219,5 @@ fn a_client_that_goes_away_stops_its_decoding() {
     let mut answer = String::new();
     std::io::Read::read_to_string(&mut send(at, "POST", "/v1/chat/completions", short), &mut answer).unwrap();
     assert!(answer.starts_with("HTTP/1.1 200"), "{answer}");
-    assert_eq!(counts(at)["answered"], 1);
+    assert_eq!(settled(at, 3)["answered"], 1);
 }
