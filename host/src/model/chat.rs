@@ -54,6 +54,9 @@ pub struct ChatTemplate {
     env: Environment<'static>,
     /// Whether the template places the tools itself; if not, they go into the system message.
     uses_tools: bool,
+    /// Whether it renders assistant messages' `tool_calls`; if not, each call is written into
+    /// the message's text.
+    renders_calls: bool,
     /// Where it came from (`built-in ChatML`, `GGUF metadata`, a file).
     pub origin: String,
 }
@@ -79,7 +82,12 @@ impl ChatTemplate {
         });
         let source = fix_doubled_braces(source);
         env.add_template_owned("chat", source.clone()).map_err(|e| TemplateError(e.to_string()))?;
-        Ok(Self { env, uses_tools: source.contains("tools"), origin: origin.to_string() })
+        Ok(Self {
+            env,
+            uses_tools: source.contains("tools"),
+            renders_calls: source.contains("tool_calls"),
+            origin: origin.to_string(),
+        })
     }
 
     /// A template from a file: a `tokenizer_config.json` (its `chat_template`, a string or the
@@ -130,8 +138,9 @@ impl ChatTemplate {
     /// `serve-llm` renders a request with, and through [`ChatTemplate::render`] the planner too,
     /// so both give a model the same tokens. A call's `arguments` (a JSON string in the API) is
     /// given to the template as the object it holds, as Hugging Face templates expect; a
-    /// template without tool support sees the tools in the system message and each call as a
-    /// `<tool_call>` block of the assistant's text.
+    /// template without tool support sees the tools in the system message, and one that does
+    /// not render `tool_calls` (the built-in ChatML too) each call as a `<tool_call>` block of
+    /// the assistant's text.
     pub fn render_json(&self, messages: &[Value], tools: &[Value]) -> Result<String, TemplateError> {
         let template = self.env.get_template("chat").map_err(|e| TemplateError(e.to_string()))?;
         let mut messages: Vec<Value> = messages.iter().map(|m| self.for_template(m)).collect();
@@ -170,7 +179,7 @@ impl ChatTemplate {
                 function["arguments"] = parsed;
             }
         }
-        if !self.uses_tools {
+        if !self.renders_calls {
             let blocks: Vec<String> = calls
                 .iter()
                 .map(|c| {
@@ -201,6 +210,22 @@ mod tests {
         assert!(text.contains("{\"function\":{\"name\":\"pick\"},\"type\":\"function\"}") || text.contains("\"pick\""));
         assert!(text.contains("<|im_start|>user\nTask goal: x<|im_end|>\n"));
         assert!(text.ends_with("<|im_start|>assistant\n"), "{text}");
+    }
+
+    #[test]
+    fn a_call_in_the_history_is_written_where_the_template_does_not_render_calls() {
+        let messages = vec![
+            json!({"role": "user", "content": "pick it"}),
+            json!({"role": "assistant", "content": "", "tool_calls": [
+                {"id": "c1", "type": "function", "function": {"name": "pick", "arguments": "{\"box\": [1, 2, 3, 4]}"}}]}),
+            json!({"role": "tool", "tool_call_id": "c1", "content": "ok"}),
+        ];
+        let tools = vec![json!({"type": "function", "function": {"name": "pick"}})];
+        let text = ChatTemplate::chatml().render_json(&messages, &tools).unwrap();
+        let call =
+            "<|im_start|>assistant\n<tool_call>\n{\"name\":\"pick\",\"arguments\":{\"box\":[1,2,3,4]}}\n</tool_call>";
+        assert!(text.contains(call), "{text}");
+        assert!(text.contains("<|im_start|>tool\nok<|im_end|>"), "{text}");
     }
 
     #[test]
