@@ -22,6 +22,7 @@ pub mod finetune;
 pub mod generate;
 pub mod goal;
 pub mod llm;
+pub mod mcp;
 pub mod memory;
 pub mod model;
 pub mod oracle;

@@ -33,7 +33,7 @@ const LAYERS: &[&[&str]] = &[
     &["model"],
     &["planner"],
     &["eval", "serve", "check", "conformance"],
-    &["generate", "serve_llm"],
+    &["generate", "serve_llm", "mcp"],
     &["finetune"],
 ];
 

@@ -8,6 +8,7 @@ mod eval;
 mod finetune;
 mod generate;
 mod inspect;
+mod mcp;
 mod model;
 mod pack;
 mod run;
@@ -127,6 +128,14 @@ enum Command {
     ///
     /// Example: lightplanner serve-llm --model smollm2-135m-instruct --addr 127.0.0.1:8081
     ServeLlm(Box<serve_llm::ServeLlmArgs>),
+    /// A robot's skills as Model Context Protocol tools, for MCP clients (IDEs, desktop
+    /// assistants, agent frameworks): over stdio (the default) or streamable HTTP at
+    /// http://ADDR/mcp. Each skill's JSON Schema is its tool's inputSchema; every call is
+    /// checked as a planner's is (schema, detected boxes, grants, the safety envelope) and
+    /// calls run one at a time. The camera picture and the simulated world are resources.
+    ///
+    /// Example: lightplanner mcp --robot ur3-tabletop
+    Mcp(Box<mcp::McpArgs>),
     /// The packs of a running `serve`: list (versions kept, reload log), use NAME@VERSION,
     /// rollback NAME. A changed pack on disk is reloaded by the server between steps.
     ///
@@ -196,6 +205,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Build(args) => pack::build(args),
         Command::Serve(args) => serve::run(*args),
         Command::ServeLlm(args) => serve_llm::run(*args),
+        Command::Mcp(args) => mcp::run(*args),
         Command::New(command) => pack::new(command),
         Command::Conformance(args) => pack::conformance(args),
         Command::Pin(args) => pack::pin(args),

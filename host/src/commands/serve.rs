@@ -42,6 +42,10 @@ pub struct ServeArgs {
     /// Seconds a client has to send a request's headers before its connection is closed.
     #[arg(long, default_value_t = 10.0)]
     header_timeout: f64,
+    /// Also serve the robot's skills as MCP tools at /mcp (streamable HTTP, the same token and
+    /// Origin rules), on a world of their own; a motion call is refused while a task runs.
+    #[arg(long)]
+    mcp: bool,
     #[command(flatten)]
     local: super::model::LocalArgs,
 }
@@ -81,14 +85,19 @@ pub fn run(args: ServeArgs) -> Result<ExitCode> {
         header_timeout: std::time::Duration::from_secs_f64(args.header_timeout),
     };
     let shared = serve::start(&args.robot, factory, options)?;
-    let app = serve::api::router(shared, args.token);
+    let mut app = serve::api::router(shared, args.token.clone());
+    if args.mcp {
+        let controller = lightplanner::mcp::open(&args.robot, None, 0, None)?;
+        app = app.merge(lightplanner::mcp::http_router(controller, args.token));
+    }
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     runtime.block_on(async move {
         let listener = tokio::net::TcpListener::bind(args.addr).await?;
         eprintln!(
-            "lightplanner serve: robot {} on http://{} (GET /skills, POST /tasks, GET /tasks/ID/events)",
+            "lightplanner serve: robot {} on http://{} (GET /skills, POST /tasks, GET /tasks/ID/events{})",
             args.robot,
-            listener.local_addr()?
+            listener.local_addr()?,
+            if args.mcp { ", MCP at /mcp" } else { "" }
         );
         serve::listen::serve(listener, app, limits).await?;
         Ok::<_, anyhow::Error>(())

@@ -53,24 +53,31 @@ impl Observer for Terminal {
     }
 
     fn approve(&mut self, action: &ParsedAction) -> Approval {
-        let stdin = std::io::stdin();
-        loop {
-            eprint!("Run {} {}? [y]es / [n]o / [s]top: ", action.name, action.arguments);
-            let mut line = String::new();
-            if stdin.lock().read_line(&mut line).unwrap_or(0) == 0 {
-                return Approval::Stop;
-            }
-            match line.trim().to_ascii_lowercase().as_str() {
-                "y" | "yes" => return Approval::Yes,
-                "n" | "no" => return Approval::No,
-                "s" | "stop" => return Approval::Stop,
-                _ => eprintln!("answer y, n or s"),
-            }
-        }
+        ask_operator(action, &mut std::io::stdin().lock(), &mut std::io::stderr())
     }
 
     fn should_stop(&self) -> bool {
         self.stop.load(Ordering::Relaxed)
+    }
+}
+
+/// Ask the operator on `input` / `output` whether to run `action`; the end of the input stops.
+pub fn ask_operator(action: &ParsedAction, input: &mut dyn BufRead, output: &mut dyn Write) -> Approval {
+    loop {
+        let _ = write!(output, "Run {} {}? [y]es / [n]o / [s]top: ", action.name, action.arguments);
+        let _ = output.flush();
+        let mut line = String::new();
+        if input.read_line(&mut line).unwrap_or(0) == 0 {
+            return Approval::Stop;
+        }
+        match line.trim().to_ascii_lowercase().as_str() {
+            "y" | "yes" => return Approval::Yes,
+            "n" | "no" => return Approval::No,
+            "s" | "stop" => return Approval::Stop,
+            _ => {
+                let _ = writeln!(output, "answer y, n or s");
+            }
+        }
     }
 }
 

@@ -6,11 +6,14 @@
 //! becomes the step's execution feedback so the model can correct itself (bounded by
 //! [`RunOptions::max_invalid`] in a row, counted as retries).
 
+pub mod dispatch;
 pub mod grammar;
 pub mod prompt;
 pub mod references;
 pub mod rerun;
 pub mod templates;
+
+pub use dispatch::Approval;
 
 use crate::action::{self, ParsedAction};
 use crate::annotation::Role;
@@ -114,17 +117,6 @@ impl RunOptions {
             plan: DEFAULT_PLAN,
         }
     }
-}
-
-/// What the operator said about an arm action (`--approve`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Approval {
-    /// Run it.
-    Yes,
-    /// Skip it; the model is told.
-    No,
-    /// End the run (the arm goes home).
-    Stop,
 }
 
 /// Who watches a run: the terminal, a test, a web UI.
@@ -550,92 +542,41 @@ impl<'a> Planner<'a> {
                         pack: None,
                     },
                 )?;
-                (Some(Outcome::host_failure("(none)", Cause::InvalidArgs, err.to_string())), false, None)
+                (Outcome::host_failure("(none)", Cause::InvalidArgs, err.to_string()), false, None)
             }
             Ok(mut action) => {
                 if self.options.static_skills {
                     templates::fill_box(&mut action, &self.all_tools, memory);
                 }
                 let t = Instant::now();
-                let check = self.robot.validate(&action.name, &action.arguments);
-                let mut violations = check.clone().unwrap_or_default();
-                // What the schema cannot say: boxes must come from a detection.
-                let mut unsourced = Vec::new();
-                if check.as_ref().is_some_and(Vec::is_empty) {
-                    let sources = self.robot.detection_sources(&action.name);
-                    unsourced = references::check(&action, &sources, &memory.candidates());
-                    violations.extend(unsourced.iter().cloned());
-                }
+                let checked = dispatch::check(self.robot, &action, &memory.candidates());
                 times.validate_ms = ms(t);
-                let valid = check.is_some() && violations.is_empty();
                 self.emit(
                     observer,
                     Event::Action {
                         step,
                         action: Some(action.clone()),
                         parse_error: None,
-                        violations: violations.clone(),
-                        valid,
+                        violations: checked.violations(),
+                        valid: checked.valid(),
                         pack: trace::PackProvenance::of(self.robot, &action.name),
                     },
                 )?;
-                let held_before = self.robot.gripper_holding();
-                let (outcome, executed) = if unsourced.is_empty() {
-                    self.execute(&action, valid, observer, &mut times)
-                } else {
-                    (Some(Outcome::invalid_args(&action.name, unsourced)), false)
+                let mut ask = |a: &ParsedAction| observer.approve(a);
+                let approver: Option<dispatch::Approver<'_>> = self.options.approve.then_some(&mut ask);
+                let Some(done) = dispatch::dispatch(self.robot, &action, &checked, approver) else {
+                    return Ok(Step::Ended { end: EndReason::Stopped, detail: "stopped by the operator".into() });
                 };
-                let took_now = executed
-                    && outcome.as_ref().is_some_and(Outcome::is_success)
-                    && held_before == Some(false)
-                    && self.robot.gripper_holding() == Some(true);
-                took = took_now
-                    .then(|| self.robot.detection_sources(&action.name).into_iter().next())
-                    .flatten()
-                    .and_then(|source| crate::robot::feasible::box_of(&action.arguments, &source.field));
-                (outcome, executed, Some(action))
+                if let Some(skill_ms) = done.skill_ms {
+                    times.skill_ms = skill_ms;
+                }
+                took = done.took;
+                (done.outcome, done.executed, Some(action))
             }
-        };
-        let Some(outcome) = outcome else {
-            return Ok(Step::Ended { end: EndReason::Stopped, detail: "stopped by the operator".into() });
         };
         self.emit(observer, Event::Outcome { step, outcome: outcome.clone(), executed, times })?;
         let record = Box::new(StepRecord { step, reply: reply.text, action, outcome, executed, took });
         Ok(Step::Done { record, times })
-    }
-
-    /// Dispatch a parsed action; `None` when the operator stopped the run.
-    fn execute(
-        &self,
-        action: &ParsedAction,
-        valid: bool,
-        observer: &mut dyn Observer,
-        times: &mut PhaseTimes,
-    ) -> (Option<Outcome>, bool) {
-        if self.robot.pack_of(&action.name).is_none() {
-            let known = self.robot.skill_names().join(", ");
-            let why = format!("There is no function '{}'. The functions are: {known}.", action.name);
-            return (Some(Outcome::host_failure(&action.name, Cause::InvalidArgs, why)), false);
-        }
-        if valid && self.options.approve && self.robot.role(&action.name).moves() {
-            match observer.approve(action) {
-                Approval::Yes => {}
-                Approval::No => {
-                    let why = "The operator declined this action; choose another or call taskFinish.";
-                    return (Some(Outcome::host_failure(&action.name, Cause::Denied, why)), false);
-                }
-                Approval::Stop => return (None, false),
-            }
-        }
-        let t = Instant::now();
-        // An invalid call still goes through `Robot::call`, which refuses it before any WASM
-        // runs and words the violations the same way everywhere, as it does an infeasible one.
-        let outcome = self.robot.call(&action.name, &action.arguments).expect("the skill exists");
-        let ran = valid && !outcome.refused_before_dispatch();
-        if ran {
-            times.skill_ms = ms(t);
-        }
-        (Some(outcome), ran)
     }
 
     /// The grammar of the next reply, for a model that decodes under one.

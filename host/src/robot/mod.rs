@@ -7,6 +7,7 @@
 //! or one the caller made) and loads its packs.
 
 pub mod backend;
+pub mod control;
 pub mod feasible;
 pub mod profile;
 

@@ -347,6 +347,8 @@ pub fn start(robot: &str, factory: ModelFactory, options: ServeOptions) -> Resul
     let location = crate::robot::resolve_robot(robot)?;
     let registry = Arc::new(packs::PackRegistry::load(&location)?);
     registry.watch(std::time::Duration::from_millis(250));
+    let profile = registry.profile();
+    let lock = crate::robot::control::ControlLock::open(&profile.name, profile.backend != "sim")?;
     let (jobs, queue) = mpsc::channel();
     let shared = Arc::new(Shared {
         robot: robot.to_string(),
@@ -360,20 +362,30 @@ pub fn start(robot: &str, factory: ModelFactory, options: ServeOptions) -> Resul
         started_unix: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()),
     });
     let worker = shared.clone();
-    std::thread::Builder::new().name("lightplanner-serve".into()).spawn(move || work(&worker, factory, &queue))?;
+    std::thread::Builder::new()
+        .name("lightplanner-serve".into())
+        .spawn(move || work(&worker, factory, &queue, &lock))?;
     Ok(shared)
 }
 
-fn work(shared: &Shared, factory: ModelFactory, queue: &mpsc::Receiver<(u64, Box<Task>)>) {
+fn work(
+    shared: &Shared,
+    factory: ModelFactory,
+    queue: &mpsc::Receiver<(u64, Box<Task>)>,
+    lock: &crate::robot::control::ControlLock,
+) {
     let mut model = factory();
     for (id, task) in queue {
         let Some(record) = shared.try_start(id) else {
             shared.finish(id, |_| {});
             continue;
         };
-        let result = match &mut model {
-            Ok(model) => run_one(shared, model, &record, &task),
-            Err(e) => Err(ServeError::Refused(format!("the model did not load: {e}"))),
+        // The robot is this task's until it ends: an MCP motion call waits or is refused.
+        let held = lock.hold();
+        let result = match (&mut model, held) {
+            (_, Err(e)) => Err(ServeError::Refused(format!("the robot's control lock: {e}"))),
+            (Ok(model), Ok(_held)) => run_one(shared, model, &record, &task),
+            (Err(e), Ok(_)) => Err(ServeError::Refused(format!("the model did not load: {e}"))),
         };
         match result {
             Ok(summary) => {

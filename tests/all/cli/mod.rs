@@ -2,6 +2,7 @@
 //! the issues name (`check` on the repo and on a drifted copy, `skills`, `call`).
 
 mod hardening;
+mod mcp;
 mod mobile;
 
 pub use crate::support::{bin, repo_root};

@@ -1,0 +1,181 @@
+//! The one controller of the robot behind `lightplanner mcp`: every `tools/call` of every
+//! client lands here, one at a time, and goes through [`crate::dispatch`] exactly as a planner
+//! call does (schema, box references against the detections made so far, approval for a
+//! motion, then grants, feasibility and the safety envelope in [`Robot::call`]). A motion also
+//! takes the robot's [`ControlLock`], so a planner task running in `serve` excludes it.
+
+use crate::action::{Dialect, ParsedAction};
+use crate::memory::{Memory, MemoryMode, StepRecord};
+use crate::outcome::{Cause, Outcome};
+use crate::planner::dispatch::{self, Approval, Approver};
+use crate::robot::Robot;
+use crate::robot::control::ControlLock;
+use crate::serve::packs::PackRegistry;
+use serde::Serialize;
+use serde_json::Value;
+use std::sync::{Arc, Mutex};
+
+/// Who says yes or no to a motion (`--approve`): the operator at the server's terminal.
+pub type Operator = Box<dyn FnMut(&ParsedAction) -> Approval + Send>;
+
+/// What a client's call came to.
+#[derive(Debug, Clone, Serialize)]
+pub struct CallReport {
+    /// The skill's outcome, or why the host refused the call (status, feedback, result, cause,
+    /// violations).
+    #[serde(flatten)]
+    pub outcome: Outcome,
+    /// Whether a skill ran; `false`: refused before anything moved.
+    pub executed: bool,
+}
+
+/// The calls so far (their detections are the boxes a later call may use) and the operator.
+struct Session {
+    memory: Memory,
+    operator: Option<Operator>,
+    /// The pack generation the robot has.
+    generation: u64,
+}
+
+/// The robot, its packs kept current from disk, and the session of calls.
+pub struct Controller {
+    robot: Robot,
+    registry: Arc<PackRegistry>,
+    lock: ControlLock,
+    session: Mutex<Session>,
+    changed: tokio::sync::watch::Sender<u64>,
+}
+
+impl Controller {
+    /// A controller of `robot`, whose packs `registry` keeps (generation `generation`), asking
+    /// `operator` before each motion when one is given.
+    pub fn new(
+        robot: Robot,
+        registry: Arc<PackRegistry>,
+        generation: u64,
+        lock: ControlLock,
+        operator: Option<Operator>,
+    ) -> Self {
+        let memory = Memory::new(MemoryMode::Compact, false);
+        Self {
+            robot,
+            registry,
+            lock,
+            session: Mutex::new(Session { memory, operator, generation }),
+            changed: tokio::sync::watch::channel(generation).0,
+        }
+    }
+
+    /// The robot.
+    pub fn robot(&self) -> &Robot {
+        &self.robot
+    }
+
+    /// Wakes when the tool list changes (a pack reload).
+    pub fn subscribe(&self) -> tokio::sync::watch::Receiver<u64> {
+        self.changed.subscribe()
+    }
+
+    /// Take a pack reload into the robot; whether the tool list changed. Called by the watcher
+    /// between calls and before each call, so a call always runs on the packs now on disk.
+    pub fn refresh(&self) -> bool {
+        let mut session = self.session.lock().unwrap_or_else(|e| e.into_inner());
+        self.refresh_locked(&mut session)
+    }
+
+    fn refresh_locked(&self, session: &mut Session) -> bool {
+        let Some(packs) = self.registry.refresh(&self.robot, &mut session.generation) else { return false };
+        tracing::info!(generation = session.generation, packs = ?packs, "packs reloaded; telling clients");
+        let _ = self.changed.send(session.generation);
+        true
+    }
+
+    /// Call `skill` with `arguments`; `None` when the robot has no such skill (a protocol
+    /// error, not a tool error).
+    pub fn call(&self, skill: &str, arguments: Value) -> Option<CallReport> {
+        let mut session = self.session.lock().unwrap_or_else(|e| e.into_inner());
+        self.refresh_locked(&mut session);
+        self.robot.pack_of(skill)?;
+        let action = ParsedAction { name: skill.to_string(), arguments, dialect: Dialect::Native, repairs: Vec::new() };
+        let checked = dispatch::check(&self.robot, &action, &session.memory.candidates());
+        let moves = self.robot.role(skill).moves();
+        let held = match (checked.valid() && moves).then(|| self.lock.try_hold()) {
+            None => None,
+            Some(Ok(Some(held))) => Some(held),
+            Some(Ok(None)) => {
+                let why = format!(
+                    "The robot is busy: {} controls it. Nothing moved; call again when that task has ended.",
+                    self.lock.holder()
+                );
+                return Some(self.record(
+                    &mut session,
+                    action,
+                    Outcome::host_failure(skill, Cause::Denied, why),
+                    false,
+                    None,
+                ));
+            }
+            Some(Err(e)) => {
+                let why = format!("The robot's control lock cannot be taken ({e}). Nothing moved.");
+                return Some(self.record(
+                    &mut session,
+                    action,
+                    Outcome::host_failure(skill, Cause::Denied, why),
+                    false,
+                    None,
+                ));
+            }
+        };
+        let Session { operator, .. } = &mut *session;
+        let mut ask = |a: &ParsedAction| operator.as_mut().map_or(Approval::Yes, |o| o(a));
+        let approver: Option<Approver<'_>> = Some(&mut ask);
+        let done = dispatch::dispatch(&self.robot, &action, &checked, approver);
+        drop(held);
+        let (outcome, executed, took) = match done {
+            Some(done) => (done.outcome, done.executed, done.took),
+            None => {
+                let why = "The operator stopped this call. Nothing moved.";
+                (Outcome::host_failure(skill, Cause::Denied, why), false, None)
+            }
+        };
+        Some(self.record(&mut session, action, outcome, executed, took))
+    }
+
+    /// Keep the call in the session: its detections are the boxes later calls may use, and
+    /// what the gripper `took` tells the box rule that object moved.
+    fn record(
+        &self,
+        session: &mut Session,
+        action: ParsedAction,
+        outcome: Outcome,
+        executed: bool,
+        took: Option<[f64; 4]>,
+    ) -> CallReport {
+        let step = session.memory.records().len() + 1;
+        let report = CallReport { outcome: outcome.clone(), executed };
+        session.memory.record(StepRecord { step, reply: String::new(), action: Some(action), outcome, executed, took });
+        report
+    }
+
+    /// The latest successful detection's boxes, as the camera picture draws them.
+    pub fn latest_detections(&self) -> Vec<lightplanner_sim::Detection> {
+        let session = self.session.lock().unwrap_or_else(|e| e.into_inner());
+        let latest = session.memory.records().iter().rev().find_map(|r| {
+            let list = r.outcome.result.as_ref()?.as_array()?;
+            let found: Vec<lightplanner_sim::Detection> = list.iter().filter_map(detection).collect();
+            (r.outcome.is_success() && !found.is_empty()).then_some(found)
+        });
+        latest.unwrap_or_default()
+    }
+}
+
+fn detection(item: &Value) -> Option<lightplanner_sim::Detection> {
+    let label = item.get("label")?.as_str()?.to_string();
+    let b = item.get("box")?.as_array().filter(|b| b.len() == 4)?;
+    let mut bbox = [0.0; 4];
+    for (slot, v) in bbox.iter_mut().zip(b) {
+        *slot = v.as_f64()?;
+    }
+    let score = item.get("score").and_then(Value::as_f64).unwrap_or(1.0);
+    Some(lightplanner_sim::Detection { label, score, bbox })
+}

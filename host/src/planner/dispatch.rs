@@ -1,0 +1,125 @@
+//! One checked call of a skill, whoever asks for it: the planner's parsed reply or an MCP
+//! client's `tools/call`. The arguments are checked against the skill's schema, then against
+//! the box-reference rule (a box must be one a detection returned), then a motion is put to
+//! the operator when approval is on, and only then does the robot run it in its sandbox
+//! (grants, feasibility, the safety envelope: [`Robot::call`]). Both controllers go through
+//! here, so neither can move the arm on a call the other would refuse.
+
+use super::references;
+use crate::action::ParsedAction;
+use crate::memory::Candidate;
+use crate::outcome::{Cause, Outcome, Violation};
+use crate::robot::Robot;
+use std::time::Instant;
+
+/// What the operator said about an arm action (`--approve`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Approval {
+    /// Run it.
+    Yes,
+    /// Skip it; the model is told.
+    No,
+    /// End the run (the arm goes home).
+    Stop,
+}
+
+/// What the checks before dispatch found.
+#[derive(Debug, Clone)]
+pub struct Checked {
+    /// The schema's violations; `None`: the robot has no such skill.
+    pub schema: Option<Vec<Violation>>,
+    /// Box arguments no detection returned (checked only when the schema holds).
+    pub unsourced: Vec<Violation>,
+}
+
+impl Checked {
+    /// Whether the call may run: a known skill, its schema met, its boxes detected.
+    pub fn valid(&self) -> bool {
+        self.schema.as_ref().is_some_and(Vec::is_empty) && self.unsourced.is_empty()
+    }
+
+    /// Every violation, the schema's first.
+    pub fn violations(&self) -> Vec<Violation> {
+        let mut all = self.schema.clone().unwrap_or_default();
+        all.extend(self.unsourced.iter().cloned());
+        all
+    }
+}
+
+/// Check `action` on `robot`, with `candidates` the boxes detections have returned so far.
+pub fn check(robot: &Robot, action: &ParsedAction, candidates: &[Candidate]) -> Checked {
+    let schema = robot.validate(&action.name, &action.arguments);
+    let mut unsourced = Vec::new();
+    if schema.as_ref().is_some_and(Vec::is_empty) {
+        unsourced = references::check(action, &robot.detection_sources(&action.name), candidates);
+    }
+    Checked { schema, unsourced }
+}
+
+/// What a dispatched call left.
+#[derive(Debug, Clone)]
+pub struct Dispatched {
+    /// The skill's outcome, or why the host refused the call.
+    pub outcome: Outcome,
+    /// Whether a skill ran (`false`: refused before anything moved).
+    pub executed: bool,
+    /// The box of the object the gripper took (empty before, holding after).
+    pub took: Option<[f64; 4]>,
+    /// How long the skill ran (ms), when it ran.
+    pub skill_ms: Option<f64>,
+}
+
+impl Dispatched {
+    fn refused(outcome: Outcome) -> Self {
+        Self { outcome, executed: false, took: None, skill_ms: None }
+    }
+}
+
+/// Someone who says yes or no to a motion before it runs (`--approve`).
+pub type Approver<'a> = &'a mut dyn FnMut(&ParsedAction) -> Approval;
+
+/// Dispatch `action`, checked as `checked` says. A motion is put to `approve` first when one
+/// is given. `None`: the operator stopped (nothing ran).
+pub fn dispatch(
+    robot: &Robot,
+    action: &ParsedAction,
+    checked: &Checked,
+    approve: Option<Approver<'_>>,
+) -> Option<Dispatched> {
+    if !checked.unsourced.is_empty() {
+        return Some(Dispatched::refused(Outcome::invalid_args(&action.name, checked.unsourced.clone())));
+    }
+    if robot.pack_of(&action.name).is_none() {
+        let known = robot.skill_names().join(", ");
+        let why = format!("There is no function '{}'. The functions are: {known}.", action.name);
+        return Some(Dispatched::refused(Outcome::host_failure(&action.name, Cause::InvalidArgs, why)));
+    }
+    let valid = checked.valid();
+    if valid && robot.role(&action.name).moves() {
+        match approve.map_or(Approval::Yes, |ask| ask(action)) {
+            Approval::Yes => {}
+            Approval::No => {
+                let why = "The operator declined this action; choose another or call taskFinish.";
+                return Some(Dispatched::refused(Outcome::host_failure(&action.name, Cause::Denied, why)));
+            }
+            Approval::Stop => return None,
+        }
+    }
+    let held_before = robot.gripper_holding();
+    let t = Instant::now();
+    // An invalid call still goes through `Robot::call`, which refuses it before any WASM runs
+    // and words the violations the same way everywhere, as it does an infeasible one.
+    let outcome = match robot.call(&action.name, &action.arguments) {
+        Ok(outcome) => outcome,
+        // The packs were swapped between the check and the call.
+        Err(unknown) => Outcome::host_failure(&action.name, Cause::InvalidArgs, unknown.to_string()),
+    };
+    let executed = valid && !outcome.refused_before_dispatch();
+    let skill_ms = executed.then(|| t.elapsed().as_secs_f64() * 1000.0);
+    let took =
+        (executed && outcome.is_success() && held_before == Some(false) && robot.gripper_holding() == Some(true))
+            .then(|| robot.detection_sources(&action.name).into_iter().next())
+            .flatten()
+            .and_then(|source| crate::robot::feasible::box_of(&action.arguments, &source.field));
+    Some(Dispatched { outcome, executed, took, skill_ms })
+}
