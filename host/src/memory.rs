@@ -112,6 +112,13 @@ impl Memory {
         self.records.push(record);
     }
 
+    /// Keep only the newest `keep` steps (a long-lived session's bound). Safe for the box
+    /// rule: an object's detection is always older than the call that took it, so it goes first.
+    pub fn forget_oldest(&mut self, keep: usize) {
+        let excess = self.records.len().saturating_sub(keep);
+        self.records.drain(..excess);
+    }
+
     /// Every step so far.
     pub fn records(&self) -> &[StepRecord] {
         &self.records

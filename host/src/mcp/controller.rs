@@ -29,9 +29,14 @@ pub struct CallReport {
     pub executed: bool,
 }
 
+/// Calls a session remembers (their detections are the boxes later calls may copy).
+const REMEMBERED_CALLS: usize = 512;
+
 /// The calls so far (their detections are the boxes a later call may use) and the operator.
 struct Session {
     memory: Memory,
+    /// Calls made, the number of the next one's record.
+    calls: usize,
     operator: Option<Operator>,
     /// The pack generation the robot has.
     generation: u64,
@@ -61,7 +66,7 @@ impl Controller {
             robot,
             registry,
             lock,
-            session: Mutex::new(Session { memory, operator, generation }),
+            session: Mutex::new(Session { memory, calls: 0, operator, generation }),
             changed: tokio::sync::watch::channel(generation).0,
         }
     }
@@ -99,32 +104,23 @@ impl Controller {
         let action = ParsedAction { name: skill.to_string(), arguments, dialect: Dialect::Native, repairs: Vec::new() };
         let checked = dispatch::check(&self.robot, &action, &session.memory.candidates());
         let moves = self.robot.role(skill).moves();
-        let held = match (checked.valid() && moves).then(|| self.lock.try_hold()) {
-            None => None,
-            Some(Ok(Some(held))) => Some(held),
-            Some(Ok(None)) => {
-                let why = format!(
-                    "The robot is busy: {} controls it. Nothing moved; call again when that task has ended.",
-                    self.lock.holder()
-                );
-                return Some(self.record(
-                    &mut session,
-                    action,
-                    Outcome::host_failure(skill, Cause::Denied, why),
-                    false,
-                    None,
-                ));
+        let held = if checked.valid() && moves {
+            match self.lock.try_hold() {
+                Ok(Some(held)) => Some(held),
+                Ok(None) => {
+                    let why = format!(
+                        "The robot is busy: {} controls it. Nothing moved; call again when that task has ended.",
+                        self.lock.holder()
+                    );
+                    return Some(self.refuse(&mut session, action, why));
+                }
+                Err(e) => {
+                    let why = format!("The robot's control lock cannot be taken ({e}). Nothing moved.");
+                    return Some(self.refuse(&mut session, action, why));
+                }
             }
-            Some(Err(e)) => {
-                let why = format!("The robot's control lock cannot be taken ({e}). Nothing moved.");
-                return Some(self.record(
-                    &mut session,
-                    action,
-                    Outcome::host_failure(skill, Cause::Denied, why),
-                    false,
-                    None,
-                ));
-            }
+        } else {
+            None
         };
         let Session { operator, .. } = &mut *session;
         let mut ask = |a: &ParsedAction| operator.as_mut().map_or(Approval::Yes, |o| o(a));
@@ -141,6 +137,12 @@ impl Controller {
         Some(self.record(&mut session, action, outcome, executed, took))
     }
 
+    /// Refuse `action` before anything runs, with `why`, and keep it in the session.
+    fn refuse(&self, session: &mut Session, action: ParsedAction, why: String) -> CallReport {
+        let outcome = Outcome::host_failure(&action.name, Cause::Denied, why);
+        self.record(session, action, outcome, false, None)
+    }
+
     /// Keep the call in the session: its detections are the boxes later calls may use, and
     /// what the gripper `took` tells the box rule that object moved.
     fn record(
@@ -151,9 +153,11 @@ impl Controller {
         executed: bool,
         took: Option<[f64; 4]>,
     ) -> CallReport {
-        let step = session.memory.records().len() + 1;
+        session.calls += 1;
+        let step = session.calls;
         let report = CallReport { outcome: outcome.clone(), executed };
         session.memory.record(StepRecord { step, reply: String::new(), action: Some(action), outcome, executed, took });
+        session.memory.forget_oldest(REMEMBERED_CALLS);
         report
     }
 
