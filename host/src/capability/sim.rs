@@ -147,3 +147,25 @@ impl Backend for SimBackend {
         self
     }
 }
+
+/// The detections a detection skill's result lists (`[{"label", "box", "score"}]`; items of
+/// another shape are left out), for drawing them.
+pub fn detections_in(result: &serde_json::Value) -> Vec<lightplanner_sim::Detection> {
+    let item = |d: &serde_json::Value| {
+        let label = d.get("label")?.as_str()?.to_string();
+        let b = d.get("box")?.as_array().filter(|b| b.len() == 4)?;
+        let mut bbox = [0.0; 4];
+        for (slot, v) in bbox.iter_mut().zip(b) {
+            *slot = v.as_f64()?;
+        }
+        let score = d.get("score").and_then(serde_json::Value::as_f64).unwrap_or(1.0);
+        Some(lightplanner_sim::Detection { label, score, bbox })
+    };
+    result.as_array().into_iter().flatten().filter_map(item).collect()
+}
+
+/// The camera picture of the simulated world behind `backend` with `detections` drawn and
+/// labelled (640x480 PNG); `None` when the backend is not the simulator.
+pub fn render(backend: &mut dyn Backend, detections: &[lightplanner_sim::Detection]) -> Option<Vec<u8>> {
+    backend.as_any_mut().downcast_mut::<SimBackend>().map(|s| s.world.render_png(detections))
+}

@@ -21,9 +21,10 @@ pub struct ServeArgs {
     #[arg(long, env = "LIGHTPLANNER_TOKEN", hide_env_values = true)]
     token: Option<String>,
     /// The planner model: `scripted` (the reference plans), a registry name, gguf:PATH, or
-    /// openai:URL[#model] (an OpenAI-compatible endpoint).
+    /// openai:URL[#model] (an OpenAI-compatible endpoint). Give it several times to let each
+    /// task choose (`"model": SPEC`); the first is the default. A model loads on its first task.
     #[arg(long, default_value = "qwen2.5-coder-1.5b-instruct")]
-    model: String,
+    model: Vec<String>,
     /// A folder clients may name tasks in (`{"task": "mine/sort.json"}`): read inside it only,
     /// regular files only, symlinks resolved. Without it a client sends a shipped task's name or
     /// the task itself as JSON, never a path on this machine.
@@ -61,19 +62,26 @@ pub fn run(args: ServeArgs) -> Result<ExitCode> {
             args.addr
         );
     }
-    let spec: ModelSpec = args.model.parse()?;
-    if matches!(spec, ModelSpec::Replay(_)) {
-        bail!(
-            "--model {spec:?}: a replay: trace holds one run; serve plans with `scripted`, a local model or openai:URL"
-        );
+    let mut models: serve::Models = Vec::new();
+    for name in &args.model {
+        let spec: ModelSpec = name.parse()?;
+        if matches!(spec, ModelSpec::Replay(_)) {
+            bail!(
+                "--model {spec:?}: a replay: trace holds one run; serve plans with `scripted`, a local model or openai:URL"
+            );
+        }
+        if models.iter().any(|(n, _)| n == name) {
+            bail!("--model {name} is given twice");
+        }
+        let (options, constrain) =
+            (OpenOptions { local: args.local.options(), ..OpenOptions::default() }, args.local.constrain);
+        let examples = super::run::examples_for(name, None);
+        let factory: serve::ModelFactory = Box::new(move || {
+            let source = lightplanner::model::open(&spec, &options, &mut super::model::Bar::default())?;
+            Ok(ServeModel { source, constrain, examples })
+        });
+        models.push((name.clone(), factory));
     }
-    let (options, constrain) =
-        (OpenOptions { local: args.local.options(), ..OpenOptions::default() }, args.local.constrain);
-    let examples = super::run::examples_for(&args.model, None);
-    let factory: serve::ModelFactory = Box::new(move || {
-        let source = lightplanner::model::open(&spec, &options, &mut super::model::Bar::default())?;
-        Ok(ServeModel { source, constrain, examples })
-    });
     if !(args.header_timeout.is_finite() && (0.05..=600.0).contains(&args.header_timeout)) {
         bail!("--header-timeout {}: give seconds between 0.05 and 600", args.header_timeout);
     }
@@ -84,7 +92,7 @@ pub fn run(args: ServeArgs) -> Result<ExitCode> {
         max_connections: args.max_connections as usize,
         header_timeout: std::time::Duration::from_secs_f64(args.header_timeout),
     };
-    let shared = serve::start(&args.robot, factory, options)?;
+    let shared = serve::start(&args.robot, models, options)?;
     let mut app = serve::api::router(shared, args.token.clone());
     if args.mcp {
         let controller = lightplanner::mcp::open(&args.robot, None, 0, None)?;
@@ -94,7 +102,7 @@ pub fn run(args: ServeArgs) -> Result<ExitCode> {
     runtime.block_on(async move {
         let listener = tokio::net::TcpListener::bind(args.addr).await?;
         eprintln!(
-            "lightplanner serve: robot {} on http://{} (GET /skills, POST /tasks, GET /tasks/ID/events{})",
+            "lightplanner serve: robot {} on http://{} (the console at /; GET /skills, POST /tasks, GET /tasks/ID/events{})",
             args.robot,
             listener.local_addr()?,
             if args.mcp { ", MCP at /mcp" } else { "" }

@@ -165,21 +165,9 @@ impl Controller {
     pub fn latest_detections(&self) -> Vec<lightplanner_sim::Detection> {
         let session = self.session.lock().unwrap_or_else(|e| e.into_inner());
         let latest = session.memory.records().iter().rev().find_map(|r| {
-            let list = r.outcome.result.as_ref()?.as_array()?;
-            let found: Vec<lightplanner_sim::Detection> = list.iter().filter_map(detection).collect();
+            let found = r.outcome.result.as_ref().map(crate::capability::sim::detections_in).unwrap_or_default();
             (r.outcome.is_success() && !found.is_empty()).then_some(found)
         });
         latest.unwrap_or_default()
     }
-}
-
-fn detection(item: &Value) -> Option<lightplanner_sim::Detection> {
-    let label = item.get("label")?.as_str()?.to_string();
-    let b = item.get("box")?.as_array().filter(|b| b.len() == 4)?;
-    let mut bbox = [0.0; 4];
-    for (slot, v) in bbox.iter_mut().zip(b) {
-        *slot = v.as_f64()?;
-    }
-    let score = item.get("score").and_then(Value::as_f64).unwrap_or(1.0);
-    Some(lightplanner_sim::Detection { label, score, bbox })
 }

@@ -59,9 +59,7 @@ impl RobotServer {
 
     fn camera_png(&self) -> Result<Vec<u8>, McpError> {
         let detections = self.controller.latest_detections();
-        let rendered = self.controller.robot().with_backend(move |b| {
-            b.as_any_mut().downcast_mut::<crate::capability::sim::SimBackend>().map(|s| s.world.render_png(&detections))
-        });
+        let rendered = self.controller.robot().with_backend(move |b| crate::capability::sim::render(b, &detections));
         match rendered {
             Ok(Some(png)) => Ok(png),
             Ok(None) => Err(McpError::resource_not_found("the robot has no simulated camera to render", None)),

@@ -8,17 +8,19 @@
 //! then follows it live. The HTTP side ([`api`]) never blocks on the planner.
 
 pub mod api;
+pub mod approval;
+pub mod console;
 pub mod guard;
 pub mod listen;
 pub mod packs;
+mod recorder;
 pub mod submit;
 
 use crate::model::{ModelError, Source};
 use crate::planner::grammar::Constrain;
-use crate::planner::{Observer, PlanError, Planner, RunOptions};
+use crate::planner::{PlanError, Planner, RunOptions};
 use crate::robot::Robot;
 use crate::task::Task;
-use crate::trace::Event;
 use serde::Serialize;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
@@ -82,6 +84,10 @@ impl Default for ServeOptions {
 /// Builds the model on the worker thread (a model need not be `Send`).
 pub type ModelFactory = Box<dyn FnOnce() -> Result<ServeModel, ModelError> + Send>;
 
+/// The models a task may choose (`--model`, several times), each by its name; the first is the
+/// default. A model is built on its first task and kept.
+pub type Models = Vec<(String, ModelFactory)>;
+
 /// Where a task is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -105,6 +111,10 @@ pub struct TaskRecord {
     pub task: String,
     /// World seed.
     pub seed: u64,
+    /// The model it is planned with (one the server was started with).
+    pub model: String,
+    /// Whether each motion waits for `POST /tasks/{id}/approve`.
+    pub approve: bool,
     /// Where it is.
     pub state: TaskState,
     /// Where its trace is written (`--trace-dir`).
@@ -128,6 +138,8 @@ impl TaskRecord {
             id: self.id,
             task: self.task.clone(),
             seed: self.seed,
+            model: self.model.clone(),
+            approve: self.approve,
             state: self.state,
             trace_file: self.trace_file.clone(),
             summary: self.summary.clone(),
@@ -154,12 +166,69 @@ pub struct Shared {
     next_id: AtomicU64,
     jobs: Mutex<mpsc::Sender<(u64, Box<Task>)>>,
     options: ServeOptions,
+    /// The names of the models tasks may choose, the default first.
+    models: Vec<String>,
+    /// The open approval question of the running task.
+    pub approvals: approval::Approvals,
+    /// The camera picture of each detection step, by task and step (dropped with the task).
+    frames: Mutex<BTreeMap<(u64, usize), Frame>>,
+    /// What `/metrics` counts.
+    pub counters: Counters,
     /// When the server started (seconds since the epoch): names its trace files apart from an
     /// earlier run's.
     started_unix: u64,
 }
 
+/// A camera picture (PNG).
+pub type Frame = Arc<[u8]>;
+
+/// Counts since the server started, for `/metrics`.
+#[derive(Debug, Default)]
+pub struct Counters {
+    /// Steps run.
+    pub steps: AtomicU64,
+    /// Actions refused before anything moved (invalid, unsourced, infeasible, declined).
+    pub refusals: AtomicU64,
+    /// Time of all steps, microseconds.
+    pub step_us: AtomicU64,
+}
+
+/// What `POST /tasks` asks for, read and checked.
+#[derive(Debug)]
+pub struct Submission {
+    /// The task.
+    pub task: Task,
+    /// How the record shows it.
+    pub shown: String,
+    /// World seed.
+    pub seed: u64,
+    /// The model's name (`None`: the default).
+    pub model: Option<String>,
+    /// Ask before each motion.
+    pub approve: bool,
+}
+
 impl Shared {
+    /// The names of the models a task may choose, the default first.
+    pub fn models(&self) -> &[String] {
+        &self.models
+    }
+
+    /// The rules `POST /tasks` reads its task with.
+    pub fn rules(&self) -> &submit::SubmitRules {
+        &self.options.rules
+    }
+
+    /// The camera picture of task `id`'s detection at `step`.
+    pub fn frame(&self, id: u64, step: usize) -> Option<Frame> {
+        self.frames.lock().unwrap().get(&(id, step)).cloned()
+    }
+
+    /// Tasks waiting for the robot.
+    pub fn queued(&self) -> usize {
+        self.tasks.lock().unwrap().values().filter(|t| t.state == TaskState::Queued).count()
+    }
+
     /// The function list the model sees now.
     pub fn tools(&self) -> Vec<Value> {
         self.packs.current().1.iter().flat_map(|p| p.schemas.values().map(|s| s.as_tool())).collect()
@@ -196,10 +265,19 @@ impl Shared {
         self.changed.subscribe()
     }
 
-    /// Queue the task `field` names (a shipped name or inline JSON, under the server's
-    /// [`submit::SubmitRules`]), checked to load, at `seed`; returns its id.
-    pub fn submit(&self, field: &Value, seed: u64) -> Result<u64, ServeError> {
-        let (task, shown) = self.options.rules.resolve(field)?;
+    /// Queue `submission` (its model one the server has); returns its id.
+    pub fn submit(&self, submission: Submission) -> Result<u64, ServeError> {
+        let Submission { task, shown, seed, model, approve } = submission;
+        let model = match model {
+            None => self.models[0].clone(),
+            Some(name) if self.models.contains(&name) => name,
+            Some(name) => {
+                return Err(ServeError::Refused(format!(
+                    "model '{name}' is not one this server was started with ({})",
+                    self.models.join(", ")
+                )));
+            }
+        };
         let mut tasks = self.tasks.lock().unwrap();
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);
         let trace_file = self
@@ -211,6 +289,8 @@ impl Shared {
             id,
             task: shown,
             seed,
+            model,
+            approve,
             state: TaskState::Queued,
             trace_file,
             summary: None,
@@ -236,8 +316,13 @@ impl Shared {
             f(t);
         }
         let finished: Vec<u64> = tasks.values().filter(|t| t.finished()).map(|t| t.id).collect();
-        for id in finished.iter().take(finished.len().saturating_sub(self.options.history)) {
+        let dropped: Vec<u64> =
+            finished.iter().take(finished.len().saturating_sub(self.options.history)).copied().collect();
+        for id in &dropped {
             tasks.remove(id);
+        }
+        if !dropped.is_empty() {
+            self.frames.lock().unwrap().retain(|(task, _), _| !dropped.contains(task));
         }
         drop(tasks);
         self.bump();
@@ -290,6 +375,16 @@ impl Shared {
         self.bump();
     }
 
+    /// Whether the running task was asked to stop.
+    fn stopping(&self) -> bool {
+        self.stop.load(Ordering::Acquire)
+    }
+
+    /// Keep the camera picture of task `id`'s detection at `step`.
+    fn keep_frame(&self, id: u64, step: usize, png: Frame) {
+        self.frames.lock().unwrap().insert((id, step), png);
+    }
+
     fn push(&self, id: u64, item: Value) {
         let line: Arc<str> = item.to_string().into();
         self.update(id, |t| t.stream.push(line));
@@ -311,36 +406,12 @@ pub enum Item {
     Gone,
 }
 
-/// Forwards a run's output into its task record, and swaps in reloaded packs between steps.
-struct Recorder<'a> {
-    shared: &'a Shared,
-    id: u64,
-    /// The pack generation the run's robot has.
-    generation: u64,
-}
-
-impl Observer for Recorder<'_> {
-    fn token(&mut self, text: &str) {
-        self.shared.push(self.id, json!({"type": "token", "text": text}));
+/// Start the worker for `robot`; each model is built on its thread by its factory, on the first
+/// task that chooses it.
+pub fn start(robot: &str, models: Models, options: ServeOptions) -> Result<Arc<Shared>, ServeError> {
+    if models.is_empty() {
+        return Err(ServeError::Refused("give at least one --model".into()));
     }
-
-    fn event(&mut self, event: &Event) {
-        self.shared.push(self.id, json!({"type": "event", "event": event}));
-    }
-
-    fn should_stop(&self) -> bool {
-        self.shared.stop.load(Ordering::Acquire)
-    }
-
-    fn before_step(&mut self, robot: &Robot) {
-        if let Some(packs) = self.shared.packs.refresh(robot, &mut self.generation) {
-            self.shared.push(self.id, json!({"type": "reload", "generation": self.generation, "packs": packs}));
-        }
-    }
-}
-
-/// Start the worker for `robot`; the model is built on its thread by `factory`.
-pub fn start(robot: &str, factory: ModelFactory, options: ServeOptions) -> Result<Arc<Shared>, ServeError> {
     if let Some(dir) = &options.trace_dir {
         std::fs::create_dir_all(dir)?;
     }
@@ -359,30 +430,47 @@ pub fn start(robot: &str, factory: ModelFactory, options: ServeOptions) -> Resul
         next_id: AtomicU64::new(1),
         jobs: Mutex::new(jobs),
         options,
+        models: models.iter().map(|(name, _)| name.clone()).collect(),
+        approvals: approval::Approvals::default(),
+        frames: Mutex::default(),
+        counters: Counters::default(),
         started_unix: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()),
     });
     let worker = shared.clone();
     std::thread::Builder::new()
         .name("lightplanner-serve".into())
-        .spawn(move || work(&worker, factory, &queue, &lock))?;
+        .spawn(move || work(&worker, models, &queue, &lock))?;
     Ok(shared)
+}
+
+/// A model of the server: its factory until a task chose it, then what the factory built.
+enum Slot {
+    Waiting(Option<ModelFactory>),
+    Built(Box<Result<ServeModel, String>>),
 }
 
 fn work(
     shared: &Shared,
-    factory: ModelFactory,
+    models: Models,
     queue: &mpsc::Receiver<(u64, Box<Task>)>,
     lock: &crate::robot::control::ControlLock,
 ) {
-    let mut model = factory();
+    let mut slots: Vec<(String, Slot)> =
+        models.into_iter().map(|(name, factory)| (name, Slot::Waiting(Some(factory)))).collect();
     for (id, task) in queue {
         let Some(record) = shared.try_start(id) else {
             shared.finish(id, |_| {});
             continue;
         };
+        let (_, slot) = slots.iter_mut().find(|(name, _)| *name == record.model).expect("submit checked the model");
+        if let Slot::Waiting(factory) = slot {
+            let factory = factory.take().expect("a waiting slot holds its factory");
+            *slot = Slot::Built(Box::new(factory().map_err(|e| e.to_string())));
+        }
+        let Slot::Built(model) = slot else { unreachable!("the slot was just built") };
         // The robot is this task's until it ends: an MCP motion call waits or is refused.
         let held = lock.hold();
-        let result = match (&mut model, held) {
+        let result = match (model.as_mut(), held) {
             (_, Err(e)) => Err(ServeError::Refused(format!("the robot's control lock: {e}"))),
             (Ok(model), Ok(_held)) => run_one(shared, model, &record, &task),
             (Err(e), Ok(_)) => Err(ServeError::Refused(format!("the model did not load: {e}"))),
@@ -413,8 +501,9 @@ fn run_one(shared: &Shared, model: &mut ServeModel, record: &TaskRecord, task: &
         .map_err(|e| crate::diagnostic::Diagnostic::file(&task.scene_location, e.to_string()))?;
     let (generation, packs) = registry.current();
     let robot = Robot::with_packs(registry.profile(), registry.location.clone(), packs, Box::new(backend));
-    let mut recorder = Recorder { shared, id: record.id, generation };
+    let mut recorder = recorder::Recorder::new(shared, record.id, &robot, generation);
     let mut options = RunOptions::defaults(task, model.source.template().clone(), record.seed, &shared.robot);
+    options.approve = record.approve;
     options.constrain = model.constrain;
     options.examples = model.examples;
     let mut planner_model = model.source.for_task(task, &robot)?;
@@ -423,5 +512,11 @@ fn run_one(shared: &Shared, model: &mut ServeModel, record: &TaskRecord, task: &
         None => None,
     };
     let summary = Planner::new(&robot, task, options, trace).run(planner_model.as_mut(), &mut recorder)?;
+    // Where the run left the arm (a stopped run sends it home), as the simulator knows it.
+    if let Ok(world) = robot.world_state() {
+        let home = lightplanner_sim::HOME;
+        let at_home = [world.arm.x - home.x, world.arm.y - home.y, world.arm.z - home.z].iter().all(|d| d.abs() < 1e-3);
+        shared.push(record.id, json!({"type": "arm", "pose": world.arm, "home": at_home, "held": world.held}));
+    }
     Ok(serde_json::to_value(summary).expect("a summary serializes"))
 }

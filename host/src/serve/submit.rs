@@ -92,6 +92,23 @@ impl SubmitRules {
     }
 }
 
+/// A task from a bare instruction in a built-in scene (no goal to judge: it ends when the model
+/// calls the finishing skill), and how the record shows it.
+pub fn free_text(instruction: &str, scene: &str) -> Result<(Task, String), ServeError> {
+    if catalog::is_path(scene) {
+        return Err(refused(format!(
+            "scene '{scene}' is a path; name a built-in scene ({})",
+            catalog::builtin_scenes().join(", ")
+        )));
+    }
+    let location = catalog::scene(scene).ok_or_else(|| {
+        refused(format!("scene '{scene}' is not a built-in scene ({})", catalog::builtin_scenes().join(", ")))
+    })?;
+    let task = Task::adhoc(instruction, location).map_err(|e| refused(e.to_string()))?;
+    let shown = format!("<instruction> {}", task.spec.instruction);
+    Ok((task, shown))
+}
+
 fn refused(why: impl Into<String>) -> ServeError {
     ServeError::Refused(why.into())
 }

@@ -1,6 +1,7 @@
 //! The `lightplanner` binary as a user runs it: exit codes, output formats, and the checks
 //! the issues name (`check` on the repo and on a drifted copy, `skills`, `call`).
 
+mod console;
 mod hardening;
 mod mcp;
 mod mobile;
