@@ -1,7 +1,10 @@
 //! Run traces: one JSONL file per run, one event per line, appended and flushed as each event
 //! happens, so a run that dies leaves everything up to its last event (schema:
 //! `schemas/trace.schema.json`). The model outputs in a trace are what `replay:PATH` feeds
-//! back, and the actions are what `lightplanner replay` re-executes.
+//! back, and the actions are what `lightplanner replay` re-executes. Every line carries the
+//! value of a hash chain over the lines before it ([`chain`]), so an edit is detected.
+
+pub mod chain;
 
 use crate::action::{ParseError, ParsedAction};
 use crate::memory::MemoryMode;
@@ -11,8 +14,8 @@ use std::fs::File;
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 
-/// The trace format version written in the `start` event.
-pub const TRACE_VERSION: u32 = 1;
+/// The trace format version written in the `start` event (2: every line chained).
+pub const TRACE_VERSION: u32 = 2;
 
 /// Milliseconds per phase of one step.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
@@ -176,10 +179,11 @@ impl PackProvenance {
     }
 }
 
-/// Appends events to a trace file, flushing each.
+/// Appends events to a trace file, flushing each, each line sealed with its chain value.
 pub struct TraceWriter {
     file: File,
     path: PathBuf,
+    chain: chain::Chain,
     /// Bytes of whole events written: a failed write is cut back to this, so no torn line.
     written: u64,
 }
@@ -204,18 +208,22 @@ impl TraceWriter {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(err)?;
         }
-        Ok(Self { file: File::create(path).map_err(err)?, path: path.to_path_buf(), written: 0 })
+        let chain = chain::Chain::from_env();
+        Ok(Self { file: File::create(path).map_err(err)?, path: path.to_path_buf(), chain, written: 0 })
     }
 
     /// Append one event and flush it to the OS. When the write fails (a full disk), what
     /// went out of this event is cut off again, so the file stays a readable trace of every
     /// event before it (docs/reliability.md row 25).
     pub fn write(&mut self, event: &Event) -> Result<(), TraceError> {
-        let mut line = serde_json::to_string(event).expect("events serialize");
+        let text = serde_json::to_string(event).expect("events serialize");
+        let value = self.chain.value_for(&text);
+        let mut line = chain::seal(&text, &value);
         line.push('\n');
         match self.file.write_all(line.as_bytes()).and_then(|_| self.file.flush()) {
             Ok(()) => {
                 self.written += line.len() as u64;
+                self.chain.advance(value);
                 Ok(())
             }
             Err(e) => {
@@ -233,8 +241,38 @@ impl TraceWriter {
     }
 }
 
-/// Read every event of a trace.
+/// Whether a trace's chain holds.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case", tag = "chain")]
+pub enum Seal {
+    /// Every line carries the value its predecessors and its own text give.
+    Intact,
+    /// No line carries a chain value (format version 1).
+    Unchained,
+    /// The first line whose value does not follow (edited, inserted, moved, or keyed with
+    /// another secret); 1-based.
+    Broken {
+        /// The line.
+        line: usize,
+    },
+}
+
+/// A trace read with its chain checked.
+#[derive(Debug, Clone)]
+pub struct CheckedTrace {
+    /// Every event, in order.
+    pub events: Vec<Event>,
+    /// Whether the chain holds.
+    pub seal: Seal,
+}
+
+/// Read every event of a trace (its chain is not checked: [`read_checked`] does).
 pub fn read(path: &Path) -> Result<Vec<Event>, TraceError> {
+    Ok(read_checked(path, chain::Chain::from_env())?.events)
+}
+
+/// Read every event of a trace and check its chain, starting from `chain`.
+pub fn read_checked(path: &Path, mut chain: chain::Chain) -> Result<CheckedTrace, TraceError> {
     let name = path.display().to_string();
     // A FIFO or a device would block or never end: a trace is a regular file.
     let regular =
@@ -244,18 +282,42 @@ pub fn read(path: &Path) -> Result<Vec<Event>, TraceError> {
     }
     let file = File::open(path).map_err(|e| TraceError { path: name.clone(), line: None, reason: e.to_string() })?;
     let mut events = Vec::new();
+    let (mut sealed, mut unsealed, mut broken) = (0usize, 0usize, None);
     for (i, line) in BufReader::new(file).lines().enumerate() {
         let err = |reason: String| TraceError { path: name.clone(), line: Some(i + 1), reason };
         let line = line.map_err(|e| err(e.to_string()))?;
         if line.trim().is_empty() {
             continue;
         }
-        events.push(serde_json::from_str(&line).map_err(|e| err(format!("not a trace event: {e}")))?);
+        let (text, value) = chain::unseal(&line);
+        match value {
+            Some(value) => {
+                sealed += 1;
+                if broken.is_none() && chain.value_for(&text) != value {
+                    broken = Some(i + 1);
+                }
+                chain.advance(value.to_string());
+            }
+            None => {
+                unsealed += 1;
+                if sealed > 0 && broken.is_none() {
+                    broken = Some(i + 1);
+                }
+            }
+        }
+        events.push(serde_json::from_str(&text).map_err(|e| err(format!("not a trace event: {e}")))?);
     }
+    let seal = match (broken, sealed, unsealed) {
+        (Some(line), _, _) => Seal::Broken { line },
+        (None, 0, _) => Seal::Unchained,
+        // A chained trace whose first lines carry no value: they were put in front of it.
+        (None, _, 0) => Seal::Intact,
+        (None, _, _) => Seal::Broken { line: 1 },
+    };
     if !matches!(events.first(), Some(Event::Start { .. })) {
         return Err(TraceError { path: name, line: Some(1), reason: "a trace starts with a `start` event".into() });
     }
-    Ok(events)
+    Ok(CheckedTrace { events, seal })
 }
 
 /// What constrained decoding did in one reply, as a trace keeps it.

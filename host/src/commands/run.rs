@@ -253,6 +253,27 @@ pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
         }
         return Ok(ExitCode::from(1));
     }
+    match report.seal {
+        lightplanner::trace::Seal::Unchained => eprintln!(
+            "warning: {} is unchained (trace format version 1): an edit of it cannot be detected",
+            args.trace.display()
+        ),
+        lightplanner::trace::Seal::Broken { line } => eprintln!(
+            "error: {}:{line}: the hash chain breaks here: the trace was edited (or keyed with another {})",
+            args.trace.display(),
+            lightplanner::trace::chain::KEY_VAR
+        ),
+        lightplanner::trace::Seal::Intact => {}
+    }
+    for t in &report.tampered {
+        eprintln!("error: step {}: {}", t.step, t.reason);
+    }
+    if !report.complete {
+        eprintln!(
+            "error: {} is incomplete: it ends before its `end` event (the run was cut off)",
+            args.trace.display()
+        );
+    }
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
@@ -264,9 +285,18 @@ pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
                 serde_json::to_string(&m.replayed)?
             );
         }
+        let verdict = if report.same {
+            "same"
+        } else if !report.tampered.is_empty() || matches!(report.seal, lightplanner::trace::Seal::Broken { .. }) {
+            "TAMPERED"
+        } else if !report.complete {
+            "INCOMPLETE"
+        } else {
+            "DIFFERENT"
+        };
         println!(
             "{}: {} actions re-executed, {} differ; goal {}",
-            if report.same { "same" } else { "DIFFERENT" },
+            verdict,
             report.actions,
             report.mismatches.len(),
             match report.goal_met {

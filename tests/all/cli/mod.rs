@@ -5,6 +5,7 @@ mod console;
 mod hardening;
 mod mcp;
 mod mobile;
+mod tamper;
 
 pub use crate::support::{bin, repo_root};
 use serde_json::Value;
@@ -18,6 +19,21 @@ fn run(cmd: &mut Command) -> (i32, String, String) {
 
 fn json_lines(stdout: &str) -> Vec<Value> {
     stdout.lines().map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}"))).collect()
+}
+
+/// Trace lines sealed afresh (the chain recomputed over each line as it now reads).
+fn rechain(text: &str) -> String {
+    use lightplanner::trace::chain::{Chain, seal, unseal};
+    let mut chain = Chain::new(None);
+    let mut out = String::new();
+    for line in text.lines() {
+        let event = unseal(line).0.into_owned();
+        let value = chain.value_for(&event);
+        out.push_str(&seal(&event, &value));
+        out.push('\n');
+        chain.advance(value);
+    }
+    out
 }
 
 /// A copy of the repository's catalog folders (what `check` reads) in a temp folder.
@@ -337,9 +353,9 @@ fn replay_names_a_step_whose_pack_changed_and_refuses_it_with_strict() {
     let recorded =
         events.iter().find_map(|e| e["pack"]["component_sha256"].as_str()).expect("actions record their pack");
     assert_eq!(recorded.len(), 64);
-    // As if the trace had been made with another build of the pack.
+    // As if the trace had been made with another build of the pack (and chained as written).
     let other = "0".repeat(64);
-    std::fs::write(&trace, text.replace(recorded, &other)).unwrap();
+    std::fs::write(&trace, rechain(&text.replace(recorded, &other))).unwrap();
     let (code, stdout, stderr) = run(bin().args(["replay", "--json"]).arg(&trace));
     assert_eq!(code, 0, "outcomes are still the same: {stdout}");
     assert!(

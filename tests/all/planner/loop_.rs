@@ -53,7 +53,7 @@ fn a_recorded_trace_replays_to_the_same_result() {
                 .lines()
                 .map(|l| {
                     let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-                    for key in ["times", "decode_ms", "prefill_ms", "model", "summary"] {
+                    for key in ["times", "decode_ms", "prefill_ms", "model", "summary", "chain"] {
                         v.as_object_mut().unwrap().remove(key);
                     }
                     v
