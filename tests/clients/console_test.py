@@ -14,22 +14,13 @@ reload log. Prints "all N checks passed".
 import argparse
 import json
 import os
-import sys
 import urllib.request
 from pathlib import Path
 
+from checks import CHECKS, check
 from playwright.sync_api import expect, sync_playwright
 
-CHECKS = []
 TIMEOUT_MS = 60_000
-
-
-def check(name, ok, detail=""):
-    CHECKS.append(name)
-    if not ok:
-        print(f"FAILED: {name}: {detail}", file=sys.stderr)
-        sys.exit(1)
-    print(f"ok: {name}")
 
 
 def api(url, token, path):

@@ -19,25 +19,16 @@ import base64
 import json
 import os
 import statistics
-import sys
 import time
 import urllib.error
 import urllib.request
 from pathlib import Path
 
 import httpx2
+from checks import CHECKS, check
 from mcp import Client, StdioServerParameters
 
 REPO = Path(__file__).resolve().parents[2]
-CHECKS = []
-
-
-def check(name, ok, detail=""):
-    CHECKS.append(name)
-    if not ok:
-        print(f"FAILED: {name}: {detail}", file=sys.stderr)
-        sys.exit(1)
-    print(f"ok: {name}")
 
 
 def without_annotations(schema):

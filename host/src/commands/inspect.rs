@@ -42,16 +42,8 @@ pub struct SkillsArgs {
 /// Arguments of `call`.
 #[derive(Debug, Args)]
 pub struct CallArgs {
-    /// Robot profile: a built-in name or a path.
-    #[arg(long, default_value = "ur3-tabletop")]
-    robot: String,
-    /// Scene for the simulator: a built-in name (blocks-basic) or a path to a scene file.
-    /// Default: the profile's scene.
-    #[arg(long)]
-    scene: Option<String>,
-    /// Trial seed of the world: placement jitter and perception noise (0: none).
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[command(flatten)]
+    world: super::WorldArgs,
     /// Print the final world state as JSON after the outcomes (simulator only).
     #[arg(long)]
     state: bool,
@@ -153,7 +145,7 @@ pub fn skills(args: SkillsArgs) -> Result<ExitCode> {
 
 /// `call`.
 pub fn call(args: CallArgs) -> Result<ExitCode> {
-    let CallArgs { robot, scene, seed, state, calls, json } = args;
+    let CallArgs { world: super::WorldArgs { robot, scene, seed }, state, calls, json } = args;
     if !calls.len().is_multiple_of(2) {
         bail!("calls come in pairs: SKILL 'ARGS-JSON' (got {} values)", calls.len());
     }

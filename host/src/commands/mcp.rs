@@ -11,15 +11,8 @@ use std::process::ExitCode;
 /// Arguments of `lightplanner mcp`.
 #[derive(Debug, Args)]
 pub struct McpArgs {
-    /// Robot profile: a built-in name or a path.
-    #[arg(long, default_value = "ur3-tabletop")]
-    robot: String,
-    /// Scene for a simulated robot (built-in name or path); default: the profile's.
-    #[arg(long)]
-    scene: Option<String>,
-    /// Simulator seed: placement jitter and perception noise (0: none).
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[command(flatten)]
+    world: super::WorldArgs,
     /// Serve streamable HTTP at http://ADDR/mcp instead of stdio. Anything but loopback needs
     /// --token.
     #[arg(long, value_name = "ADDR")]
@@ -50,19 +43,19 @@ pub fn run(args: McpArgs) -> Result<ExitCode> {
         );
     }
     let operator = if args.approve { Some(operator(args.http.is_none())?) } else { None };
-    let controller = mcp::open(&args.robot, args.scene.as_deref(), args.seed, operator)?;
+    let controller = mcp::open(&args.world.robot, args.world.scene.as_deref(), args.world.seed, operator)?;
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     runtime.block_on(async move {
         match args.http {
             None => {
-                eprintln!("lightplanner mcp: robot {} on stdio", args.robot);
+                eprintln!("lightplanner mcp: robot {} on stdio", args.world.robot);
                 mcp::serve_stdio(controller).await?;
                 Ok::<_, anyhow::Error>(())
             }
             Some(addr) => {
                 let app = mcp::http_router(controller, args.token);
                 let listener = tokio::net::TcpListener::bind(addr).await.with_context(|| format!("--http {addr}"))?;
-                eprintln!("lightplanner mcp: robot {} on http://{}/mcp", args.robot, listener.local_addr()?);
+                eprintln!("lightplanner mcp: robot {} on http://{}/mcp", args.world.robot, listener.local_addr()?);
                 let limits = ConnectionLimits {
                     max_connections: args.max_connections as usize,
                     header_timeout: std::time::Duration::from_secs(10),

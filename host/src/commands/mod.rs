@@ -33,6 +33,21 @@ pub struct Cli {
     command: Command,
 }
 
+/// The robot a command drives and the simulated world it is in (`call`, `mcp`).
+#[derive(Debug, clap::Args)]
+pub struct WorldArgs {
+    /// Robot profile: a built-in name or a path.
+    #[arg(long, default_value = "ur3-tabletop")]
+    pub robot: String,
+    /// Scene for the simulator: a built-in name (blocks-basic) or a path to a scene file.
+    /// Default: the profile's scene.
+    #[arg(long)]
+    pub scene: Option<String>,
+    /// Trial seed of the world: placement jitter and perception noise (0: none).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Check schemas, packs, robot profiles, tasks and scenes; exit 1 with `file: field:

@@ -4,11 +4,11 @@
 //! one-controller rule. Without Python or the package these tests fail and say what is missing.
 
 use super::repo_copy;
-use crate::support::{bin, repo_root};
+use crate::support::{Listening, bin, repo_root, spawn_listening};
 use lightplanner::robot::control::ControlLock;
 use serde_json::{Value, json};
-use std::io::{BufRead, BufReader, Write};
-use std::process::{Child, Command, Stdio};
+use std::io::Write;
+use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 
 /// Run the client script with `args`; its stdout when every check passed.
@@ -35,7 +35,7 @@ fn client(args: &[&str], env: &[(&str, &str)], log: &str) -> String {
 
 /// An `mcp --http` process on a free loopback port, killed when dropped.
 struct HttpServer {
-    child: Child,
+    process: Listening,
     /// `http://127.0.0.1:PORT/mcp`.
     url: String,
     log: Arc<Mutex<String>>,
@@ -43,42 +43,15 @@ struct HttpServer {
 
 impl HttpServer {
     fn start(extra: &[&str]) -> Self {
-        let mut child = bin()
-            .args(["mcp", "--http", "127.0.0.1:0"])
-            .args(extra)
-            .stdin(Stdio::piped())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("the lightplanner binary starts");
-        let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-        let log = Arc::new(Mutex::new(String::new()));
-        let url = loop {
-            let Some(Ok(line)) = lines.next() else {
-                let _ = child.kill();
-                panic!("mcp exited before listening:\n{}", log.lock().unwrap());
-            };
-            log.lock().unwrap().push_str(&format!("{line}\n"));
-            if let Some((_, url)) = line.split_once(" on ")
-                && line.starts_with("lightplanner mcp:")
-            {
-                break url.trim().to_string();
-            }
-        };
-        let sink = log.clone();
-        std::thread::spawn(move || {
-            for line in lines.map_while(Result::ok) {
-                sink.lock().unwrap().push_str(&format!("{line}\n"));
-            }
+        let mut cmd = bin();
+        cmd.args(["mcp", "--http", "127.0.0.1:0"]).args(extra).stdin(Stdio::piped()).stdout(Stdio::null());
+        let process = spawn_listening(cmd, |line| {
+            line.strip_prefix("lightplanner mcp: ")
+                .and_then(|rest| rest.split_once(" on "))
+                .map(|(_, url)| url.trim().to_string())
         });
-        Self { child, url, log }
-    }
-}
-
-impl Drop for HttpServer {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        let (url, log) = (process.found.clone(), process.log.clone());
+        Self { process, url, log }
     }
 }
 
@@ -121,7 +94,7 @@ fn the_official_mcp_client_drives_the_robot_over_http() {
 fn an_operator_who_declines_stops_the_motion_over_mcp() {
     let mut server = HttpServer::start(&["--approve"]);
     // One answer for the one valid motion the client makes; a detection asks nothing.
-    server.child.stdin.as_mut().unwrap().write_all(b"n\n").unwrap();
+    server.process.child.stdin.as_mut().unwrap().write_all(b"n\n").unwrap();
     let log = server.log.clone();
     let args = ["http", "--url", &server.url, "--refused", "declined"];
     client(&args, &[("LIGHTPLANNER_MCP_CALLS", "3")], &log.lock().unwrap().clone());

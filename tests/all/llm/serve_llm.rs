@@ -5,15 +5,15 @@
 //! packages or the model these tests fail and say what is missing.
 
 use super::{model_path, run_traced, run_traced_on};
-use crate::support::{bin, repo_root};
+use crate::support::{Listening, bin, repo_root, spawn_listening};
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
-use std::process::{Child, Stdio};
+use std::process::Stdio;
 use std::sync::{Arc, Mutex};
 
 /// A `serve-llm` process on a free loopback port, killed when dropped.
 struct Server {
-    child: Child,
+    _process: Listening,
     /// `http://127.0.0.1:PORT/v1`.
     url: String,
     /// The name it serves the model under.
@@ -24,52 +24,28 @@ struct Server {
 
 impl Server {
     fn start() -> Self {
-        let mut child = bin()
-            .args([
-                "serve-llm",
-                "--addr",
-                "127.0.0.1:0",
-                "--prefix-cache",
-                "off",
-                "--context",
-                "4096",
-                "--threads",
-                "2",
-            ])
-            .arg("--model")
-            .arg(format!("gguf:{}", model_path().display()))
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("the lightplanner binary starts");
-        let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-        let log = Arc::new(Mutex::new(String::new()));
-        let (model, url) = loop {
-            let Some(Ok(line)) = lines.next() else {
-                let _ = child.kill();
-                panic!("serve-llm exited before listening:\n{}", log.lock().unwrap());
-            };
-            log.lock().unwrap().push_str(&format!("{line}\n"));
-            if let Some(rest) = line.strip_prefix("lightplanner serve-llm: ")
-                && let Some((model, url)) = rest.rsplit_once(" on ")
-            {
-                break (model.to_string(), url.split_whitespace().next().unwrap().to_string());
-            }
-        };
-        let sink = log.clone();
-        std::thread::spawn(move || {
-            for line in lines.map_while(Result::ok) {
-                sink.lock().unwrap().push_str(&format!("{line}\n"));
-            }
+        let mut cmd = bin();
+        cmd.args([
+            "serve-llm",
+            "--addr",
+            "127.0.0.1:0",
+            "--prefix-cache",
+            "off",
+            "--context",
+            "4096",
+            "--threads",
+            "2",
+        ])
+        .arg("--model")
+        .arg(format!("gguf:{}", model_path().display()))
+        .stdout(Stdio::null());
+        let process = spawn_listening(cmd, |line| {
+            let (model, url) = line.strip_prefix("lightplanner serve-llm: ")?.rsplit_once(" on ")?;
+            Some(format!("{model} {}", url.split_whitespace().next()?))
         });
-        Self { child, url, model, log }
-    }
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        let (model, url) = process.found.rsplit_once(' ').map(|(m, u)| (m.to_string(), u.to_string())).unwrap();
+        let log = process.log.clone();
+        Self { _process: process, url, model, log }
     }
 }
 
