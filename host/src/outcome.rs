@@ -38,6 +38,10 @@ pub enum Cause {
     /// `pick` while holding) or its box is of an object the skill does not act on (a `pick` of
     /// a button). Refused before anything moved; the feedback says what is feasible.
     Infeasible,
+    /// The call was cut off while it ran: an emergency stop, or the host died during it (a
+    /// resumed journal's action without an outcome). The arm holds where it stopped; what it
+    /// did is known only from fresh perception.
+    Interrupted,
 }
 
 impl Cause {
@@ -53,6 +57,7 @@ impl Cause {
             Cause::InvalidOutput => "invalid-output",
             Cause::Backend => "backend",
             Cause::Infeasible => "infeasible",
+            Cause::Interrupted => "interrupted",
         }
     }
 

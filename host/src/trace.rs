@@ -11,7 +11,7 @@ use crate::memory::MemoryMode;
 use crate::outcome::{Outcome, Violation};
 use serde::{Deserialize, Serialize};
 use std::fs::File;
-use std::io::{BufRead, BufReader, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// The trace format version written in the `start` event (2: every line chained).
@@ -149,6 +149,36 @@ pub enum Event {
         /// Milliseconds per phase.
         times: PhaseTimes,
     },
+    /// A physical action about to run: written and synced to disk before its skill is called,
+    /// so a host that dies during the motion leaves it in the journal. Its `outcome` (also
+    /// synced) follows; an intent without one is what `run --resume` resolves first.
+    Intent {
+        /// 1-based step.
+        step: usize,
+        /// The skill.
+        skill: String,
+    },
+    /// An action the emergency stop cut off while it ran: the arm held where it was. Resume
+    /// treats it as an intent without an outcome.
+    Interrupted {
+        /// 1-based step.
+        step: usize,
+        /// The skill.
+        skill: String,
+        /// What stopped it.
+        reason: String,
+    },
+    /// A run taken up again from its journal (`run --resume`): the steps before were rebuilt
+    /// (in the simulator, by re-running their executed actions), none re-actuated.
+    Resume {
+        /// The last step the journal held an outcome for.
+        after_step: usize,
+        /// Executed actions re-run to rebuild the simulated world.
+        rebuilt: usize,
+        /// The step whose action had an intent and no outcome, resolved next.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pending: Option<usize>,
+    },
     /// The run's end.
     End {
         /// The summary.
@@ -212,6 +242,45 @@ impl TraceWriter {
         Ok(Self { file: File::create(path).map_err(err)?, path: path.to_path_buf(), chain, written: 0 })
     }
 
+    /// Open an existing trace to go on writing it (`run --resume`): a line torn by a kill is
+    /// cut off, and the chain continues from the last whole line. The trace must be chained
+    /// and intact: a journal that was edited is not resumed.
+    pub fn append(path: &Path) -> Result<(Self, CheckedTrace), TraceError> {
+        let name = path.display().to_string();
+        let err = |reason: String| TraceError { path: name.clone(), line: None, reason };
+        let (checked, whole) = read_journal(path, chain::Chain::from_env())?;
+        match checked.seal {
+            Seal::Intact => {}
+            Seal::Unchained => {
+                return Err(err("it is unchained (trace format version 1): it cannot be resumed".into()));
+            }
+            Seal::Broken { line } => {
+                return Err(TraceError {
+                    path: name,
+                    line: Some(line),
+                    reason: format!("the hash chain breaks here (edited, or keyed with another {})", chain::KEY_VAR),
+                });
+            }
+        }
+        let file = std::fs::OpenOptions::new().write(true).open(path).map_err(|e| err(e.to_string()))?;
+        file.set_len(whole).map_err(|e| err(format!("cannot cut its torn last line: {e}")))?;
+        let mut file = file;
+        std::io::Seek::seek(&mut file, std::io::SeekFrom::End(0)).map_err(|e| err(e.to_string()))?;
+        let writer = Self { file, path: path.to_path_buf(), chain: checked.chain.clone(), written: whole };
+        Ok((writer, checked))
+    }
+
+    /// Append one event and make it durable (`fsync`): the journal's intents and their
+    /// outcomes, which must survive a power cut, not only a crash of the process.
+    pub fn write_synced(&mut self, event: &Event) -> Result<(), TraceError> {
+        self.write(event)?;
+        self.file.sync_data().map_err(|e| TraceError {
+            path: self.path.display().to_string(),
+            line: None,
+            reason: format!("cannot sync the journal to disk ({e})"),
+        })
+    }
+
     /// Append one event and flush it to the OS. When the write fails (a full disk), what
     /// went out of this event is cut off again, so the file stays a readable trace of every
     /// event before it (docs/reliability.md row 25).
@@ -264,6 +333,8 @@ pub struct CheckedTrace {
     pub events: Vec<Event>,
     /// Whether the chain holds.
     pub seal: Seal,
+    /// The chain after the last line (where an appended line continues it).
+    pub chain: chain::Chain,
 }
 
 /// Read every event of a trace (its chain is not checked: [`read_checked`] does).
@@ -272,7 +343,32 @@ pub fn read(path: &Path) -> Result<Vec<Event>, TraceError> {
 }
 
 /// Read every event of a trace and check its chain, starting from `chain`.
-pub fn read_checked(path: &Path, mut chain: chain::Chain) -> Result<CheckedTrace, TraceError> {
+pub fn read_checked(path: &Path, chain: chain::Chain) -> Result<CheckedTrace, TraceError> {
+    let name = path.display().to_string();
+    let bytes = read_regular(path)?;
+    let text = std::str::from_utf8(&bytes).map_err(|e| TraceError {
+        path: name.clone(),
+        line: None,
+        reason: format!("not UTF-8 text: {e}"),
+    })?;
+    check_text(&name, text, chain)
+}
+
+/// A journal as a killed run left it: every whole line checked, a last line the kill tore
+/// (no newline at its end) left out; and the length in bytes of the whole lines.
+pub fn read_journal(path: &Path, chain: chain::Chain) -> Result<(CheckedTrace, u64), TraceError> {
+    let name = path.display().to_string();
+    let bytes = read_regular(path)?;
+    let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let text = std::str::from_utf8(&bytes[..whole]).map_err(|e| TraceError {
+        path: name.clone(),
+        line: None,
+        reason: format!("not UTF-8 text: {e}"),
+    })?;
+    Ok((check_text(&name, text, chain)?, whole as u64))
+}
+
+fn read_regular(path: &Path) -> Result<Vec<u8>, TraceError> {
     let name = path.display().to_string();
     // A FIFO or a device would block or never end: a trace is a regular file.
     let regular =
@@ -280,16 +376,19 @@ pub fn read_checked(path: &Path, mut chain: chain::Chain) -> Result<CheckedTrace
     if !regular.is_file() {
         return Err(TraceError { path: name, line: None, reason: "not a regular file".into() });
     }
-    let file = File::open(path).map_err(|e| TraceError { path: name.clone(), line: None, reason: e.to_string() })?;
+    std::fs::read(path).map_err(|e| TraceError { path: name, line: None, reason: e.to_string() })
+}
+
+/// The events of a trace's text, its chain checked from `chain` on.
+pub fn check_text(name: &str, text: &str, mut chain: chain::Chain) -> Result<CheckedTrace, TraceError> {
     let mut events = Vec::new();
     let (mut sealed, mut unsealed, mut broken) = (0usize, 0usize, None);
-    for (i, line) in BufReader::new(file).lines().enumerate() {
-        let err = |reason: String| TraceError { path: name.clone(), line: Some(i + 1), reason };
-        let line = line.map_err(|e| err(e.to_string()))?;
+    for (i, line) in text.lines().enumerate() {
+        let err = |reason: String| TraceError { path: name.to_string(), line: Some(i + 1), reason };
         if line.trim().is_empty() {
             continue;
         }
-        let (text, value) = chain::unseal(&line);
+        let (text, value) = chain::unseal(line);
         match value {
             Some(value) => {
                 sealed += 1;
@@ -315,9 +414,13 @@ pub fn read_checked(path: &Path, mut chain: chain::Chain) -> Result<CheckedTrace
         (None, _, _) => Seal::Broken { line: 1 },
     };
     if !matches!(events.first(), Some(Event::Start { .. })) {
-        return Err(TraceError { path: name, line: Some(1), reason: "a trace starts with a `start` event".into() });
+        return Err(TraceError {
+            path: name.to_string(),
+            line: Some(1),
+            reason: "a trace starts with a `start` event".into(),
+        });
     }
-    Ok(CheckedTrace { events, seal })
+    Ok(CheckedTrace { events, seal, chain })
 }
 
 /// What constrained decoding did in one reply, as a trace keeps it.

@@ -282,6 +282,11 @@ impl BackendWorker {
         }
     }
 
+    /// The protective stop itself, for a caller on another thread (the emergency stop).
+    pub fn stopper(&self) -> Arc<dyn Fn() + Send + Sync> {
+        self.stop.clone()
+    }
+
     /// Protective stop, out of band: works even when the backend thread is stuck.
     pub fn halt(&self) {
         (self.stop)();

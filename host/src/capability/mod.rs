@@ -4,6 +4,7 @@
 //! Data flows skill -> capability (host impl, safety envelope) -> backend worker -> backend.
 
 pub mod backend;
+pub mod estop;
 pub mod faults;
 pub mod mock;
 pub mod safety;

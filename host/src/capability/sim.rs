@@ -14,7 +14,14 @@ pub struct SimBackend {
     pub world: World,
     /// How many protective stops the host issued.
     pub stops: Arc<AtomicUsize>,
+    /// Motions take real time: this many seconds per second the simulated arm needs at its
+    /// commanded speed (0: at once). From `LIGHTPLANNER_SIM_REALTIME`; a protective stop (the
+    /// emergency stop) halts such a motion where the arm is.
+    pub realtime: f64,
 }
+
+/// The environment variable giving [`SimBackend::realtime`].
+pub const REALTIME_VAR: &str = "LIGHTPLANNER_SIM_REALTIME";
 
 /// Read a scene file.
 pub fn load_scene(location: &Location) -> Result<Scene, Diagnostic> {
@@ -25,7 +32,12 @@ pub fn load_scene(location: &Location) -> Result<Scene, Diagnostic> {
 impl SimBackend {
     /// A world built from `scene` under trial seed `seed` (0: exactly the file, no noise).
     pub fn new(scene: &Scene, seed: u64) -> Result<Self, SimError> {
-        Ok(Self { world: World::new(scene, seed)?, stops: Arc::default() })
+        let realtime = std::env::var(REALTIME_VAR)
+            .ok()
+            .and_then(|v| v.parse::<f64>().ok())
+            .filter(|f| f.is_finite() && *f > 0.0)
+            .unwrap_or(0.0);
+        Ok(Self { world: World::new(scene, seed)?, stops: Arc::default(), realtime })
     }
 }
 
@@ -77,7 +89,33 @@ impl Backend for SimBackend {
     }
 
     fn move_linear(&mut self, target: Pose, speed: f64) -> Result<(), BackendError> {
-        self.world.move_linear(sim_pose(target), speed).map_err(refused)
+        let target = sim_pose(target);
+        if self.realtime > 0.0 && speed > 0.0 {
+            let from = self.world.pose();
+            let metres =
+                ((target.x - from.x).powi(2) + (target.y - from.y).powi(2) + (target.z - from.z).powi(2)).sqrt();
+            let total = std::time::Duration::from_secs_f64(metres / speed * self.realtime);
+            let ticks = (total.as_millis() / 10).max(1) as u32;
+            let stops = self.stops.load(Ordering::SeqCst);
+            for tick in 1..=ticks {
+                std::thread::sleep(total / ticks);
+                if self.stops.load(Ordering::SeqCst) != stops {
+                    let f = f64::from(tick) / f64::from(ticks);
+                    let at = |a: f64, b: f64| a + (b - a) * f;
+                    let partway = lightplanner_sim::Pose {
+                        x: at(from.x, target.x),
+                        y: at(from.y, target.y),
+                        z: at(from.z, target.z),
+                        roll: at(from.roll, target.roll),
+                        pitch: at(from.pitch, target.pitch),
+                        yaw: at(from.yaw, target.yaw),
+                    };
+                    let _ = self.world.move_linear(partway, speed);
+                    return Err(BackendError::Refused("a protective stop halted the motion partway".into()));
+                }
+            }
+        }
+        self.world.move_linear(target, speed).map_err(refused)
     }
 
     fn open_gripper(&mut self) -> Result<GripperState, BackendError> {

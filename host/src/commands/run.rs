@@ -2,13 +2,14 @@
 //! reasoning, each action and its outcome as they happen, operator approval, Ctrl-C — and
 //! print the summary (`--json`: only JSON on stdout, the human stream on stderr).
 
-use super::terminal::{Terminal, stop_on_ctrl_c};
+use super::terminal::{Terminal, stop_on_ctrl_c_with_estop};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use lightplanner::catalog::{self, Location};
 use lightplanner::memory::MemoryMode;
 use lightplanner::model::openai::OpenAiOptions;
 use lightplanner::model::{ModelSpec, OpenOptions};
+use lightplanner::planner::resume::{self, Journal};
 use lightplanner::planner::{self, Planner, RunOptions};
 use lightplanner::task::Task;
 use lightplanner::trace::TraceWriter;
@@ -36,9 +37,18 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Where replies come from: a registry name (qwen2.5-coder-1.5b-instruct, pulled on first
-    /// use), gguf:PATH, scripted, replay:TRACE or openai:URL[#model].
-    #[arg(long, default_value = "qwen2.5-coder-1.5b-instruct")]
-    model: String,
+    /// use), gguf:PATH, scripted, replay:TRACE or openai:URL[#model]. Default:
+    /// qwen2.5-coder-1.5b-instruct, or with --resume the model the journal names.
+    #[arg(long)]
+    model: Option<String>,
+    /// Take up a run whose host died or that was stopped, from the trace it was writing (its
+    /// journal): the task, scene, robot, seed, memory mode and step limit are the journal's;
+    /// steps with an outcome are not repeated (the simulated world is rebuilt by re-running
+    /// them), an action cut off without an outcome is recorded as interrupted and the camera
+    /// looks again before anything moves (with --approve the operator decides whether to go
+    /// on); the trace is continued.
+    #[arg(long, value_name = "TRACE", conflicts_with_all = ["task", "task_file", "scene", "trace"])]
+    resume: Option<PathBuf>,
     /// Compact bounded memory, or the whole chat history (the paper's ablation).
     #[arg(long, value_enum, default_value_t = MemoryMode::Compact)]
     memory: MemoryMode,
@@ -98,6 +108,9 @@ pub struct RunArgs {
     #[arg(long)]
     json: bool,
 }
+
+/// The model `run` uses when none is given.
+pub const DEFAULT_MODEL: &str = "qwen2.5-coder-1.5b-instruct";
 
 /// How a boolean default shows in `--help`.
 pub const fn on_off(on: bool) -> &'static str {
@@ -166,11 +179,25 @@ fn load_task(args: &RunArgs) -> Result<Task> {
 
 /// `lightplanner run`.
 pub fn run(args: RunArgs) -> Result<ExitCode> {
-    let task = load_task(&args)?;
-    let spec: ModelSpec = args.model.parse()?;
-    let robot_name = args.robot.clone().unwrap_or_else(|| task.robot().to_string());
-    let robot = task.sim_robot(&robot_name, args.seed)?;
-    let stop = stop_on_ctrl_c("stopping after this step (Ctrl-C again to quit now)");
+    let journal = args.resume.as_deref().map(Journal::open).transpose()?;
+    let setup = journal.as_ref().map(Journal::setup).transpose()?;
+    let task = match &setup {
+        Some(setup) => setup.task.clone(),
+        None => load_task(&args)?,
+    };
+    let model_name = args.model.clone().or_else(|| setup.as_ref().map(|s| s.model.clone()));
+    let model_name = model_name.unwrap_or_else(|| DEFAULT_MODEL.to_string());
+    let spec: ModelSpec = model_name.parse()?;
+    let robot_name = match &setup {
+        Some(setup) => setup.robot.clone(),
+        None => args.robot.clone().unwrap_or_else(|| task.robot().to_string()),
+    };
+    let seed = setup.as_ref().map_or(args.seed, |s| s.seed);
+    let robot = task.sim_robot(&robot_name, seed)?;
+    let stop = stop_on_ctrl_c_with_estop(
+        "stopping after this step (Ctrl-C again: emergency stop, the arm holds where it is)",
+        robot.estop(),
+    );
     let mut local = args.local.options();
     local.generate.temperature = args.temperature;
     local.generate.top_p = args.top_p;
@@ -189,12 +216,12 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     let mut source = super::model::open(&spec, &options)?;
     let template = source.template().clone();
     let mut model = source.for_task(&task, &robot)?;
-    let defaults = RunOptions::defaults(&task, template, args.seed, &robot_name);
+    let defaults = RunOptions::defaults(&task, template, seed, &robot_name);
     let options = RunOptions {
-        max_steps: args.max_steps.unwrap_or(defaults.max_steps),
-        memory: args.memory,
-        derived: args.derived == "on",
-        examples: examples_for(&args.model, args.examples),
+        max_steps: args.max_steps.or(setup.as_ref().map(|s| s.max_steps)).unwrap_or(defaults.max_steps),
+        memory: setup.as_ref().map_or(args.memory, |s| s.memory),
+        derived: setup.as_ref().map_or(args.derived == "on", |s| s.derived),
+        examples: examples_for(&model_name, args.examples),
         bank: args.bank.as_deref().map(super::model::open_bank).transpose()?,
         approve: args.approve,
         trace_prompts: args.trace_prompts,
@@ -203,10 +230,19 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         plan: args.plan == "on",
         ..defaults
     };
-    let trace = args.trace.as_deref().map(TraceWriter::create).transpose()?;
     let out: Box<dyn Write> = if args.json { Box::new(std::io::stderr()) } else { Box::new(std::io::stdout()) };
     let mut terminal = Terminal { out, stop };
-    let summary = Planner::new(&robot, &task, options, trace).run(model.as_mut(), &mut terminal)?;
+    let summary = match journal {
+        Some(journal) => {
+            robot.check_feasibility(options.feasible_only);
+            let rebuilt = resume::rebuild(&robot, &journal, options.memory, options.derived, true)?;
+            Planner::new(&robot, &task, options, Some(journal.writer)).resume(rebuilt, model.as_mut(), &mut terminal)?
+        }
+        None => {
+            let trace = args.trace.as_deref().map(TraceWriter::create).transpose()?;
+            Planner::new(&robot, &task, options, trace).run(model.as_mut(), &mut terminal)?
+        }
+    };
     if args.json {
         println!("{}", serde_json::to_string(&summary)?);
     } else {

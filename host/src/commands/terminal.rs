@@ -47,6 +47,14 @@ impl Observer for Terminal {
                 let result = outcome.result.as_ref().map(|r| format!(" {r}")).unwrap_or_default();
                 writeln!(self.out, "← {status}{cause} {feedback}{result}")
             }
+            Event::Resume { after_step, rebuilt, pending } => {
+                let pending = pending.map(|p| format!("; step {p}'s action was cut off")).unwrap_or_default();
+                writeln!(
+                    self.out,
+                    "── resumed after step {after_step} ({rebuilt} actions rebuilt in the simulator){pending} ──"
+                )
+            }
+            Event::Interrupted { skill, reason, .. } => writeln!(self.out, "■ {skill} cut off: {reason}"),
             _ => Ok(()),
         };
         let _ = self.out.flush();
@@ -54,6 +62,30 @@ impl Observer for Terminal {
 
     fn approve(&mut self, action: &ParsedAction) -> Approval {
         ask_operator(action, &mut std::io::stdin().lock(), &mut std::io::stderr())
+    }
+
+    fn resolve_interrupted(&mut self, action: &ParsedAction) -> Approval {
+        let mut stderr = std::io::stderr();
+        let _ = writeln!(
+            stderr,
+            "{} {} was cut off before it finished; the camera has looked again (above).",
+            action.name, action.arguments
+        );
+        loop {
+            let _ = write!(stderr, "Go on from here? [y]es / [s]top: ");
+            let _ = stderr.flush();
+            let mut line = String::new();
+            if std::io::stdin().lock().read_line(&mut line).unwrap_or(0) == 0 {
+                return Approval::Stop;
+            }
+            match line.trim().to_ascii_lowercase().as_str() {
+                "y" | "yes" => return Approval::Yes,
+                "s" | "stop" => return Approval::Stop,
+                _ => {
+                    let _ = writeln!(stderr, "answer y or s");
+                }
+            }
+        }
     }
 
     fn should_stop(&self) -> bool {
@@ -92,6 +124,33 @@ pub fn stop_on_ctrl_c(message: &'static str) -> std::sync::Arc<std::sync::atomic
             std::process::exit(130);
         }
         eprintln!("\n{message}");
+    });
+    stop
+}
+
+/// [`stop_on_ctrl_c`] for a run that moves an arm: the first Ctrl-C stops after the step, the
+/// second presses the emergency stop (the running skill is cut off, the arm holds where it is,
+/// the journal records the interrupted action), a third quits at once.
+pub fn stop_on_ctrl_c_with_estop(
+    message: &'static str,
+    estop: lightplanner::capability::estop::EStop,
+) -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let presses = AtomicUsize::new(0);
+    let _ = ctrlc::set_handler(move || match presses.fetch_add(1, Ordering::SeqCst) {
+        0 => {
+            flag.store(true, Ordering::SeqCst);
+            eprintln!("\n{message}");
+        }
+        1 => {
+            estop.press();
+            eprintln!(
+                "\nemergency stop: the running skill is cut off, the arm holds where it is (Ctrl-C again to quit)"
+            );
+        }
+        _ => std::process::exit(130),
     });
     stop
 }

@@ -206,6 +206,7 @@ pub fn judge(task: &Task, steps: &[ExecutedStep], end: EndReason, goal: Option<&
             EndReason::InvalidReplies => "invalid-replies",
             EndReason::ModelError => "model-error",
             EndReason::Stopped => "stopped",
+            EndReason::EStopped => "e-stopped",
             EndReason::Finished => unreachable!(),
         };
         let last = steps.last().map_or(0, |s| s.step);

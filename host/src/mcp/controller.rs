@@ -125,7 +125,7 @@ impl Controller {
         let Session { operator, .. } = &mut *session;
         let mut ask = |a: &ParsedAction| operator.as_mut().map_or(Approval::Yes, |o| o(a));
         let approver: Option<Approver<'_>> = Some(&mut ask);
-        let done = dispatch::dispatch(&self.robot, &action, &checked, approver);
+        let done = dispatch::dispatch(&self.robot, &action, &checked, approver, None);
         drop(held);
         let (outcome, executed, took) = match done {
             Some(done) => (done.outcome, done.executed, done.took),

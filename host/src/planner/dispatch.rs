@@ -78,13 +78,18 @@ impl Dispatched {
 /// Someone who says yes or no to a motion before it runs (`--approve`).
 pub type Approver<'a> = &'a mut dyn FnMut(&ParsedAction) -> Approval;
 
+/// Whoever writes a motion's intent down before it runs (the planner's journal); an error
+/// means it could not be kept, and then nothing moves.
+pub type Journal<'a> = &'a mut dyn FnMut(&ParsedAction) -> Result<(), String>;
+
 /// Dispatch `action`, checked as `checked` says. A motion is put to `approve` first when one
-/// is given. `None`: the operator stopped (nothing ran).
+/// is given, then its intent to `journal`. `None`: the operator stopped (nothing ran).
 pub fn dispatch(
     robot: &Robot,
     action: &ParsedAction,
     checked: &Checked,
     approve: Option<Approver<'_>>,
+    journal: Option<Journal<'_>>,
 ) -> Option<Dispatched> {
     if !checked.unsourced.is_empty() {
         return Some(Dispatched::refused(Outcome::invalid_args(&action.name, checked.unsourced.clone())));
@@ -103,6 +108,10 @@ pub fn dispatch(
                 return Some(Dispatched::refused(Outcome::host_failure(&action.name, Cause::Denied, why)));
             }
             Approval::Stop => return None,
+        }
+        if let Some(Err(why)) = journal.map(|write| write(action)) {
+            let why = format!("The journal could not be written ({why}); nothing was moved.");
+            return Some(Dispatched::refused(Outcome::host_failure(&action.name, Cause::Denied, why)));
         }
     }
     let held_before = robot.gripper_holding();

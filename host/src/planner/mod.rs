@@ -11,6 +11,7 @@ pub mod grammar;
 pub mod prompt;
 pub mod references;
 pub mod rerun;
+pub mod resume;
 pub mod templates;
 
 pub use dispatch::Approval;
@@ -129,6 +130,11 @@ pub trait Observer {
     fn approve(&mut self, _action: &ParsedAction) -> Approval {
         Approval::Yes
     }
+    /// A resumed run's action that was cut off (`run --resume --approve`): whether to go on,
+    /// asked after the camera looked again; `Stop` ends the run before anything moves.
+    fn resolve_interrupted(&mut self, _action: &ParsedAction) -> Approval {
+        Approval::Yes
+    }
     /// Whether the user asked to stop (Ctrl-C); checked between steps.
     fn should_stop(&self) -> bool {
         false
@@ -156,6 +162,9 @@ pub enum EndReason {
     ModelError,
     /// The operator or Ctrl-C stopped it.
     Stopped,
+    /// The emergency stop cut off the running skill; the arm held where it was.
+    #[serde(rename = "e-stopped")]
+    EStopped,
 }
 
 /// The result of one run: the `--json` summary.
@@ -296,6 +305,15 @@ impl<'a> Planner<'a> {
         Ok(())
     }
 
+    /// [`Self::emit`], made durable: the journal's intents and the outcomes that close them.
+    fn emit_synced(&mut self, observer: &mut dyn Observer, event: Event) -> Result<(), PlanError> {
+        if let Some(trace) = &mut self.trace {
+            trace.write_synced(&event)?;
+        }
+        observer.event(&event);
+        Ok(())
+    }
+
     /// The chat for the next step, and the memory part of it.
     fn messages(&self, memory: &Memory) -> (Vec<Message>, String) {
         let mut messages = vec![Message::new("system", &self.system)];
@@ -339,8 +357,28 @@ impl<'a> Planner<'a> {
     /// action whose outcome would go unrecorded must not be followed by more, so the arm is
     /// sent home and the error says so (docs/reliability.md row 25).
     pub fn run(&mut self, model: &mut dyn Model, observer: &mut dyn Observer) -> Result<Summary, PlanError> {
-        match self.run_steps(model, observer) {
-            Err(PlanError::Trace(mut e)) => {
+        let result = self.run_steps(model, observer, None);
+        self.home_on_trace_error(result)
+    }
+
+    /// Take up a run from its journal (`run --resume`): `rebuilt` holds its steps (the robot's
+    /// world already rebuilt from them). An action left without an outcome is recorded as
+    /// interrupted and the last detection is run again before the model is asked for the next
+    /// step; with approval on, the operator is asked whether to go on at all. The trace is the
+    /// journal, continued.
+    pub fn resume(
+        &mut self,
+        rebuilt: resume::Rebuilt,
+        model: &mut dyn Model,
+        observer: &mut dyn Observer,
+    ) -> Result<Summary, PlanError> {
+        let result = self.run_steps(model, observer, Some(rebuilt));
+        self.home_on_trace_error(result)
+    }
+
+    fn home_on_trace_error(&self, result: Result<Summary, PlanError>) -> Result<Summary, PlanError> {
+        match result {
+            Err(PlanError::Trace(mut e)) if !self.robot.estop().is_pressed() => {
                 let homed = self.robot.with_backend(|b| b.home().map_err(|e| e.to_string()));
                 let how = match homed {
                     Ok(Ok(())) => "the run stopped there and the arm went home".to_string(),
@@ -354,8 +392,8 @@ impl<'a> Planner<'a> {
         }
     }
 
-    fn run_steps(&mut self, model: &mut dyn Model, observer: &mut dyn Observer) -> Result<Summary, PlanError> {
-        let started = Instant::now();
+    /// A fresh run's `start` event, with everything needed to rebuild its world.
+    fn start(&mut self, model: &dyn Model, observer: &mut dyn Observer) -> Result<(), PlanError> {
         let o = &self.options;
         let start = Event::Start {
             version: trace::TRACE_VERSION,
@@ -372,14 +410,35 @@ impl<'a> Planner<'a> {
         };
         self.emit(observer, start)?;
         self.robot.check_feasibility(self.options.feasible_only);
-        let mut memory = Memory::new(self.options.memory, self.options.derived);
+        Ok(())
+    }
+
+    fn run_steps(
+        &mut self,
+        model: &mut dyn Model,
+        observer: &mut dyn Observer,
+        resumed: Option<resume::Rebuilt>,
+    ) -> Result<Summary, PlanError> {
+        let started = Instant::now();
         let mut totals = PhaseTimes::default();
         let mut end = (EndReason::StepLimit, Some(format!("the step limit ({}) was reached", self.options.max_steps)));
-        let mut steps = 0;
-        if self.options.plan {
-            totals.add(&self.write_plan(1, &memory, model, observer)?);
+        let (mut memory, first, ended) = match resumed {
+            Some(rebuilt) => self.take_up(rebuilt, observer)?,
+            None => {
+                self.start(model, observer)?;
+                let memory = Memory::new(self.options.memory, self.options.derived);
+                if self.options.plan {
+                    totals.add(&self.write_plan(1, &memory, model, observer)?);
+                }
+                (memory, 1, None)
+            }
+        };
+        let mut steps = first - 1;
+        let ends_now = ended.is_some();
+        if let Some((reason, detail)) = ended {
+            end = (reason, Some(detail));
         }
-        for step in 1..=self.options.max_steps {
+        for step in (first..=self.options.max_steps).take_while(|_| !ends_now) {
             if observer.should_stop() {
                 end = (EndReason::Stopped, Some("stopped by the user".into()));
                 break;
@@ -415,8 +474,14 @@ impl<'a> Planner<'a> {
                 }
             }
         }
-        let (end, detail) = end;
-        if end == EndReason::Stopped {
+        let (mut end, mut detail) = end;
+        if self.robot.estop().is_pressed() && end != EndReason::Finished {
+            // An e-stop between motions: the run ends, and the arm does not move (no homing).
+            if end != EndReason::EStopped {
+                detail = Some("the emergency stop was pressed; the arm holds where it is".into());
+            }
+            end = EndReason::EStopped;
+        } else if end == EndReason::Stopped {
             let _ = self.robot.with_backend(|b| b.home());
         }
         let summary = self.summary(model, &memory, steps, end, detail, totals, started)?;
@@ -529,6 +594,7 @@ impl<'a> Planner<'a> {
         let parsed = action::parse(&reply.text);
         times.parse_ms = ms(t);
         let mut took = None;
+        let mut synced = false;
         let (outcome, executed, action) = match parsed {
             Err(err) => {
                 self.emit(
@@ -562,11 +628,42 @@ impl<'a> Planner<'a> {
                         pack: trace::PackProvenance::of(self.robot, &action.name),
                     },
                 )?;
+                // The journal: a motion's intent is on disk before the arm moves.
+                let mut intent = None;
+                let mut journal_error = None;
+                let trace = &mut self.trace;
+                let mut write_intent = |a: &ParsedAction| {
+                    let event = Event::Intent { step, skill: a.name.clone() };
+                    if let Some(trace) = trace.as_mut()
+                        && let Err(e) = trace.write_synced(&event)
+                    {
+                        let why = e.reason.clone();
+                        journal_error = Some(e);
+                        return Err(why);
+                    }
+                    intent = Some(event);
+                    Ok(())
+                };
                 let mut ask = |a: &ParsedAction| observer.approve(a);
                 let approver: Option<dispatch::Approver<'_>> = self.options.approve.then_some(&mut ask);
-                let Some(done) = dispatch::dispatch(self.robot, &action, &checked, approver) else {
+                let dispatched = dispatch::dispatch(self.robot, &action, &checked, approver, Some(&mut write_intent));
+                if let Some(e) = journal_error {
+                    return Err(PlanError::Trace(e));
+                }
+                let Some(done) = dispatched else {
                     return Ok(Step::Ended { end: EndReason::Stopped, detail: "stopped by the operator".into() });
                 };
+                if let Some(event) = intent {
+                    observer.event(&event);
+                    if done.outcome.cause == Some(Cause::Interrupted) {
+                        let reason = done.outcome.feedback.clone().unwrap_or_else(|| "the emergency stop".into());
+                        self.emit_synced(observer, Event::Interrupted { step, skill: action.name.clone(), reason })?;
+                        let detail =
+                            format!("the emergency stop cut off {}; the arm holds where it stopped", action.name);
+                        return Ok(Step::Ended { end: EndReason::EStopped, detail });
+                    }
+                    synced = true;
+                }
                 if let Some(skill_ms) = done.skill_ms {
                     times.skill_ms = skill_ms;
                 }
@@ -574,7 +671,12 @@ impl<'a> Planner<'a> {
                 (done.outcome, done.executed, Some(action))
             }
         };
-        self.emit(observer, Event::Outcome { step, outcome: outcome.clone(), executed, times })?;
+        let event = Event::Outcome { step, outcome: outcome.clone(), executed, times };
+        if synced {
+            self.emit_synced(observer, event)?
+        } else {
+            self.emit(observer, event)?
+        }
         let record = Box::new(StepRecord { step, reply: reply.text, action, outcome, executed, took });
         Ok(Step::Done { record, times })
     }

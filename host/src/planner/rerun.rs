@@ -96,7 +96,7 @@ pub enum RerunError {
 
 /// Replay the trace at `path`.
 pub fn rerun(path: &Path) -> Result<RerunReport, RerunError> {
-    let trace::CheckedTrace { events, seal } = trace::read_checked(path, trace::chain::Chain::from_env())?;
+    let trace::CheckedTrace { events, seal, .. } = trace::read_checked(path, trace::chain::Chain::from_env())?;
     let Some(Event::Start { task_ref, scene, instruction, robot, seed, .. }) = events.first() else {
         unreachable!("trace::read checks the start event")
     };
@@ -145,7 +145,8 @@ pub fn rerun(path: &Path) -> Result<RerunReport, RerunError> {
                     report.tampered.push(Tamper { step: *step, reason });
                     continue;
                 }
-                let done = super::dispatch::dispatch(&robot, &action, &checked, None).expect("nobody to stop a replay");
+                let done =
+                    super::dispatch::dispatch(&robot, &action, &checked, None, None).expect("nobody to stop a replay");
                 report.actions += 1;
                 if &done.outcome != outcome {
                     report.mismatches.push(Mismatch {

@@ -21,7 +21,7 @@ use crate::outcome::{Cause, Outcome, Status};
 use crate::pack::{self, Grant, LoadedPack};
 use crate::runtime::guest::RawOutcome;
 use crate::runtime::host::{Capabilities, HostState};
-use crate::runtime::{Limits, engine, ticks};
+use crate::runtime::{Limits, engine};
 use feasible::{Feasibility, Tracked, box_of};
 use lightplanner_sim::SceneState;
 use profile::RobotProfile;
@@ -216,7 +216,8 @@ impl Robot {
         backend: Box<dyn Backend>,
     ) -> Robot {
         let worker = BackendWorker::spawn(backend, Duration::from_millis(profile.limits.backend_timeout_ms));
-        let caps = Arc::new(Capabilities { worker, envelope: profile.safety });
+        let estop = crate::capability::estop::EStop::new(worker.stopper());
+        let caps = Arc::new(Capabilities { worker, envelope: profile.safety, estop });
         Robot {
             profile,
             location,
@@ -225,6 +226,11 @@ impl Robot {
             tracked: Mutex::new(Tracked::default()),
             checked: std::sync::atomic::AtomicBool::new(true),
         }
+    }
+
+    /// The robot's emergency stop ([`crate::capability::estop`]), to hand to whoever may press it.
+    pub fn estop(&self) -> crate::capability::estop::EStop {
+        self.caps.estop.clone()
     }
 
     /// The packs now.
@@ -336,6 +342,10 @@ impl Robot {
         if !violations.is_empty() {
             return Ok(Outcome::invalid_args(skill, violations));
         }
+        if self.caps.estop.is_pressed() {
+            let why = "The emergency stop is pressed: nothing runs until it is released.";
+            return Ok(Outcome::host_failure(skill, Cause::Interrupted, why));
+        }
         let feasibility = self.feasibility();
         if self.checked.load(std::sync::atomic::Ordering::Relaxed)
             && let Err(why) = feasibility.check_call(skill, args, schema.detection_sources())
@@ -396,7 +406,18 @@ impl Robot {
         if let Err(e) = store.set_fuel(limits.fuel) {
             return Outcome::host_failure(skill, Cause::Trap, format!("could not set the fuel budget: {e}"));
         }
-        store.set_epoch_deadline(ticks(limits.timeout_ms));
+        // Every tick the call is looked at: cut off when the emergency stop is pressed, when
+        // its deadline has passed (both trap as an interrupt; `classify` tells them apart).
+        let deadline = std::time::Instant::now() + Duration::from_millis(limits.timeout_ms);
+        let estop = self.caps.estop.clone();
+        store.epoch_deadline_callback(move |_| {
+            if estop.is_pressed() || std::time::Instant::now() >= deadline {
+                Ok(wasmtime::UpdateDeadline::Interrupt)
+            } else {
+                Ok(wasmtime::UpdateDeadline::Continue(1))
+            }
+        });
+        store.set_epoch_deadline(1);
         let result = pack.invoke(&mut store, skill, args);
         let state = store.data();
         match result {
@@ -465,6 +486,9 @@ fn merge_feedback(skill_said: Option<String>, host_says: &str) -> String {
 
 /// Which limit or fault stopped a call that did not return.
 fn classify(err: &wasmtime::Error, state: &HostState, limits: &Limits) -> (Cause, String) {
+    if state.estopped() {
+        return (Cause::Interrupted, "the emergency stop cut it off; the arm holds where it stopped".into());
+    }
     if state.memory.hit {
         return (Cause::Oom, format!("it tried to grow its memory past the {} MiB cap", limits.memory_mib));
     }

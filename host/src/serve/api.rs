@@ -18,7 +18,8 @@
 //! | `GET /tasks/{id}/trace` | the trace events so far, JSON lines |
 //! | `POST /tasks/{id}/approve` `{"accept": B}` | answer the running task's approval question |
 //! | `GET /tasks/{id}/frames/{step}` | the camera picture of a detection step (PNG, boxes drawn) |
-//! | `POST /stop` `{}` | stop the running task after its step (the arm goes home), cancel the queue |
+//! | `POST /stop` `{}` | stop the running task: a motion running now is cut off (the arm holds), else after its step (the arm goes home); cancel the queue |
+//! | `POST /estop` `{}` | emergency stop: cut off the running skill now, the arm holds where it is (no homing), cancel the queue |
 //! | `GET /metrics` | Prometheus text: tasks by state, steps, refusals, step time, queue length |
 //!
 //! Every POST must say `Content-Type: application/json` (a web page cannot send that without
@@ -61,6 +62,7 @@ pub fn router(shared: Arc<Shared>, token: Option<String>) -> Router {
         .route("/tasks/{id}/approve", post(approve))
         .route("/tasks/{id}/frames/{step}", get(frame))
         .route("/stop", post(stop))
+        .route("/estop", post(estop))
         .route("/metrics", get(metrics))
         .with_state(state.clone())
         .merge(info)
@@ -305,4 +307,11 @@ async fn stop(State(s): State<AppState>, body: Body<serde_json::Map<String, Valu
         return error(StatusCode::BAD_REQUEST, "body: {} (a JSON object)");
     }
     Json(json!({"stopped": s.shared.stop()})).into_response()
+}
+
+async fn estop(State(s): State<AppState>, body: Body<serde_json::Map<String, Value>>) -> Response {
+    if body.is_err() {
+        return error(StatusCode::BAD_REQUEST, "body: {} (a JSON object)");
+    }
+    Json(json!({"estopped": s.shared.estop()})).into_response()
 }

@@ -14,6 +14,7 @@ pub mod guard;
 pub mod listen;
 pub mod packs;
 mod recorder;
+mod restart;
 pub mod submit;
 
 use crate::model::{ModelError, Source};
@@ -48,6 +49,9 @@ pub enum ServeError {
     /// A run could not go on (its trace, its template, its world).
     #[error(transparent)]
     Plan(#[from] crate::planner::PlanError),
+    /// The journal of the task a killed server was running could not be taken up.
+    #[error(transparent)]
+    Resume(#[from] crate::planner::resume::ResumeError),
     /// The worker thread could not start.
     #[error("the serve worker: {0}")]
     Io(#[from] std::io::Error),
@@ -120,6 +124,9 @@ pub struct TaskRecord {
     /// Where its trace is written (`--trace-dir`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub trace_file: Option<String>,
+    /// Taken up from the journal a killed server left in `--trace-dir` (its `trace_file`).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub resumed: bool,
     /// The run's summary, once done.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub summary: Option<Value>,
@@ -142,6 +149,7 @@ impl TaskRecord {
             approve: self.approve,
             state: self.state,
             trace_file: self.trace_file.clone(),
+            resumed: self.resumed,
             summary: self.summary.clone(),
             error: self.error.clone(),
             stream: Vec::new(),
@@ -163,8 +171,12 @@ pub struct Shared {
     tasks: Mutex<BTreeMap<u64, TaskRecord>>,
     changed: tokio::sync::watch::Sender<u64>,
     stop: AtomicBool,
+    /// The running task's robot's emergency stop, and whether a motion is running on it now
+    /// (its intent written, its outcome not yet).
+    estop: Mutex<Option<crate::capability::estop::EStop>>,
+    in_motion: AtomicBool,
     next_id: AtomicU64,
-    jobs: Mutex<mpsc::Sender<(u64, Box<Task>)>>,
+    jobs: Mutex<mpsc::Sender<Job>>,
     options: ServeOptions,
     /// The names of the models tasks may choose, the default first.
     models: Vec<String>,
@@ -177,6 +189,13 @@ pub struct Shared {
     /// When the server started (seconds since the epoch): names its trace files apart from an
     /// earlier run's.
     started_unix: u64,
+}
+
+/// A queued task, with the journal it continues when it is one a killed server was running.
+struct Job {
+    id: u64,
+    task: Box<Task>,
+    journal: Option<Box<crate::planner::resume::Journal>>,
 }
 
 /// A camera picture (PNG).
@@ -267,6 +286,15 @@ impl Shared {
 
     /// Queue `submission` (its model one the server has); returns its id.
     pub fn submit(&self, submission: Submission) -> Result<u64, ServeError> {
+        self.queue(submission, None)
+    }
+
+    /// Queue a submission, or (with its journal) a task to take up again.
+    fn queue(
+        &self,
+        submission: Submission,
+        journal: Option<Box<crate::planner::resume::Journal>>,
+    ) -> Result<u64, ServeError> {
         let Submission { task, shown, seed, model, approve } = submission;
         let model = match model {
             None => self.models[0].clone(),
@@ -280,11 +308,14 @@ impl Shared {
         };
         let mut tasks = self.tasks.lock().unwrap();
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);
-        let trace_file = self
-            .options
-            .trace_dir
-            .as_ref()
-            .map(|dir| dir.join(format!("serve-{}-task-{id}.jsonl", self.started_unix)).display().to_string());
+        let trace_file = match &journal {
+            Some(journal) => Some(journal.path.clone()),
+            None => self
+                .options
+                .trace_dir
+                .as_ref()
+                .map(|dir| dir.join(format!("serve-{}-task-{id}.jsonl", self.started_unix)).display().to_string()),
+        };
         let record = TaskRecord {
             id,
             task: shown,
@@ -293,6 +324,7 @@ impl Shared {
             approve,
             state: TaskState::Queued,
             trace_file,
+            resumed: journal.is_some(),
             summary: None,
             error: None,
             stream: Vec::new(),
@@ -302,7 +334,7 @@ impl Shared {
         self.jobs
             .lock()
             .unwrap()
-            .send((id, Box::new(task)))
+            .send(Job { id, task: Box::new(task), journal })
             .map_err(|_| ServeError::Refused("the worker has stopped".into()))?;
         self.bump();
         Ok(id)
@@ -328,9 +360,23 @@ impl Shared {
         self.bump();
     }
 
-    /// Ask the running task to stop after its current step (the arm goes home); queued tasks
-    /// are cancelled. Returns how many tasks it touched.
+    /// Ask the running task to stop: a motion running now is cut off at once (the emergency
+    /// stop: the arm holds where it is), otherwise the run ends after its step and the arm goes
+    /// home; queued tasks are cancelled. Returns how many tasks it touched.
     pub fn stop(&self) -> usize {
+        self.stop_tasks(self.in_motion.load(Ordering::SeqCst))
+    }
+
+    /// The emergency stop: the running task's skill is cut off now, the arm holds where it is
+    /// (no homing), queued tasks are cancelled. Returns how many tasks it touched.
+    pub fn estop(&self) -> usize {
+        self.stop_tasks(true)
+    }
+
+    fn stop_tasks(&self, press: bool) -> usize {
+        if press && let Some(estop) = self.estop.lock().unwrap().as_ref() {
+            estop.press();
+        }
         let mut touched = 0;
         let mut tasks = self.tasks.lock().unwrap();
         for t in tasks.values_mut() {
@@ -427,6 +473,8 @@ pub fn start(robot: &str, models: Models, options: ServeOptions) -> Result<Arc<S
         tasks: Mutex::default(),
         changed: tokio::sync::watch::channel(0).0,
         stop: AtomicBool::new(false),
+        estop: Mutex::new(None),
+        in_motion: AtomicBool::new(false),
         next_id: AtomicU64::new(1),
         jobs: Mutex::new(jobs),
         options,
@@ -440,6 +488,7 @@ pub fn start(robot: &str, models: Models, options: ServeOptions) -> Result<Arc<S
     std::thread::Builder::new()
         .name("lightplanner-serve".into())
         .spawn(move || work(&worker, models, &queue, &lock))?;
+    shared.resume_unfinished();
     Ok(shared)
 }
 
@@ -449,15 +498,10 @@ enum Slot {
     Built(Box<Result<ServeModel, String>>),
 }
 
-fn work(
-    shared: &Shared,
-    models: Models,
-    queue: &mpsc::Receiver<(u64, Box<Task>)>,
-    lock: &crate::robot::control::ControlLock,
-) {
+fn work(shared: &Shared, models: Models, queue: &mpsc::Receiver<Job>, lock: &crate::robot::control::ControlLock) {
     let mut slots: Vec<(String, Slot)> =
         models.into_iter().map(|(name, factory)| (name, Slot::Waiting(Some(factory)))).collect();
-    for (id, task) in queue {
+    for Job { id, task, journal } in queue {
         let Some(record) = shared.try_start(id) else {
             shared.finish(id, |_| {});
             continue;
@@ -472,7 +516,7 @@ fn work(
         let held = lock.hold();
         let result = match (model.as_mut(), held) {
             (_, Err(e)) => Err(ServeError::Refused(format!("the robot's control lock: {e}"))),
-            (Ok(model), Ok(_held)) => run_one(shared, model, &record, &task),
+            (Ok(model), Ok(_held)) => run_one(shared, model, &record, &task, journal),
             (Err(e), Ok(_)) => Err(ServeError::Refused(format!("the model did not load: {e}"))),
         };
         match result {
@@ -495,23 +539,56 @@ fn work(
     }
 }
 
-fn run_one(shared: &Shared, model: &mut ServeModel, record: &TaskRecord, task: &Task) -> Result<Value, ServeError> {
+fn run_one(
+    shared: &Shared,
+    model: &mut ServeModel,
+    record: &TaskRecord,
+    task: &Task,
+    journal: Option<Box<crate::planner::resume::Journal>>,
+) -> Result<Value, ServeError> {
     let registry = &shared.packs;
     let backend = crate::capability::sim::SimBackend::new(&task.scene, record.seed)
         .map_err(|e| crate::diagnostic::Diagnostic::file(&task.scene_location, e.to_string()))?;
     let (generation, packs) = registry.current();
     let robot = Robot::with_packs(registry.profile(), registry.location.clone(), packs, Box::new(backend));
+    *shared.estop.lock().unwrap() = Some(robot.estop());
+    shared.in_motion.store(false, Ordering::SeqCst);
     let mut recorder = recorder::Recorder::new(shared, record.id, &robot, generation);
     let mut options = RunOptions::defaults(task, model.source.template().clone(), record.seed, &shared.robot);
     options.approve = record.approve;
     options.constrain = model.constrain;
     options.examples = model.examples;
     let mut planner_model = model.source.for_task(task, &robot)?;
-    let trace = match &record.trace_file {
-        Some(path) => Some(crate::trace::TraceWriter::create(std::path::Path::new(path)).map_err(PlanError::from)?),
-        None => None,
+    let summary = match journal {
+        Some(journal) => {
+            // The killed server's task: its steps rebuilt on this fresh world, the journal
+            // continued (planner/resume.rs).
+            let setup = journal.setup()?;
+            options.max_steps = setup.max_steps;
+            options.memory = setup.memory;
+            options.derived = setup.derived;
+            robot.check_feasibility(options.feasible_only);
+            let rebuilt = crate::planner::resume::rebuild(&robot, &journal, options.memory, options.derived, true)?;
+            let journal = *journal;
+            Planner::new(&robot, task, options, Some(journal.writer)).resume(
+                rebuilt,
+                planner_model.as_mut(),
+                &mut recorder,
+            )
+        }
+        None => {
+            let trace = match &record.trace_file {
+                Some(path) => {
+                    Some(crate::trace::TraceWriter::create(std::path::Path::new(path)).map_err(PlanError::from)?)
+                }
+                None => None,
+            };
+            Planner::new(&robot, task, options, trace).run(planner_model.as_mut(), &mut recorder)
+        }
     };
-    let summary = Planner::new(&robot, task, options, trace).run(planner_model.as_mut(), &mut recorder)?;
+    *shared.estop.lock().unwrap() = None;
+    shared.in_motion.store(false, Ordering::SeqCst);
+    let summary = summary?;
     // Where the run left the arm (a stopped run sends it home), as the simulator knows it.
     if let Ok(world) = robot.world_state() {
         let home = lightplanner_sim::HOME;

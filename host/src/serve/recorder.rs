@@ -52,7 +52,10 @@ impl Observer for Recorder<'_> {
         self.shared.push(self.id, json!({"type": "event", "event": event}));
         match event {
             Event::Prompt { step, .. } => self.step = *step,
+            Event::Intent { .. } => self.shared.in_motion.store(true, Ordering::SeqCst),
+            Event::Interrupted { .. } => self.shared.in_motion.store(false, Ordering::SeqCst),
             Event::Outcome { step, outcome, executed, times } => {
+                self.shared.in_motion.store(false, Ordering::SeqCst);
                 let counters = &self.shared.counters;
                 counters.steps.fetch_add(1, Ordering::Relaxed);
                 if !executed {

@@ -3,6 +3,7 @@
 
 mod console;
 mod hardening;
+mod journal;
 mod mcp;
 mod mobile;
 mod tamper;
@@ -432,11 +433,17 @@ impl Server {
     }
 
     fn start_with(model: &str, extra: &[&str]) -> Server {
+        Self::start_with_env(model, extra, &[])
+    }
+
+    /// A server with `env` set (the simulator's real-time motions, say).
+    fn start_with_env(model: &str, extra: &[&str], env: &[(&str, &str)]) -> Server {
         let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
         let addr = format!("127.0.0.1:{port}");
         let child = bin()
             .args(["serve", "--model", model, "--addr", &addr])
             .args(extra)
+            .envs(env.iter().copied())
             .current_dir(repo_root())
             .stderr(std::process::Stdio::null())
             .spawn()

@@ -140,3 +140,31 @@ fn a_backend_error_is_a_failed_outcome() {
     assert!(probe.halted());
     assert_next_call_works(&robot);
 }
+
+#[test]
+fn the_emergency_stop_cuts_off_a_running_skill_and_refuses_motion_until_released() {
+    // Neither fuel nor the deadline would end this call for 20 s: only the e-stop can.
+    let limits = Limits { fuel: u64::MAX / 4, timeout_ms: 20_000, ..quick_limits() };
+    let repo = repo(limits);
+    let (robot, _) = repo.robot(Fault::None);
+    let estop = robot.estop();
+    let presser = std::thread::spawn({
+        let estop = estop.clone();
+        move || {
+            std::thread::sleep(Duration::from_millis(300));
+            estop.press();
+            Instant::now()
+        }
+    });
+    let outcome = call(&robot, "spin");
+    let ended = Instant::now();
+    let pressed = presser.join().unwrap();
+    assert_eq!(outcome.cause, Some(Cause::Interrupted), "{outcome:?}");
+    // Within an epoch tick of the press (and scheduling slack on a loaded CI box).
+    let after = ended.saturating_duration_since(pressed);
+    assert!(after < Duration::from_millis(5 + 300), "cut off {after:?} after the press");
+    let refused = call(&robot, "move");
+    assert_eq!(refused.cause, Some(Cause::Interrupted), "a motion while the e-stop is pressed: {refused:?}");
+    estop.release();
+    assert_next_call_works(&robot);
+}

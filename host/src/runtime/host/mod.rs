@@ -35,6 +35,8 @@ pub struct Capabilities {
     pub worker: BackendWorker,
     /// The envelope every arm command must stay in.
     pub envelope: SafetyEnvelope,
+    /// The emergency stop: while pressed, every capability call is refused.
+    pub estop: crate::capability::estop::EStop,
 }
 
 impl Capabilities {
@@ -46,10 +48,9 @@ impl Capabilities {
             .get_or_init(|| {
                 let envelope =
                     SafetyEnvelope { reach: 0.0, x: [0.0, 0.0], y: [0.0, 0.0], z: [0.0, 0.0], max_speed: 0.0 };
-                Arc::new(Capabilities {
-                    worker: BackendWorker::spawn(Box::new(MockBackend::new()), Duration::from_millis(100)),
-                    envelope,
-                })
+                let worker = BackendWorker::spawn(Box::new(MockBackend::new()), Duration::from_millis(100));
+                let estop = crate::capability::estop::EStop::new(Arc::new(|| {}));
+                Arc::new(Capabilities { worker, envelope, estop })
             })
             .clone()
     }
@@ -149,6 +150,11 @@ impl HostState {
         }
     }
 
+    /// Whether the emergency stop was pressed (a call cut off by it is `interrupted`).
+    pub fn estopped(&self) -> bool {
+        self.caps.estop.is_pressed()
+    }
+
     fn fault(&mut self, cause: Cause, message: &str) {
         tracing::warn!(cause = cause.token(), message, "capability fault");
         self.faults.push(Fault { cause, message: message.to_string() });
@@ -159,7 +165,17 @@ impl HostState {
         &mut self,
         f: impl FnOnce(&mut dyn be::Backend) -> Result<R, BackendError> + Send + 'static,
     ) -> Result<R, CapError> {
-        match self.caps.worker.call(f) {
+        if self.caps.estop.is_pressed() {
+            let why = "the emergency stop is pressed: nothing moves until it is released";
+            self.fault(Cause::Interrupted, why);
+            return Err(CapError::Denied(why.into()));
+        }
+        let answer = self.caps.worker.call(f);
+        if self.caps.estop.is_pressed() {
+            // Pressed while the command ran: the backend halted it partway.
+            self.fault(Cause::Interrupted, "the emergency stop halted the arm partway");
+        }
+        match answer {
             Ok(Ok(value)) => Ok(value),
             Ok(Err(BackendError::Refused(why))) => Err(CapError::Refused(why)),
             Ok(Err(BackendError::Failed(why))) => {
