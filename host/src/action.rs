@@ -274,7 +274,29 @@ pub fn write_call(name: &str, arguments: &Value, parameters: Option<&Value>) -> 
     keys.sort_by_key(|k| order.iter().position(|o| o == k).unwrap_or(usize::MAX));
     let items: Vec<String> =
         keys.iter().map(|k| format!("{}: {}", Value::from(k.as_str()), write_value(&arguments[k.as_str()]))).collect();
-    format!("{{\"name\": {}, \"arguments\": {{{}}}}}", Value::from(name), items.join(", "))
+    let call = format!("{{\"name\": {}, \"arguments\": {{{}}}}}", Value::from(name), items.join(", "));
+    escape_tags(&call)
+}
+
+/// The tags the parser looks for, escaped where they occur (only ever inside a JSON string of
+/// the call: the same text once decoded), so a string holding one cannot open or end a block
+/// when the call is read back (found by the parser fuzzing, tests/all/fuzz/parser.rs).
+fn escape_tags(call: &str) -> String {
+    const TAGS: [(&str, &str); 6] = [
+        ("[/action]", "[\\/action]"),
+        ("[action]", "\\u005baction]"),
+        ("</tool_call>", "<\\/tool_call>"),
+        ("<tool_call>", "\\u003ctool_call>"),
+        ("</think>", "<\\/think>"),
+        ("<think>", "\\u003cthink>"),
+    ];
+    let mut out = call.to_string();
+    for (tag, escaped) in TAGS {
+        if out.contains(tag) {
+            out = out.replace(tag, escaped);
+        }
+    }
+    out
 }
 
 fn write_value(value: &Value) -> String {
@@ -297,6 +319,14 @@ fn write_value(value: &Value) -> String {
 mod tests {
     use super::*;
     use serde_json::json;
+
+    #[test]
+    fn a_written_call_whose_strings_hold_block_tags_reads_back_the_same() {
+        let arguments = json!({"object": "a[/action]b</think><tool_call>[action]<think></tool_call>"});
+        let written = format!("[action]{}[/action]", write_call("2dDetection", &arguments, None));
+        let parsed = parse(&written).unwrap();
+        assert_eq!((parsed.name.as_str(), &parsed.arguments), ("2dDetection", &arguments), "{written}");
+    }
 
     #[test]
     fn native_json_action() {

@@ -8,13 +8,15 @@
 //! - `eval`: the judge and the benchmark command.
 //! - `llm`: the real-model tests on SmolLM2-135M (they fail, not skip, without the model).
 //! - `conformance`: the conformance suite over every pack.
-//! - `cli`: the binary as a user runs it.
+//! - `cli`: the binary as a user runs it (the journal, resume and the emergency stop too).
+//! - `fuzz`: proptest over the parser, the step grammar, the loaders and the trace readers.
 //! - `layers`: the library's modules stay in their layers.
 
 mod cli;
 mod conformance;
 mod dataset;
 mod eval;
+mod fuzz;
 mod generate;
 mod layers;
 mod llm;

@@ -176,6 +176,14 @@ impl StepConstraint {
 /// token per byte): how the tests prove a pack's grammar compiles and means what
 /// it should.
 pub fn grammar_accepts(lark: &str, text: &str) -> Result<bool, ConstrainError> {
+    let mut matcher = byte_matcher(lark)?;
+    let tokens: Vec<TokenId> = text.bytes().map(TokenId::from).collect();
+    let consumed = matcher.try_consume_tokens(&tokens).map_err(|e| ConstrainError(e.to_string()))?;
+    Ok(consumed == tokens.len() && (matcher.is_stopped() || matcher.is_accepting().unwrap_or(false)))
+}
+
+/// A matcher for `lark` over one token per byte.
+fn byte_matcher(lark: &str) -> Result<Matcher, ConstrainError> {
     static FACTORY: std::sync::OnceLock<ParserFactory> = std::sync::OnceLock::new();
     let factory = FACTORY.get_or_init(|| {
         let env: TokEnv = Arc::new(ApproximateTokEnv::single_byte());
@@ -186,8 +194,63 @@ pub fn grammar_accepts(lark: &str, text: &str) -> Result<bool, ConstrainError> {
     let parser = factory
         .create_parser(TopLevelGrammar::from_lark(lark.to_string()))
         .map_err(|e| ConstrainError(format!("the step grammar does not compile: {e}")))?;
-    let mut matcher = Matcher::new(Ok(parser));
-    let tokens: Vec<TokenId> = text.bytes().map(TokenId::from).collect();
-    let consumed = matcher.try_consume_tokens(&tokens).map_err(|e| ConstrainError(e.to_string()))?;
-    Ok(consumed == tokens.len() && (matcher.is_stopped() || matcher.is_accepting().unwrap_or(false)))
+    Ok(Matcher::new(Ok(parser)))
+}
+
+/// A random reply `lark` accepts, one byte at a time, each chosen by `pick` (an index into the
+/// bytes the grammar allows there that keep the text UTF-8; `pick(&[])` with no byte left asks
+/// whether to end, where the grammar may end: `0` ends); `None` when it runs past `max_bytes` or
+/// into a character the grammar cannot finish. How the fuzz tests check that whatever the
+/// grammar lets a model write, the validator takes.
+pub fn grammar_walk(
+    lark: &str,
+    max_bytes: usize,
+    pick: &mut dyn FnMut(&[u8]) -> usize,
+) -> Result<Option<String>, ConstrainError> {
+    let mut matcher = byte_matcher(lark)?;
+    let failed = |e: anyhow::Error| ConstrainError(e.to_string());
+    let mut out = Vec::new();
+    // The bytes of a character begun and not yet complete.
+    let mut partial: Vec<u8> = Vec::new();
+    while out.len() < max_bytes {
+        let can_end = matcher.is_stopped() || matcher.is_accepting().map_err(failed)?;
+        let allowed: Vec<u8> = if matcher.is_stopped() {
+            Vec::new()
+        } else {
+            let mask = matcher.compute_mask().map_err(failed)?;
+            // A model's text is UTF-8: only bytes that keep it so (the grammar itself, byte by
+            // byte, would allow any byte where it allows any character).
+            let keeps_utf8 = |b: u8| {
+                let mut next = partial.clone();
+                next.push(b);
+                std::str::from_utf8(&next).map_or_else(|e| e.error_len().is_none(), |_| true)
+            };
+            let allowed: Vec<u8> = (0u8..=255).filter(|b| mask.is_allowed(TokenId::from(*b))).collect();
+            let text: Vec<u8> = allowed.iter().copied().filter(|b| keeps_utf8(*b)).collect();
+            if text.is_empty() && !allowed.is_empty() {
+                // Only bytes no UTF-8 text has here (the walk chose a character the grammar
+                // cannot finish): give this walk up.
+                return Ok(None);
+            }
+            text
+        };
+        if allowed.is_empty() || (can_end && pick(&[]) == 0) {
+            if !can_end {
+                return Err(ConstrainError(format!(
+                    "the grammar allows no byte after {:?} and cannot end there",
+                    String::from_utf8_lossy(&out)
+                )));
+            }
+            let text = String::from_utf8(out).map_err(|e| ConstrainError(format!("not UTF-8: {e}")))?;
+            return Ok(Some(text));
+        }
+        let byte = allowed[pick(&allowed) % allowed.len()];
+        matcher.consume_token(TokenId::from(byte)).map_err(failed)?;
+        out.push(byte);
+        partial.push(byte);
+        if std::str::from_utf8(&partial).is_ok() {
+            partial.clear();
+        }
+    }
+    Ok(None)
 }
