@@ -173,6 +173,8 @@ pub fn rebuild(
     let mut replies: BTreeMap<usize, String> = BTreeMap::new();
     let mut actions: BTreeMap<usize, ParsedAction> = BTreeMap::new();
     let mut intent: Option<usize> = None;
+    // Rebuilding is bookkeeping: the simulator's real-time motions take no time here.
+    let realtime = if simulate { sim_realtime(robot, 0.0) } else { None };
     for event in &journal.events {
         match event {
             Event::Prompt { step, .. } => out.last_step = out.last_step.max(*step),
@@ -205,6 +207,9 @@ pub fn rebuild(
                         let done =
                             dispatch::dispatch(robot, action, &checked, None, None).expect("nobody stops a rebuild");
                         if &done.outcome != outcome {
+                            if let Some(factor) = realtime {
+                                sim_realtime(robot, factor);
+                            }
                             return Err(ResumeError::Diverged {
                                 path: journal.path.clone(),
                                 step: *step,
@@ -232,12 +237,24 @@ pub fn rebuild(
             }
         }
     }
+    if let Some(factor) = realtime {
+        sim_realtime(robot, factor);
+    }
     if let Some(step) = intent
         && let Some(action) = actions.get(&step)
     {
         out.pending = Some((step, action.clone(), replies.get(&step).cloned().unwrap_or_default()));
     }
     Ok(out)
+}
+
+/// Set the simulator's real-time factor to `factor`; the one it had (none: not the simulator).
+fn sim_realtime(robot: &Robot, factor: f64) -> Option<f64> {
+    let set = move |backend: &mut dyn crate::capability::backend::Backend| {
+        let sim = backend.as_any_mut().downcast_mut::<crate::capability::sim::SimBackend>()?;
+        Some(std::mem::replace(&mut sim.realtime, factor))
+    };
+    robot.with_backend(set).ok().flatten()
 }
 
 /// What the host writes as the reply of the step it adds after a resume: the last detection

@@ -160,10 +160,22 @@ fn a_finished_or_edited_journal_is_refused() {
     assert!(stderr.contains("hash chain"), "{stderr}");
 }
 
+/// Where the kills landed.
+#[derive(Debug, Default)]
+struct Kills {
+    /// During a motion this process started (its intent on disk, no outcome).
+    mid_motion: usize,
+    /// Before the process wrote anything (starting, loading, rebuilding its world).
+    starting: usize,
+    /// Anywhere else (the model's turn, between motions).
+    elsewhere: usize,
+    /// Runs, each killed up to three times and resumed to its end.
+    runs: usize,
+}
+
 /// Kill a scripted run (its motions taking real time) at random moments, resume after each
-/// kill, `kills` kills in all; returns how many landed during a motion (intent on disk, no
-/// outcome).
-fn kill_and_resume(kills: usize, seed: u64) -> (usize, usize) {
+/// kill, `kills` kills in all.
+fn kill_and_resume(kills: usize, seed: u64) -> Kills {
     let dir = tempfile::tempdir().unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     // How long an unkilled run takes: kills are spread over it.
@@ -172,9 +184,10 @@ fn kill_and_resume(kills: usize, seed: u64) -> (usize, usize) {
     let (code, _, stderr) = run(scripted_run(&reference).env("LIGHTPLANNER_SIM_REALTIME", "0.5"));
     assert_eq!(code, 0, "{stderr}");
     let span = started.elapsed();
-    let (mut done, mut mid_motion, mut runs) = (0, 0, 0);
+    let (mut done, mut landed) = (0, Kills::default());
     while done < kills {
-        runs += 1;
+        landed.runs += 1;
+        let runs = landed.runs;
         let trace = dir.path().join(format!("run-{runs}.jsonl"));
         let mut first = true;
         let mut kills_this_run = 0;
@@ -183,6 +196,7 @@ fn kill_and_resume(kills: usize, seed: u64) -> (usize, usize) {
             if first && trace.exists() {
                 std::fs::remove_file(&trace).unwrap();
             }
+            let lines_before = std::fs::read_to_string(&trace).map_or(0, |t| t.matches('\n').count());
             let log = dir.path().join("last.log");
             let mut child = cmd
                 .env("LIGHTPLANNER_SIM_REALTIME", "0.5")
@@ -207,12 +221,24 @@ fn kill_and_resume(kills: usize, seed: u64) -> (usize, usize) {
             kills_this_run += 1;
             if !trace.exists() || !std::fs::read_to_string(&trace).unwrap().contains('\n') {
                 // Killed before the journal's first line: the run starts again from nothing.
+                landed.starting += 1;
                 continue;
             }
             first = false;
             let text = std::fs::read_to_string(&trace).unwrap();
             let last = text.lines().filter_map(|l| serde_json::from_str::<Value>(l).ok()).next_back();
-            mid_motion += usize::from(last.is_some_and(|e| e["event"] == "intent"));
+            if last.as_ref().is_some_and(|e| e["event"] == "end") {
+                // The kill landed as the run was exiting, its journal already ended.
+                break;
+            }
+            let lines = text.matches('\n').count();
+            if lines == lines_before {
+                landed.starting += 1;
+            } else if last.is_some_and(|e| e["event"] == "intent") {
+                landed.mid_motion += 1;
+            } else {
+                landed.elsewhere += 1;
+            }
         }
         if trace.exists() {
             let text = std::fs::read_to_string(&trace).unwrap();
@@ -226,13 +252,13 @@ fn kill_and_resume(kills: usize, seed: u64) -> (usize, usize) {
             replay_exits_zero(&trace);
         }
     }
-    (mid_motion, runs)
+    landed
 }
 
 #[test]
 fn scripted_runs_killed_at_random_moments_resume_to_the_goal() {
-    let (mid_motion, runs) = kill_and_resume(24, 27);
-    eprintln!("24 kills over {runs} runs, {mid_motion} of them during a motion");
+    let landed = kill_and_resume(24, 27);
+    eprintln!("24 kills: {landed:?}");
 }
 
 /// The long variant: `cargo test --test all -- --ignored killed_300_times`.
@@ -240,11 +266,8 @@ fn scripted_runs_killed_at_random_moments_resume_to_the_goal() {
 #[ignore = "long (about 15 minutes): the 300-kill run docs/reliability.md reports"]
 fn scripted_runs_killed_300_times_resume_to_the_goal() {
     let started = Instant::now();
-    let (mid_motion, runs) = kill_and_resume(300, 2027);
-    println!(
-        "300 kills over {runs} runs, {mid_motion} during a motion, every run resumed to the goal; {:.0} s",
-        started.elapsed().as_secs_f64()
-    );
+    let landed = kill_and_resume(300, 2027);
+    println!("300 kills, every run resumed to the goal: {landed:?}; {:.0} s", started.elapsed().as_secs_f64());
 }
 
 /// The trace of the only task a server wrote into `dir`, once its last line is a motion's
@@ -368,4 +391,41 @@ fn a_second_ctrl_c_cuts_off_the_motion_and_the_run_resumes() {
     assert!(journal.iter().any(|e| e["event"] == "interrupted" && e["skill"] == "pick"), "{journal:?}");
     assert_eq!(resume(&trace)["success"], true);
     assert!(journal_faults(&events(&std::fs::read_to_string(&trace).unwrap())).is_empty());
+}
+
+#[test]
+fn with_approve_the_operator_decides_after_an_interrupted_action_before_anything_moves() {
+    let dir = tempfile::tempdir().unwrap();
+    let whole = dir.path().join("whole.jsonl");
+    assert_eq!(run(&mut scripted_run(&whole)).0, 0);
+    let text = std::fs::read_to_string(&whole).unwrap();
+    // Cut right after the pick's intent: the pick is pending.
+    let cut = text.lines().position(|l| l.contains("\"event\":\"intent\"")).unwrap() + 1;
+    let kept: String = text.lines().take(cut).map(|l| format!("{l}\n")).collect();
+    for (answers, success) in [("s\n", false), ("y\ny\ny\ny\n", true)] {
+        let trace = dir.path().join(format!("answer-{}.jsonl", answers.len()));
+        std::fs::write(&trace, &kept).unwrap();
+        let mut child = resume_cmd(&trace)
+            .arg("--approve")
+            .stdin(std::process::Stdio::piped())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        use std::io::Write;
+        child.stdin.take().unwrap().write_all(answers.as_bytes()).unwrap();
+        let out = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains("was cut off before it finished"), "the operator is told: {stderr}");
+        let summary: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {stderr}"));
+        assert_eq!(summary["success"], success, "{answers:?}: {summary}");
+        let journal = events(&std::fs::read_to_string(&trace).unwrap());
+        let resumed = journal.iter().position(|e| e["event"] == "resume").unwrap();
+        let after: Vec<&str> = journal[resumed..].iter().map(|e| e["event"].as_str().unwrap()).collect();
+        if !success {
+            // Stopped before anything moved: the outcome, the host's detection, the end.
+            assert!(!after.contains(&"intent"), "{after:?}");
+            assert_eq!(summary["end"], "stopped");
+        }
+    }
 }

@@ -34,6 +34,15 @@ fn mutated(files: Vec<(String, String)>, json: bool) -> impl Strategy<Value = (S
     prop_oneof![text_edit, value_edit]
 }
 
+/// A refusal must name the file it read (shown with `LIGHTPLANNER_FUZZ_SHOW=1`).
+fn refused(e: &dyn std::fmt::Display, path: &std::path::Path) -> Result<&'static str, TestCaseError> {
+    if std::env::var_os("LIGHTPLANNER_FUZZ_SHOW").is_some() {
+        eprintln!("{e}");
+    }
+    prop_assert!(e.to_string().contains(&path.display().to_string()), "{e}");
+    Ok("refused")
+}
+
 fn write(dir: &std::path::Path, name: &str, text: &str) -> std::path::PathBuf {
     let path = dir.join(name);
     std::fs::write(&path, text).unwrap();
@@ -70,10 +79,7 @@ fn edited_scenes_load_and_build_a_world_or_are_refused_naming_the_file() {
                 Ok(_) => "world built",
                 Err(_) => "world refused",
             },
-            Err(e) => {
-                prop_assert!(e.to_string().contains(&path.display().to_string()), "{e}");
-                "refused"
-            }
+            Err(e) => refused(&e, &path)?,
         })
     });
 }
@@ -93,10 +99,7 @@ fn edited_profiles_load_only_with_a_workspace_an_arm_can_be_held_to() {
                 prop_assert!(s.reach.is_finite() && s.reach > 0.0, "{s:?}");
                 "loaded"
             }
-            Err(e) => {
-                prop_assert!(e.to_string().contains(&path.display().to_string()), "{e}");
-                "refused"
-            }
+            Err(e) => refused(&e, &path)?,
         })
     });
 }
@@ -125,13 +128,7 @@ fn edited_pack_manifests_and_skill_schemas_load_or_are_refused_naming_the_file()
         let path = write(&pack_dir, &name, &text);
         Ok(match PackManifest::load(&Location::Disk(path.clone())) {
             Ok(_) => "loaded",
-            Err(e) => {
-                if std::env::var_os("LIGHTPLANNER_FUZZ_SHOW").is_some() {
-                    eprintln!("{e}");
-                }
-                prop_assert!(e.to_string().contains(&path.display().to_string()), "{e}");
-                "refused"
-            }
+            Err(e) => refused(&e, &path)?,
         })
     });
     let schemas = dir.path().join("schemas");
@@ -149,10 +146,7 @@ fn edited_pack_manifests_and_skill_schemas_load_or_are_refused_naming_the_file()
                     let _ = schema.validate(&serde_json::json!({"object": args, "box": [1, 2, 3, 4]}));
                     "loaded"
                 }
-                Err(e) => {
-                    prop_assert!(e.to_string().contains(&path.display().to_string()), "{e}");
-                    "refused"
-                }
+                Err(e) => refused(&e, &path)?,
             })
         },
     );
