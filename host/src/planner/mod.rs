@@ -628,33 +628,38 @@ impl<'a> Planner<'a> {
                         pack: trace::PackProvenance::of(self.robot, &action.name),
                     },
                 )?;
-                // The journal: a motion's intent is on disk before the arm moves.
-                let mut intent = None;
+                // The journal: a motion's intent is on disk, and shown, before the arm moves
+                // (serve's stop cuts off a motion that has begun). The approval question and
+                // the intent both go to the observer, one after the other.
+                let mut intended = false;
                 let mut journal_error = None;
-                let trace = &mut self.trace;
-                let mut write_intent = |a: &ParsedAction| {
-                    let event = Event::Intent { step, skill: a.name.clone() };
-                    if let Some(trace) = trace.as_mut()
-                        && let Err(e) = trace.write_synced(&event)
-                    {
-                        let why = e.reason.clone();
-                        journal_error = Some(e);
-                        return Err(why);
-                    }
-                    intent = Some(event);
-                    Ok(())
+                let dispatched = {
+                    let shared = std::cell::RefCell::new(&mut *observer);
+                    let trace = &mut self.trace;
+                    let mut write_intent = |a: &ParsedAction| {
+                        let event = Event::Intent { step, skill: a.name.clone() };
+                        if let Some(trace) = trace.as_mut()
+                            && let Err(e) = trace.write_synced(&event)
+                        {
+                            let why = e.reason.clone();
+                            journal_error = Some(e);
+                            return Err(why);
+                        }
+                        shared.borrow_mut().event(&event);
+                        intended = true;
+                        Ok(())
+                    };
+                    let mut ask = |a: &ParsedAction| shared.borrow_mut().approve(a);
+                    let approver: Option<dispatch::Approver<'_>> = self.options.approve.then_some(&mut ask);
+                    dispatch::dispatch(self.robot, &action, &checked, approver, Some(&mut write_intent))
                 };
-                let mut ask = |a: &ParsedAction| observer.approve(a);
-                let approver: Option<dispatch::Approver<'_>> = self.options.approve.then_some(&mut ask);
-                let dispatched = dispatch::dispatch(self.robot, &action, &checked, approver, Some(&mut write_intent));
                 if let Some(e) = journal_error {
                     return Err(PlanError::Trace(e));
                 }
                 let Some(done) = dispatched else {
                     return Ok(Step::Ended { end: EndReason::Stopped, detail: "stopped by the operator".into() });
                 };
-                if let Some(event) = intent {
-                    observer.event(&event);
+                if intended {
                     if done.outcome.cause == Some(Cause::Interrupted) {
                         let reason = done.outcome.feedback.clone().unwrap_or_else(|| "the emergency stop".into());
                         self.emit_synced(observer, Event::Interrupted { step, skill: action.name.clone(), reason })?;

@@ -303,6 +303,18 @@ fn stream_of(server: &super::Server, id: u64) -> Vec<Value> {
 
 #[test]
 fn serve_estop_cuts_off_a_motion_the_arm_holds_and_the_journal_resumes() {
+    cut_off_over_serve("/estop", r#"{"estopped":1}"#);
+}
+
+/// `POST /stop` while a motion runs acts as the e-stop does (after its step it would home).
+#[test]
+fn serve_stop_during_a_motion_cuts_it_off_too() {
+    cut_off_over_serve("/stop", r#"{"stopped":1}"#);
+}
+
+/// Post `path` well into a pick of a served task: the pick is cut off, the arm holds, the
+/// journal records it and `run --resume` takes the task to its goal.
+fn cut_off_over_serve(path: &str, reply_expected: &str) {
     let traces = tempfile::tempdir().unwrap();
     let dir = traces.path().to_str().unwrap();
     let server =
@@ -311,8 +323,8 @@ fn serve_estop_cuts_off_a_motion_the_arm_holds_and_the_journal_resumes() {
     let trace = wait_for_motion(traces.path());
     // Well into the pick (about 5 s of motion here), the arm away from home.
     std::thread::sleep(std::time::Duration::from_millis(700));
-    let (status, reply) = server.request("POST", "/estop", Some("{}"), &[]);
-    assert_eq!((status, reply.as_str()), (200, r#"{"estopped":1}"#));
+    let (status, reply) = server.request("POST", path, Some("{}"), &[]);
+    assert_eq!((status, reply.as_str()), (200, reply_expected));
     let items = stream_of(&server, id);
     let end = items.last().unwrap();
     assert_eq!(end["summary"]["end"], "e-stopped", "{end}");
