@@ -346,12 +346,7 @@ pub fn read(path: &Path) -> Result<Vec<Event>, TraceError> {
 pub fn read_checked(path: &Path, chain: chain::Chain) -> Result<CheckedTrace, TraceError> {
     let name = path.display().to_string();
     let bytes = read_regular(path)?;
-    let text = std::str::from_utf8(&bytes).map_err(|e| TraceError {
-        path: name.clone(),
-        line: None,
-        reason: format!("not UTF-8 text: {e}"),
-    })?;
-    check_text(&name, text, chain)
+    check_text(&name, utf8(&name, &bytes)?, chain)
 }
 
 /// A journal as a killed run left it: every whole line checked, a last line the kill tore
@@ -360,12 +355,15 @@ pub fn read_journal(path: &Path, chain: chain::Chain) -> Result<(CheckedTrace, u
     let name = path.display().to_string();
     let bytes = read_regular(path)?;
     let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-    let text = std::str::from_utf8(&bytes[..whole]).map_err(|e| TraceError {
-        path: name.clone(),
+    Ok((check_text(&name, utf8(&name, &bytes[..whole])?, chain)?, whole as u64))
+}
+
+fn utf8<'a>(name: &str, bytes: &'a [u8]) -> Result<&'a str, TraceError> {
+    std::str::from_utf8(bytes).map_err(|e| TraceError {
+        path: name.to_string(),
         line: None,
         reason: format!("not UTF-8 text: {e}"),
-    })?;
-    Ok((check_text(&name, text, chain)?, whole as u64))
+    })
 }
 
 fn read_regular(path: &Path) -> Result<Vec<u8>, TraceError> {

@@ -56,6 +56,18 @@ pub fn check(robot: &Robot, action: &ParsedAction, candidates: &[Candidate]) -> 
     Checked { schema, unsourced }
 }
 
+/// The trace's `action` event of a checked action at `step` (its violations, validity and pack).
+pub fn action_event(robot: &Robot, step: usize, action: &ParsedAction, checked: &Checked) -> crate::trace::Event {
+    crate::trace::Event::Action {
+        step,
+        action: Some(action.clone()),
+        parse_error: None,
+        violations: checked.violations(),
+        valid: checked.valid(),
+        pack: crate::trace::PackProvenance::of(robot, &action.name),
+    }
+}
+
 /// What a dispatched call left.
 #[derive(Debug, Clone)]
 pub struct Dispatched {

@@ -617,17 +617,7 @@ impl<'a> Planner<'a> {
                 let t = Instant::now();
                 let checked = dispatch::check(self.robot, &action, &memory.candidates());
                 times.validate_ms = ms(t);
-                self.emit(
-                    observer,
-                    Event::Action {
-                        step,
-                        action: Some(action.clone()),
-                        parse_error: None,
-                        violations: checked.violations(),
-                        valid: checked.valid(),
-                        pack: trace::PackProvenance::of(self.robot, &action.name),
-                    },
-                )?;
+                self.emit(observer, dispatch::action_event(self.robot, step, &action, &checked))?;
                 // The journal: a motion's intent is on disk, and shown, before the arm moves
                 // (serve's stop cuts off a motion that has begun). The approval question and
                 // the intent both go to the observer, one after the other.

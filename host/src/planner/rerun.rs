@@ -6,13 +6,11 @@
 //! it ends with `end`, every action is what its recorded model output parses to, and no action
 //! uses a box that no detection of the replay returned (such an action is refused, not run).
 
-use crate::catalog::Location;
 use crate::diagnostic::Diagnostic;
 use crate::goal;
 use crate::memory::{Memory, MemoryMode, StepRecord};
 use crate::outcome::Outcome;
 use crate::robot::{LoadError, WorldError};
-use crate::task::Task;
 use crate::trace::{self, Event, PackProvenance, Seal, TraceError};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -100,10 +98,7 @@ pub fn rerun(path: &Path) -> Result<RerunReport, RerunError> {
     let Some(Event::Start { task_ref, scene, instruction, robot, seed, .. }) = events.first() else {
         unreachable!("trace::read checks the start event")
     };
-    let task = match task_ref {
-        Some(reference) => Task::load_from(&Location::from_display(reference))?,
-        None => Task::adhoc(instruction, Location::from_display(scene))?,
-    };
+    let task = super::resume::start_task(task_ref.as_deref(), scene, instruction)?;
     let robot = task.sim_robot(robot, *seed)?;
     let mut pending = None;
     let mut report = RerunReport {

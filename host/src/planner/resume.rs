@@ -17,7 +17,7 @@ use crate::outcome::{Cause, Outcome};
 use crate::plan;
 use crate::robot::Robot;
 use crate::task::Task;
-use crate::trace::{self, Event, PhaseTimes, TraceError, TraceWriter};
+use crate::trace::{Event, PhaseTimes, TraceError, TraceWriter};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -114,10 +114,7 @@ impl Journal {
         else {
             unreachable!("trace::check_text checks the start event")
         };
-        let task = match task_ref {
-            Some(reference) => Task::load_from(&Location::from_display(reference))?,
-            None => Task::adhoc(instruction, Location::from_display(scene))?,
-        };
+        let task = start_task(task_ref.as_deref(), scene, instruction)?;
         // Each resume that found an action cut off gave the run its steps back (see `take_up`).
         let interrupted = self.events.iter().filter(|e| matches!(e, Event::Resume { pending: Some(_), .. })).count();
         let added = interrupted * STEPS_PER_INTERRUPTION;
@@ -130,6 +127,14 @@ impl Journal {
             derived: *derived,
             max_steps: *max_steps + added,
         })
+    }
+}
+
+/// The task a `start` event names: its file, or the ad-hoc instruction in its scene.
+pub fn start_task(task_ref: Option<&str>, scene: &str, instruction: &str) -> Result<Task, Diagnostic> {
+    match task_ref {
+        Some(reference) => Task::load_from(&Location::from_display(reference)),
+        None => Task::adhoc(instruction, Location::from_display(scene)),
     }
 }
 
@@ -327,15 +332,7 @@ impl Planner<'_> {
             };
             self.emit(observer, output)?;
             let checked = dispatch::check(self.robot, &detection, &memory.candidates());
-            let action_event = Event::Action {
-                step,
-                action: Some(detection.clone()),
-                parse_error: None,
-                violations: checked.violations(),
-                valid: checked.valid(),
-                pack: trace::PackProvenance::of(self.robot, &detection.name),
-            };
-            self.emit(observer, action_event)?;
+            self.emit(observer, dispatch::action_event(self.robot, step, &detection, &checked))?;
             let done = dispatch::dispatch(self.robot, &detection, &checked, None, None).expect("no approver to stop");
             let times = PhaseTimes { skill_ms: done.skill_ms.unwrap_or_default(), ..Default::default() };
             self.emit(
