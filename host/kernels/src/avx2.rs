@@ -10,8 +10,8 @@
 //! Decode kernels take their rows one after another, each a single sequential stream: on the
 //! AMD cores measured that streams from memory 3x faster than the AVX-512 set's rows
 //! interleaved block by block (docs/kernels.md, attempts 7-8). Prefill kernels unpack a weight
-//! block once into 8 vectors (quants in value order) with its scales as ready vectors, then
-//! walk the inputs: with 16 ymm registers they live on the stack, read back from L1.
+//! block 64 values at a time (quants and scales in registers) and walk the inputs, each
+//! input's integer sums held in a register.
 //!
 //! Safety, for every function here: the caller guarantees the CPU has avx2 and fma and that
 //! `w` points at as many weight blocks as `acts` has blocks.
@@ -194,14 +194,14 @@ unsafe fn dot_q6k_row(w: *const u8, acts: &[ActK]) -> f32 {
     unsafe { reduce256(acc) }
 }
 
-/// Q4_K · Q8_K for one weight row against `C` activation rows (prefill): each block's quants
-/// and scales are unpacked once and used for every input.
+/// Q4_K · Q8_K for one weight row against `C` activation rows (prefill, and the few rows of a
+/// verifying pass): each 64 values' quants and scales are unpacked once and used for every
+/// input, whose integer sums stay in registers. Every (row, input) sum takes the same float
+/// steps in the same order as [`dot_q4k`], so a row's result does not depend on the batch.
 #[target_feature(enable = "avx2,fma")]
 pub unsafe fn dot_q4k_inputs<const C: usize>(w: *const u8, acts: [&[ActK]; C]) -> [f32; C] {
     let mut acc = [_mm256_setzero_ps(); C];
     let mut acc_mins = [_mm256_setzero_ps(); C];
-    let mut quants = [_mm256_setzero_si256(); 8];
-    let mut scales = [_mm256_setzero_si256(); 8];
     for b in 0..acts[0].len() {
         // SAFETY: block `b` of the row is in bounds (the module's contract).
         unsafe {
@@ -212,22 +212,23 @@ pub unsafe fn dot_q4k_inputs<const C: usize>(w: *const u8, acts: [&[ActK]; C]) -
                 _mm256_set1_ps(dmin),
                 _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_srli_si128(packed, 8))),
             );
-            for j in 0..4 {
-                (quants[2 * j], quants[2 * j + 1]) = q4k_quants(blk, j);
-            }
             let scales8 = _mm256_broadcastsi128_si256(_mm_cvtepu8_epi16(packed));
-            for k in 0..8 {
-                scales[k] = spread_i16(scales8, k);
+            let mut isum = [_mm256_setzero_si256(); C];
+            for j in 0..4 {
+                let (lo, hi) = q4k_quants(blk, j);
+                let (slo, shi) = (spread_i16(scales8, 2 * j), spread_i16(scales8, 2 * j + 1));
+                for c in 0..C {
+                    let y = acts[c][b].qs.as_ptr().add(64 * j);
+                    let plo = _mm256_maddubs_epi16(lo, _mm256_loadu_si256(y.cast()));
+                    let phi = _mm256_maddubs_epi16(hi, _mm256_loadu_si256(y.add(32).cast()));
+                    isum[c] = _mm256_add_epi32(isum[c], _mm256_madd_epi16(plo, slo));
+                    isum[c] = _mm256_add_epi32(isum[c], _mm256_madd_epi16(phi, shi));
+                }
             }
             for c in 0..C {
                 let act = &acts[c][b];
-                let mut isum = _mm256_setzero_si256();
-                for k in 0..8 {
-                    let y = _mm256_loadu_si256(act.qs.as_ptr().add(32 * k).cast());
-                    isum = _mm256_add_epi32(isum, _mm256_madd_epi16(_mm256_maddubs_epi16(quants[k], y), scales[k]));
-                }
                 acc_mins[c] = _mm256_fmadd_ps(mins, _mm256_loadu_ps(act.dsums32.as_ptr()), acc_mins[c]);
-                acc[c] = _mm256_fmadd_ps(_mm256_set1_ps(d * act.d), _mm256_cvtepi32_ps(isum), acc[c]);
+                acc[c] = _mm256_fmadd_ps(_mm256_set1_ps(d * act.d), _mm256_cvtepi32_ps(isum[c]), acc[c]);
             }
         }
     }
@@ -235,12 +236,11 @@ pub unsafe fn dot_q4k_inputs<const C: usize>(w: *const u8, acts: [&[ActK]; C]) -
     std::array::from_fn(|c| unsafe { reduce256(_mm256_sub_ps(acc[c], acc_mins[c])) })
 }
 
-/// Q6_K · Q8_K for one weight row against `C` activation rows (prefill).
+/// Q6_K · Q8_K for one weight row against `C` activation rows (as [`dot_q4k_inputs`]: the same
+/// float steps per (row, input) as [`dot_q6k`]).
 #[target_feature(enable = "avx2,fma")]
 pub unsafe fn dot_q6k_inputs<const C: usize>(w: *const u8, acts: [&[ActK]; C]) -> [f32; C] {
     let mut acc = [_mm256_setzero_ps(); C];
-    let mut quants = [_mm256_setzero_si256(); 8];
-    let mut scales = [_mm256_setzero_si256(); 8];
     for b in 0..acts[0].len() {
         // SAFETY: block `b` of the row is in bounds (the module's contract).
         unsafe {
@@ -248,22 +248,22 @@ pub unsafe fn dot_q6k_inputs<const C: usize>(w: *const u8, acts: [&[ActK]; C]) -
             let d = f16_at(blk.add(208));
             let packed = _mm_loadu_si128(blk.add(192).cast());
             let scales16 = _mm256_cvtepi8_epi16(packed);
+            let mut isum: [__m256i; C] = std::array::from_fn(|c| {
+                let offset = _mm256_madd_epi16(scales16, _mm256_loadu_si256(acts[c][b].bsums16.as_ptr().cast()));
+                _mm256_sub_epi32(_mm256_setzero_si256(), _mm256_slli_epi32(offset, 5))
+            });
             for n in 0..2 {
                 let q = q6k_quants(blk, n);
-                quants[4 * n..4 * n + 4].copy_from_slice(&q);
-            }
-            for k in 0..8 {
-                scales[k] = q6k_scale_pair(packed, k);
+                for k in 0..4 {
+                    let s = q6k_scale_pair(packed, 4 * n + k);
+                    for c in 0..C {
+                        let y = _mm256_loadu_si256(acts[c][b].qs.as_ptr().add(128 * n + 32 * k).cast());
+                        isum[c] = _mm256_add_epi32(isum[c], _mm256_madd_epi16(_mm256_maddubs_epi16(q[k], y), s));
+                    }
+                }
             }
             for c in 0..C {
-                let act = &acts[c][b];
-                let offset = _mm256_madd_epi16(scales16, _mm256_loadu_si256(act.bsums16.as_ptr().cast()));
-                let mut isum = _mm256_sub_epi32(_mm256_setzero_si256(), _mm256_slli_epi32(offset, 5));
-                for k in 0..8 {
-                    let y = _mm256_loadu_si256(act.qs.as_ptr().add(32 * k).cast());
-                    isum = _mm256_add_epi32(isum, _mm256_madd_epi16(_mm256_maddubs_epi16(quants[k], y), scales[k]));
-                }
-                acc[c] = _mm256_fmadd_ps(_mm256_set1_ps(d * act.d), _mm256_cvtepi32_ps(isum), acc[c]);
+                acc[c] = _mm256_fmadd_ps(_mm256_set1_ps(d * acts[c][b].d), _mm256_cvtepi32_ps(isum[c]), acc[c]);
             }
         }
     }

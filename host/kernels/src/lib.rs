@@ -217,7 +217,13 @@ fn matmul_with(
         // One kernel table per (set, type): the same driver runs either set.
         macro_rules! table {
             ($set:ident, $four:ident, $inputs:ident) => {
-                Kernels { four: $set::$four::<4>, one: $set::$four::<1>, inputs: $set::$inputs::<INPUTS> }
+                Kernels {
+                    four: $set::$four::<4>,
+                    one: $set::$four::<1>,
+                    inputs: $set::$inputs::<INPUTS>,
+                    inputs4: $set::$inputs::<4>,
+                    inputs2: $set::$inputs::<2>,
+                }
             };
         }
         macro_rules! tables {
@@ -283,6 +289,35 @@ struct Kernels<A: 'static> {
     one: Dot<A, 1>,
     /// One weight row against [`INPUTS`] inputs (prefill).
     inputs: DotInputs<A, INPUTS>,
+    /// One weight row against 4 inputs (what is left after groups of [`INPUTS`], and the
+    /// few rows of a verifying pass).
+    inputs4: DotInputs<A, 4>,
+    /// One weight row against 2 inputs.
+    inputs2: DotInputs<A, 2>,
+}
+
+/// One weight row's products with the `C` inputs from `first` on, written to their places.
+///
+/// # Safety
+/// As for the kernels: the CPU has the features, `w` holds as many blocks as each input, and
+/// the (input, row) elements written belong to the caller's item only.
+#[inline(always)]
+unsafe fn row_group<A, const C: usize>(
+    kernel: DotInputs<A, C>,
+    w: *const u8,
+    acts: &[Vec<A>],
+    first: usize,
+    r: usize,
+    rows: usize,
+    dst: SharedOut,
+) {
+    let group: [&[A]; C] = std::array::from_fn(|c| acts[first + c].as_slice());
+    // SAFETY: the caller's contract.
+    let sums = unsafe { kernel(w, group) };
+    for (c, sum) in sums.into_iter().enumerate() {
+        // SAFETY: the caller's contract.
+        unsafe { *dst.at((first + c) * rows + r) = sum };
+    }
 }
 
 /// Every (input row, weight row) dot product, weight rows split over the pool in items of
@@ -297,16 +332,26 @@ fn run<A: Sync>(acts: &[Vec<A>], weights: &[u8], rows: usize, row_bytes: usize, 
             let mut i = 0;
             // SAFETY (all kernel calls and writes below): the CPU has the features
             // (`supported`); every row r < rows holds `act.len()` blocks; the (input, row)
-            // elements written here belong to this item only.
+            // elements written here belong to this item only. Inputs go in groups of 8, then
+            // 4, then 2 (each weight block unpacked once per group), the last one alone; a
+            // row's sum is the same whichever kernel computes it.
             while i + INPUTS <= acts.len() {
-                let group: [&[A]; INPUTS] = std::array::from_fn(|c| acts[i + c].as_slice());
                 for r in start..end {
-                    let sums = unsafe { (k.inputs)(row(r), group) };
-                    for (c, sum) in sums.into_iter().enumerate() {
-                        unsafe { *dst.at((i + c) * rows + r) = sum };
-                    }
+                    unsafe { row_group(k.inputs, row(r), acts, i, r, rows, dst) };
                 }
                 i += INPUTS;
+            }
+            if i + 4 <= acts.len() {
+                for r in start..end {
+                    unsafe { row_group(k.inputs4, row(r), acts, i, r, rows, dst) };
+                }
+                i += 4;
+            }
+            if i + 2 <= acts.len() {
+                for r in start..end {
+                    unsafe { row_group(k.inputs2, row(r), acts, i, r, rows, dst) };
+                }
+                i += 2;
             }
             for (i, act) in acts.iter().enumerate().skip(i) {
                 let mut r = start;

@@ -133,3 +133,31 @@ fn quantized_activations_keep_their_sums() {
     assert_eq!(k[0].d, 0.0);
     assert!(k[0].qs.iter().all(|&q| q == 0));
 }
+
+/// A row's sum is the same bits whatever the batch it is computed in: one input alone (the
+/// decode kernels), or in a group of 2, 4 or 8 (the prefill kernels) — what lets speculative
+/// decoding verify drafted tokens in one pass and still give the plain greedy reply.
+#[test]
+fn a_rows_sum_does_not_depend_on_the_batch() {
+    for &isa in available() {
+        for dtype in TYPES {
+            let (rows, cols) = (37, 512);
+            let mut rng = Rng(0x5eed ^ rows as u64);
+            let bytes = random_rows(dtype, rows, cols, &mut rng);
+            let x: Vec<f32> = (0..15 * cols).map(|_| rng.unit() * 3.0).collect();
+            let mut alone = vec![0f32; 15 * rows];
+            for i in 0..15 {
+                let input = &x[i * cols..(i + 1) * cols];
+                matmul_with(isa, dtype, &bytes, rows, cols, input, 1, &mut alone[i * rows..(i + 1) * rows]);
+            }
+            for m in 2..=15 {
+                let mut out = vec![0f32; m * rows];
+                matmul_with(isa, dtype, &bytes, rows, cols, &x[..m * cols], m, &mut out);
+                for (i, (got, want)) in out.chunks(rows).zip(alone.chunks(rows)).enumerate() {
+                    let same = got.iter().zip(want).all(|(a, b)| a.to_bits() == b.to_bits());
+                    assert!(same, "{isa:?} {dtype:?}: input {i} of a batch of {m} differs from it alone");
+                }
+            }
+        }
+    }
+}

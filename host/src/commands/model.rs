@@ -6,6 +6,7 @@ use clap::Subcommand;
 use indicatif::{ProgressBar, ProgressStyle};
 use lightplanner::llm::LocalModel;
 use lightplanner::llm::registry::{self, Progress};
+use lightplanner::llm::speculative::LOOKUP_SPEC;
 use lightplanner::llm::weights::WeightLayout;
 use lightplanner::model::{self, LocalOptions, ModelSpec, OpenOptions, Source};
 use lightplanner::planner::grammar::Constrain;
@@ -172,14 +173,18 @@ pub struct LocalArgs {
     /// With --choose score: the most candidate calls scored.
     #[arg(long, default_value_t = lightplanner::planner::DEFAULT_CHOOSE_MAX)]
     pub choose_max: usize,
-    /// Speculative decoding: this smaller model (same tokenizer, e.g.
-    /// qwen2.5-coder-0.5b-instruct for the 1.5B) drafts tokens the model checks in one pass;
-    /// greedy replies stay token for token the model's own.
+    /// Speculative decoding (greedy replies only; sampling decodes plainly): `lookup` drafts
+    /// from the prompt (the tokens that followed the reply's last few tokens where they occur
+    /// in the prompt: labels and phrases the model copies from its memory), or this smaller model (same tokenizer, e.g.
+    /// qwen2.5-coder-0.5b-instruct for the 1.5B) drafts; the model checks the drafted tokens
+    /// in one pass, and greedy replies stay token for token the model's own.
+    /// `off`: plain decoding.
+    #[arg(long, default_value = LOOKUP_SPEC)]
+    pub draft: String,
+    /// Tokens drafted per round (default: 1 for `--draft lookup`, 4 for a draft model: the
+    /// fastest measured, docs/kernels.md).
     #[arg(long)]
-    pub draft: Option<String>,
-    /// Tokens the draft proposes per round.
-    #[arg(long, default_value_t = 4)]
-    pub lookahead: usize,
+    pub lookahead: Option<usize>,
     /// Keep the KV cache of long prompt prefixes on disk (lightplanner's cache folder,
     /// `prefix/`, at most LIGHTPLANNER_PREFIX_CACHE_MIB, 2048 by default): a new process
     /// restores the system text, tools and examples an earlier one prefilled instead of
@@ -188,6 +193,17 @@ pub struct LocalArgs {
     #[arg(long, value_enum, default_value_t = Toggle::On)]
     pub prefix_cache: Toggle,
 }
+
+/// `--draft off`: no speculative decoding.
+pub const DRAFT_OFF: &str = "off";
+
+/// Tokens drafted per round from the prompt (`--draft lookup`): on the 1.5B's planning steps
+/// one drafted token is kept 81% of the time and costs half a decode step to check; longer
+/// drafts were slower (docs/kernels.md).
+pub const LOOKUP_LOOKAHEAD: usize = 1;
+
+/// Tokens a draft model proposes per round.
+pub const DRAFT_LOOKAHEAD: usize = 4;
 
 /// On or off.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -208,6 +224,12 @@ pub enum Choose {
 }
 
 impl LocalArgs {
+    /// Tokens drafted per round: `--lookahead`, else the measured best for the drafter.
+    pub fn lookahead(&self) -> usize {
+        let lookup = self.draft == LOOKUP_SPEC;
+        self.lookahead.unwrap_or(if lookup { LOOKUP_LOOKAHEAD } else { DRAFT_LOOKAHEAD })
+    }
+
     /// The planner's `choose_max` for these flags (0: greedy).
     pub fn choose_max(&self) -> usize {
         if self.choose == Choose::Score { self.choose_max } else { 0 }
@@ -219,8 +241,8 @@ impl LocalArgs {
             threads: self.threads,
             context: self.context,
             weights: self.weights,
-            draft: self.draft.clone(),
-            lookahead: self.lookahead,
+            draft: (self.draft != DRAFT_OFF).then(|| self.draft.clone()),
+            lookahead: self.lookahead(),
             prefix_cache: (self.prefix_cache == Toggle::On)
                 .then(lightplanner::llm::prefix_store::PrefixStore::default_dir),
             ..LocalOptions::default()

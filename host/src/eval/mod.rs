@@ -328,6 +328,21 @@ impl Episode {
     }
 }
 
+/// Settings a run's configuration records that change only its speed, never a reply (a
+/// drafter's greedy replies are the model's own): a run resumes across them.
+const SPEED_ONLY: [&str; 1] = ["draft"];
+
+/// A configuration without its [`SPEED_ONLY`] settings: what two runs must share to be one.
+fn identity(config: &Value) -> Value {
+    let mut config = config.clone();
+    if let Some(map) = config.as_object_mut() {
+        for key in SPEED_ONLY {
+            map.remove(key);
+        }
+    }
+    config
+}
+
 /// The results folder of a run: `config.json`, `episodes/`, `traces/`, `summary.json`, plots.
 #[derive(Debug, Clone)]
 pub struct OutDir {
@@ -349,7 +364,7 @@ impl OutDir {
             Ok(text) => {
                 let old: Value = serde_json::from_str(&text)
                     .map_err(|e| Diagnostic::file(path.display(), format!("not valid JSON: {e}")))?;
-                if &old != config {
+                if identity(&old) != identity(config) {
                     return Err(Diagnostic::file(
                         path.display(),
                         format!(

@@ -263,15 +263,16 @@ impl LocalModel {
         Ok(logits.expect("at least one token"))
     }
 
-    /// Feed `tokens` after the cache in one pass; the logits of every one (rows).
-    fn extend_all(&mut self, tokens: &[u32]) -> Result<Tensor, LlmError> {
+    /// Feed `tokens` after the cache in one pass; the logits of every one (rows): the
+    /// verifying pass of speculative decoding (public so `bench llm` can time it).
+    pub fn extend_all(&mut self, tokens: &[u32]) -> Result<Tensor, LlmError> {
         let rows = self.transformer.forward_all(tokens, &mut self.cache)?;
         self.cached.extend_from_slice(tokens);
         Ok(rows)
     }
 
-    /// Keep only the first `len` tokens of the cache.
-    fn truncate_cache(&mut self, len: usize) {
+    /// Keep only the first `len` tokens of the cache (what a verifying pass rejected goes).
+    pub fn truncate_cache(&mut self, len: usize) {
         self.cache.truncate(len);
         self.cached.truncate(len);
     }

@@ -1,11 +1,13 @@
-//! Speculative decoding: a small draft model (Qwen2.5-Coder-0.5B) proposes a few tokens, the
-//! target (the 1.5B) checks them all in one batched forward pass and keeps the longest prefix
-//! it agrees with, plus its own next token. Greedy only, so the reply is the target's own
-//! greedy reply token for token; under a step grammar every drafted and verified token is
-//! masked by it (the draft runs ahead on a copy of the grammar state, thrown away after the
-//! round), and positions where the grammar forces tokens are left to the plain forced-token
-//! path. With a temperature the
-//! target decodes alone.
+//! Speculative decoding: something cheap proposes a few tokens, the target checks them all in
+//! one batched forward pass and keeps the longest prefix it agrees with, plus its own next
+//! token. The proposals come from a small draft model (Qwen2.5-Coder-0.5B for the 1.5B) or
+//! from the prompt itself ([`Drafter::Lookup`]: the last few tokens are looked up in the
+//! prompt and what followed them there is proposed, since a planner's reply copies boxes,
+//! labels and phrases from its memory and the instruction). Greedy only, so the reply is the
+//! target's own greedy reply token for token; under a step grammar every drafted and verified
+//! token is masked by it (the drafter runs ahead on a copy of the grammar state, thrown away
+//! after the round), and positions where the grammar forces tokens are left to the plain
+//! forced-token path. With a temperature the target decodes alone.
 
 use super::constrain::StepConstraint;
 use super::forward::argmax;
@@ -36,16 +38,62 @@ impl DraftStats {
     }
 }
 
-/// A target model decoding with a draft model's proposals.
+/// Where proposals come from.
+pub enum Drafter {
+    /// A smaller model with the target's tokenizer, decoding greedily ahead.
+    Model(Box<LocalModel>),
+    /// The prompt and the reply so far: the longest of their last [`LOOKUP_NGRAM`] tokens
+    /// (down to [`LOOKUP_MIN`]) that occurred before, and the tokens that followed it there.
+    /// Costs nothing to draft; a round is tried only when something matches.
+    Lookup,
+}
+
+impl Drafter {
+    /// How traces and reports name it: the draft model's spec, or `lookup`.
+    pub fn spec(&self) -> &str {
+        match self {
+            Self::Model(model) => model.spec(),
+            Self::Lookup => LOOKUP_SPEC,
+        }
+    }
+}
+
+/// The `--draft` value that drafts from the prompt instead of a model.
+pub const LOOKUP_SPEC: &str = "lookup";
+
+/// The longest token n-gram prompt lookup matches.
+pub const LOOKUP_NGRAM: usize = 4;
+
+/// The shortest n-gram prompt lookup trusts (a single token matches almost anywhere).
+pub const LOOKUP_MIN: usize = 2;
+
+/// A target model decoding with a drafter's proposals.
 pub struct Speculative {
     /// The model whose replies these are.
     pub target: LocalModel,
-    /// The model that proposes (same tokenizer).
-    pub draft: LocalModel,
+    /// What proposes.
+    pub drafter: Drafter,
     /// Tokens drafted per round.
     pub lookahead: usize,
     /// Drafting so far.
     pub stats: DraftStats,
+}
+
+/// The tokens that followed the most recent earlier occurrence of the end of `sequence` (its
+/// last `LOOKUP_NGRAM` tokens, else fewer down to `LOOKUP_MIN`), at most `room` of them.
+pub fn lookup_draft(sequence: &[u32], room: usize) -> &[u32] {
+    for n in (LOOKUP_MIN..=LOOKUP_NGRAM).rev() {
+        if sequence.len() <= n {
+            continue;
+        }
+        let tail = &sequence[sequence.len() - n..];
+        // Most recent first: the reply's own recent text is the likeliest to repeat.
+        if let Some(at) = (0..sequence.len() - n).rev().find(|&i| &sequence[i..i + n] == tail) {
+            let from = at + n;
+            return &sequence[from..(from + room).min(sequence.len())];
+        }
+    }
+    &[]
 }
 
 /// The target's token for `logits` under `constraint` (masked), not yet consumed.
@@ -57,6 +105,11 @@ fn choose(constraint: Option<&mut StepConstraint>, logits: &Tensor) -> Result<u3
 }
 
 impl Speculative {
+    /// `target` drafting from its own prompt ([`Drafter::Lookup`]).
+    pub fn lookup(target: LocalModel, lookahead: usize) -> Self {
+        Self { target, drafter: Drafter::Lookup, lookahead: lookahead.max(1), stats: DraftStats::default() }
+    }
+
     /// Pair `target` with `draft`; their vocabularies must be the same.
     pub fn new(target: LocalModel, draft: LocalModel, lookahead: usize) -> Result<Self, LlmError> {
         let (t, d) = (target.tokenizer.vocab_size(), draft.tokenizer.vocab_size());
@@ -66,10 +119,11 @@ impl Speculative {
                 reason: format!("the draft's vocabulary ({d} tokens) is not the target's ({t})"),
             });
         }
-        Ok(Self { target, draft, lookahead: lookahead.max(1), stats: DraftStats::default() })
+        let drafter = Drafter::Model(Box::new(draft));
+        Ok(Self { target, drafter, lookahead: lookahead.max(1), stats: DraftStats::default() })
     }
 
-    /// The target's greedy reply to `text` (under `grammar`), computed with the draft's help.
+    /// The target's greedy reply to `text` (under `grammar`), computed with the drafter's help.
     pub fn complete(
         &mut self,
         text: &str,
@@ -84,15 +138,17 @@ impl Speculative {
         let prompt = target.tokenizer.encode(text).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
         let mut constraint = grammar.map(|g| target.constraint(g)).transpose()?;
         let (mut logits, prefilled) = target.prefill(&prompt)?;
-        // The draft reads the prompt too (its own prefix cache makes later steps cheap).
-        self.draft.prefill(&prompt)?;
+        // A draft model reads the prompt too (its own prefix cache makes later steps cheap).
+        if let Drafter::Model(draft) = &mut self.drafter {
+            draft.prefill(&prompt)?;
+        }
         let prefill_ms = started.elapsed().as_secs_f64() * 1e3;
         let decode_start = Instant::now();
         let (max, stop, ends) = (target.options.max_tokens, target.options.stop.clone(), target.end_ids());
         let mut reply = ReplyText::default();
         // What the target's cache holds: the prompt and every kept token.
         let mut sequence = prompt;
-        'reply: while reply.ids.len() < max {
+        'reply: while reply.ids.len() < max && !target.cancelled() {
             if let Some(c) = constraint.as_mut() {
                 match target.take_forced(c, &mut reply, on_token)? {
                     Forced::Nothing => {}
@@ -123,31 +179,29 @@ impl Speculative {
             let room = (max - reply.ids.len()).min(self.lookahead);
             let mut proposal = sequence.clone();
             proposal.push(next);
-            let (mut draft_logits, _) = self.draft.prefill(&proposal)?;
-            let mut drafted = Vec::new();
-            // The draft runs ahead on its own copy of the grammar state.
-            let mut ahead = constraint.as_ref().map(StepConstraint::fork);
-            while drafted.len() < room {
-                if ahead.as_mut().is_some_and(|c| c.forced_ahead()) {
-                    break;
+            let drafted = match &mut self.drafter {
+                // Nothing in the prompt matches: no grammar state to copy.
+                Drafter::Lookup if lookup_draft(&proposal, room).is_empty() => Vec::new(),
+                drafter => {
+                    // The drafter runs ahead on its own copy of the grammar state.
+                    let mut ahead = constraint.as_ref().map(StepConstraint::fork);
+                    let drafted = match drafter {
+                        Drafter::Model(draft) => draft_by_model(draft, &proposal, room, ahead.as_mut(), &ends)?,
+                        Drafter::Lookup => draft_by_lookup(&proposal, room, ahead.as_mut(), &ends),
+                    };
+                    if let (Some(c), Some(fork)) = (constraint.as_mut(), ahead) {
+                        c.absorb(fork);
+                    }
+                    drafted
                 }
-                let guess = choose(ahead.as_mut(), &draft_logits)?;
-                if ends.contains(&guess) {
-                    break;
-                }
-                if let Some(c) = ahead.as_mut() {
-                    c.consume(guess)?;
-                }
-                drafted.push(guess);
-                if ahead.as_ref().is_some_and(StepConstraint::finished) || drafted.len() == room {
-                    break;
-                }
-                draft_logits = self.draft.step(guess)?;
-            }
-            if let (Some(c), Some(fork)) = (constraint.as_mut(), ahead) {
-                c.absorb(fork);
-            }
+            };
             self.stats.draft_ms += drafting.elapsed().as_secs_f64() * 1e3;
+            if drafted.is_empty() {
+                // Nothing proposed: a plain decode step, no round.
+                sequence.push(next);
+                logits = target.step(next)?;
+                continue;
+            }
             let verifying = Instant::now();
             // One pass of the target over its token and the guesses: row i predicts guess i.
             let mut fed = vec![next];
@@ -185,5 +239,79 @@ impl Speculative {
             logits = rows.i(kept)?;
         }
         Ok(super::Completion { prefilled, ..reply.finish(prefill_ms, decode_start, constraint) })
+    }
+}
+
+/// Up to `room` tokens the draft model proposes greedily after `proposal`, stopping where the
+/// grammar (its copy `ahead`) forces tokens or ends the reply.
+fn draft_by_model(
+    draft: &mut LocalModel,
+    proposal: &[u32],
+    room: usize,
+    mut ahead: Option<&mut StepConstraint>,
+    ends: &[u32],
+) -> Result<Vec<u32>, LlmError> {
+    let (mut draft_logits, _) = draft.prefill(proposal)?;
+    let mut drafted = Vec::new();
+    while drafted.len() < room {
+        if ahead.as_mut().is_some_and(|c| c.forced_ahead()) {
+            break;
+        }
+        let guess = choose(ahead.as_deref_mut(), &draft_logits)?;
+        if ends.contains(&guess) {
+            break;
+        }
+        if let Some(c) = ahead.as_mut() {
+            c.consume(guess)?;
+        }
+        drafted.push(guess);
+        if ahead.as_ref().is_some_and(|c| c.finished()) || drafted.len() == room {
+            break;
+        }
+        draft_logits = draft.step(guess)?;
+    }
+    Ok(drafted)
+}
+
+/// The prompt-lookup proposal after `proposal`, cut where the grammar (its copy `ahead`)
+/// forces tokens, refuses one, or ends the reply.
+fn draft_by_lookup(proposal: &[u32], room: usize, mut ahead: Option<&mut StepConstraint>, ends: &[u32]) -> Vec<u32> {
+    let mut drafted = Vec::new();
+    for &guess in lookup_draft(proposal, room) {
+        if ends.contains(&guess) {
+            break;
+        }
+        if let Some(c) = ahead.as_mut()
+            && (c.forced_ahead() || c.consume(guess).is_err())
+        {
+            break;
+        }
+        drafted.push(guess);
+        if ahead.as_ref().is_some_and(|c| c.finished()) {
+            break;
+        }
+    }
+    drafted
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lookup_proposes_what_followed_the_longest_recent_match() {
+        // "... 7 8 9 | 1 2 3 4 5 ... 1 2 3" -> "4 5" after the last "1 2 3".
+        let seq = [9, 1, 2, 3, 4, 5, 6, 1, 2, 3];
+        assert_eq!(lookup_draft(&seq, 2), &[4, 5]);
+        assert_eq!(lookup_draft(&seq, 10), &[4, 5, 6, 1, 2, 3], "as far as the sequence goes");
+        // The most recent occurrence wins over an older one.
+        let seq = [5, 6, 1, 5, 6, 2, 5, 6];
+        assert_eq!(lookup_draft(&seq, 1), &[2]);
+        // A longer match beats a more recent shorter one.
+        let seq = [1, 2, 3, 7, 9, 2, 3, 8, 1, 2, 3];
+        assert_eq!(lookup_draft(&seq, 1), &[7]);
+        // One token in common is not enough.
+        assert!(lookup_draft(&[4, 1, 5, 6, 1], 3).is_empty());
+        assert!(lookup_draft(&[1, 2], 3).is_empty());
     }
 }

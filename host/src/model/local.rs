@@ -1,5 +1,5 @@
 //! The local candle models ([`crate::llm`]) behind the [`Model`] trait: a GGUF model alone, or
-//! checking a draft model's tokens (speculative decoding). Both decode under the step grammar.
+//! checking a drafter's tokens (speculative decoding: a draft model or prompt lookup). Both decode under the step grammar.
 
 use super::chat::{ChatTemplate, TemplateError};
 use super::{Model, ModelError, Reply, Request};
@@ -45,14 +45,20 @@ impl Model for LocalModel {
 }
 
 impl Model for Speculative {
+    /// The target's: its replies are the target's own, token for token, so a trace names the
+    /// model `run --resume` and `replay` open again (the drafter only changes the speed).
     fn spec(&self) -> String {
-        format!("{}+draft:{}", self.target.spec(), self.draft.spec())
+        self.target.spec().to_string()
     }
 
     fn generate(&mut self, request: &Request<'_>, on_token: &mut dyn FnMut(&str)) -> Result<Reply, ModelError> {
-        self.complete(request.rendered, request.grammar, on_token)
-            .map(Reply::from)
-            .map_err(|e| ModelError::Failed(e.to_string()))
+        // Choosing a call by likelihood scores whole candidates: the target does it alone.
+        let completion = if request.choices.is_some() {
+            self.target.complete_choosing(request.rendered, request.grammar, request.choices, on_token)
+        } else {
+            self.complete(request.rendered, request.grammar, on_token)
+        };
+        completion.map(Reply::from).map_err(|e| ModelError::Failed(e.to_string()))
     }
 
     fn constrains(&self) -> bool {

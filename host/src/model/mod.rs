@@ -193,7 +193,8 @@ pub struct LocalOptions {
     pub context: usize,
     /// How the weights are held.
     pub weights: WeightLayout,
-    /// A smaller model with the same tokenizer that drafts tokens (speculative decoding).
+    /// What drafts tokens for speculative decoding: a smaller model with the same tokenizer,
+    /// or `lookup` (the prompt itself).
     pub draft: Option<String>,
     /// Tokens the draft proposes per round.
     pub lookahead: usize,
@@ -292,6 +293,9 @@ pub fn open(spec: &ModelSpec, options: &OpenOptions, progress: &mut dyn Progress
             let own = Some(local::template_of(&main).map_err(|e| fail(&e))?);
             let model: Box<dyn Model> = match &options.local.draft {
                 None => Box::new(main),
+                Some(draft) if draft == crate::llm::speculative::LOOKUP_SPEC => {
+                    Box::new(crate::llm::speculative::Speculative::lookup(main, options.local.lookahead))
+                }
                 Some(draft) => {
                     let draft_spec: ModelSpec = draft.parse()?;
                     let draft = open_local(&draft_spec, &options.local, progress)?;

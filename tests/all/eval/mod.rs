@@ -218,6 +218,13 @@ fn an_interrupted_run_resumes_where_it_stopped() {
     let (code, _, stderr) = eval(&["--model", "scripted", "--tasks", "pick-up-blue-block"], dir.path());
     assert_eq!(code, Some(2), "{stderr}");
     assert!(stderr.contains("another configuration"), "{stderr}");
+    // A setting that changes only the speed is not another configuration: another drafter
+    // takes the same run up.
+    let plain: Vec<&str> = args.iter().copied().chain(["--draft", "off"]).collect();
+    let (code, third, stderr) = eval(&plain, dir.path());
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(stderr.contains("(4 from an earlier run)"), "{stderr}");
+    assert_eq!(first["report"]["overall"], third["report"]["overall"]);
 }
 
 #[test]

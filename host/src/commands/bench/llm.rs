@@ -1,7 +1,8 @@
 //! `lightplanner bench llm`: the local model's prefill and decode speed (tokens/s, median of
 //! several runs), peak RSS, and the per-step planning latency over a 7-step task with and
 //! without the prefix KV cache (each step: its prompt's prefill, then a fixed 64-token decode,
-//! so steps are comparable).
+//! so steps are comparable), and what a verifying pass of speculative decoding costs: one
+//! forward pass over n tokens with every position's logits, against a decode step.
 
 use super::stats::median;
 use anyhow::{Context, Result, bail};
@@ -36,6 +37,13 @@ pub struct LlmArgs {
     /// The task whose prompts the per-step latency uses.
     #[arg(long, default_value = "green-in-box-blue-on-red")]
     task: String,
+    /// Token counts of the verifying-pass figure (each timed after the decode figure's
+    /// context, then rolled back; 1 is a plain decode step).
+    #[arg(long, value_delimiter = ',', default_values_t = [1, 2, 3, 4, 5, 6, 8])]
+    verify_tokens: Vec<usize>,
+    /// Passes per verifying-pass figure (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    verify_runs: usize,
     /// Skip the per-step series without the prefix cache (the slow half of the benchmark).
     #[arg(long)]
     cached_only: bool,
@@ -99,6 +107,23 @@ pub fn run(args: LlmArgs) -> Result<ExitCode> {
         decode.push(args.decode_tokens as f64 / (ms / 1e3));
     }
 
+    // The verifying pass: n tokens after the context above, every position's logits.
+    let context = model.cached_tokens();
+    let mut verify = Vec::new();
+    for &n in &args.verify_tokens {
+        let fed: Vec<u32> = base.iter().cycle().take(n.max(1)).copied().collect();
+        let mut times = Vec::new();
+        for _ in 0..args.verify_runs.max(1) {
+            let started = Instant::now();
+            model.extend_all(&fed)?;
+            times.push(started.elapsed().as_secs_f64() * 1e3);
+            model.truncate_cache(context);
+        }
+        verify.push((fed.len(), median(&times)));
+    }
+    let one = verify.iter().find(|(n, _)| *n == 1).map(|(_, ms)| *ms);
+    eprintln!("verifying pass after {context} tokens: {verify:.1?} (tokens, ms)");
+
     // Per-step latency, with the prefix cache and without it.
     // With the cache, the fixed prefix every step shares (system prompt and tools) is computed
     // once beforehand, as a long-lived planner does for every task with the same packs.
@@ -148,6 +173,8 @@ pub fn run(args: LlmArgs) -> Result<ExitCode> {
         "step_ms_with_prefix_cache": with_cache,
         "step_ms_without_prefix_cache": without_cache,
         "step7_over_step1_with_cache": with_cache[6] / with_cache[0].max(1e-9),
+        "verify_context_tokens": context,
+        "verify_pass_ms": verify.iter().map(|(n, ms)| serde_json::json!({"tokens": n, "ms": ms})).collect::<Vec<_>>(),
     });
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -165,6 +192,11 @@ pub fn run(args: LlmArgs) -> Result<ExitCode> {
         println!("  step  prompt tok   with cache ms   without cache ms");
         for i in 0..7 {
             println!("  {:4}  {:10}   {:13.0}   {:16.0}", i + 1, steps[i].len(), with_cache[i], without_cache[i]);
+        }
+        println!("verifying pass after {context} tokens (every position's logits):");
+        println!("  tokens        ms   decode steps");
+        for (n, ms) in &verify {
+            println!("  {n:6}  {ms:8.1}   {:12.2}", one.map_or(f64::NAN, |one| ms / one));
         }
     }
     Ok(ExitCode::SUCCESS)

@@ -1,11 +1,11 @@
 //! `lightplanner bench speculative`: speculative decoding on real planning steps. The target
 //! plans a task alone (greedy, under the step grammar); then every step's prompt and grammar is
-//! decoded again with the draft's help. Reported: plain and speculative decode speed, the
+//! decoded again with the drafter's help (a draft model or prompt lookup). Reported: plain and speculative decode speed, the
 //! draft's acceptance rate, and whether every reply came out token for token the same.
 
 use anyhow::{Result, bail};
 use clap::Args;
-use lightplanner::llm::speculative::Speculative;
+use lightplanner::llm::speculative::{LOOKUP_SPEC, Speculative};
 use lightplanner::model::{Model, ModelError, Reply, Request};
 use lightplanner::planner::{Planner, Quiet, RunOptions};
 use lightplanner::task::Task;
@@ -17,7 +17,8 @@ pub struct SpeculativeArgs {
     /// The target: a registry name or gguf:PATH.
     #[arg(long, default_value = "qwen2.5-coder-1.5b-instruct")]
     model: String,
-    /// Its draft (default: --draft, else qwen2.5-coder-0.5b-instruct).
+    /// Its drafter: --draft (`lookup`, the default, or a draft model such as
+    /// qwen2.5-coder-0.5b-instruct).
     #[command(flatten)]
     local: crate::commands::model::LocalArgs,
     /// The task whose planning steps are decoded.
@@ -62,15 +63,23 @@ impl Model for Plain<'_> {
 }
 
 /// Run `bench speculative`.
-pub fn run(mut args: SpeculativeArgs) -> Result<ExitCode> {
+pub fn run(args: SpeculativeArgs) -> Result<ExitCode> {
     if args.steps == 0 {
         bail!("--steps must be at least 1");
     }
-    let draft_name = args.local.draft.take().unwrap_or_else(|| "qwen2.5-coder-0.5b-instruct".into());
+    if args.local.draft == crate::commands::model::DRAFT_OFF {
+        bail!("bench speculative compares plain decoding with a drafter: give --draft lookup or a draft model");
+    }
+    let draft_name = args.local.draft.clone();
+    let lookahead = args.local.lookahead();
     let target = crate::commands::model::open_local(&args.model, &args.local)?;
-    let draft = crate::commands::model::open_local(&draft_name, &args.local)?;
     let template = lightplanner::model::local::template_of(&target)?;
-    let mut model = Speculative::new(target, draft, args.local.lookahead)?;
+    let mut model = if draft_name == LOOKUP_SPEC {
+        Speculative::lookup(target, lookahead)
+    } else {
+        let draft = crate::commands::model::open_local(&draft_name, &args.local)?;
+        Speculative::new(target, draft, lookahead)?
+    };
 
     let task = Task::load(&args.task)?;
     let robot = task.sim_robot("ur3-tabletop", 0)?;
