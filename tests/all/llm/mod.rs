@@ -194,6 +194,26 @@ fn an_unconstrained_run_ends_in_a_parsed_action_or_a_clean_failure() {
     }
 }
 
+/// The replies of a run, in order.
+fn replies(events: &[Value]) -> Vec<String> {
+    events.iter().filter(|e| e["event"] == "model_output").map(|e| e["text"].as_str().unwrap().to_string()).collect()
+}
+
+#[test]
+fn greedy_replies_are_the_same_at_any_thread_count() {
+    // Each run its own process (the thread count is fixed per process), its prompts prefilled
+    // afresh; plain decoding and prompt lookup alike.
+    let run = |threads: &str, draft: &str| {
+        let args = ["--max-steps", "3", "--threads", threads, "--draft", draft, "--prefix-cache", "off"];
+        replies(&run_traced(&args).1)
+    };
+    let one = run("1", "off");
+    assert!(!one.is_empty(), "the run wrote no reply");
+    for (threads, draft) in [("2", "off"), ("2", "lookup")] {
+        assert_eq!(run(threads, draft), one, "--threads {threads} --draft {draft} against --threads 1 --draft off");
+    }
+}
+
 /// A local stand-in for the Hugging Face hub serving `body` as every file, the way the hub's
 /// `resolve` endpoint does for hf-hub: a `Range: bytes=0-0` probe answered with the ETag, the
 /// commit and the size, then ranged GETs. Answers `connections` connections; returns its URL.

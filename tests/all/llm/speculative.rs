@@ -29,32 +29,12 @@ fn load() -> LocalModel {
     model
 }
 
-#[test]
-fn drafting_for_itself_gives_the_plain_greedy_reply_token_for_token() {
-    let mut speculative = Speculative::new(load(), load(), 4).unwrap();
-    for grammar in [None, Some(GRAMMAR)] {
-        for prompt in PROMPTS {
-            speculative.target.clear_cache();
-            let plain = speculative.target.complete(prompt, grammar, &mut |_| {}).unwrap();
-            speculative.target.clear_cache();
-            let mut streamed = String::new();
-            let drafted = speculative.complete(prompt, grammar, &mut |t| streamed.push_str(t)).unwrap();
-            assert_eq!(drafted.text, plain.text, "grammar {grammar:?}, prompt {prompt:?}");
-            assert_eq!(drafted.tokens, plain.tokens);
-            assert_eq!(streamed, drafted.text, "the stream is the reply");
-        }
-    }
-    let stats = speculative.stats;
-    assert!(stats.rounds > 0 && stats.drafted > 0, "{stats:?}");
-    assert!(stats.acceptance() > 0.9, "a model drafting for itself agrees with itself: {stats:?}");
-}
-
-#[test]
-fn drafting_from_the_prompt_gives_the_plain_greedy_reply_token_for_token() {
-    let mut speculative = Speculative::lookup(load(), 4);
+/// Every prompt with and without the grammar, decoded plainly and speculatively: the same
+/// text and token count, streamed as returned. The tokens generated in all.
+fn assert_plain_replies(speculative: &mut Speculative, prompts: &[&str]) -> usize {
     let mut tokens = 0;
     for grammar in [None, Some(GRAMMAR)] {
-        for prompt in PROMPTS.iter().chain(&COPYING) {
+        for &prompt in prompts {
             speculative.target.clear_cache();
             let plain = speculative.target.complete(prompt, grammar, &mut |_| {}).unwrap();
             speculative.target.clear_cache();
@@ -66,6 +46,23 @@ fn drafting_from_the_prompt_gives_the_plain_greedy_reply_token_for_token() {
             tokens += drafted.tokens;
         }
     }
+    tokens
+}
+
+#[test]
+fn drafting_for_itself_gives_the_plain_greedy_reply_token_for_token() {
+    let mut speculative = Speculative::new(load(), load(), 4).unwrap();
+    assert_plain_replies(&mut speculative, &PROMPTS);
+    let stats = speculative.stats;
+    assert!(stats.rounds > 0 && stats.drafted > 0, "{stats:?}");
+    assert!(stats.acceptance() > 0.9, "a model drafting for itself agrees with itself: {stats:?}");
+}
+
+#[test]
+fn drafting_from_the_prompt_gives_the_plain_greedy_reply_token_for_token() {
+    let mut speculative = Speculative::lookup(load(), 4);
+    let prompts: Vec<&str> = PROMPTS.iter().chain(&COPYING).copied().collect();
+    let tokens = assert_plain_replies(&mut speculative, &prompts);
     let stats = speculative.stats;
     assert!(stats.accepted > 10, "replies that copy their prompt keep drafted tokens: {stats:?}");
     assert!(stats.rounds < tokens / 2, "rounds are tried only where the prompt matches ({tokens} tokens): {stats:?}");
