@@ -48,16 +48,6 @@ pub enum Drafter {
     Lookup,
 }
 
-impl Drafter {
-    /// How traces and reports name it: the draft model's spec, or `lookup`.
-    pub fn spec(&self) -> &str {
-        match self {
-            Self::Model(model) => model.spec(),
-            Self::Lookup => LOOKUP_SPEC,
-        }
-    }
-}
-
 /// The `--draft` value that drafts from the prompt instead of a model.
 pub const LOOKUP_SPEC: &str = "lookup";
 
@@ -180,20 +170,14 @@ impl Speculative {
             let mut proposal = sequence.clone();
             proposal.push(next);
             let drafted = match &mut self.drafter {
-                // Nothing in the prompt matches: no grammar state to copy.
-                Drafter::Lookup if lookup_draft(&proposal, room).is_empty() => Vec::new(),
-                drafter => {
-                    // The drafter runs ahead on its own copy of the grammar state.
-                    let mut ahead = constraint.as_ref().map(StepConstraint::fork);
-                    let drafted = match drafter {
-                        Drafter::Model(draft) => draft_by_model(draft, &proposal, room, ahead.as_mut(), &ends)?,
-                        Drafter::Lookup => draft_by_lookup(&proposal, room, ahead.as_mut(), &ends),
-                    };
-                    if let (Some(c), Some(fork)) = (constraint.as_mut(), ahead) {
-                        c.absorb(fork);
-                    }
-                    drafted
+                Drafter::Model(draft) => {
+                    on_fork(&mut constraint, |ahead| draft_by_model(draft, &proposal, room, ahead, &ends))?
                 }
+                Drafter::Lookup => match lookup_draft(&proposal, room) {
+                    // Nothing in the prompt matches: no grammar state to copy.
+                    [] => Vec::new(),
+                    found => on_fork(&mut constraint, |ahead| draft_by_lookup(found, ahead, &ends)),
+                },
             };
             self.stats.draft_ms += drafting.elapsed().as_secs_f64() * 1e3;
             if drafted.is_empty() {
@@ -242,6 +226,17 @@ impl Speculative {
     }
 }
 
+/// `draft` run on a copy of the grammar state (the drafter runs ahead on it; it is thrown away
+/// after, its mask time counted as the reply's).
+fn on_fork<T>(constraint: &mut Option<StepConstraint>, draft: impl FnOnce(Option<&mut StepConstraint>) -> T) -> T {
+    let mut ahead = constraint.as_ref().map(StepConstraint::fork);
+    let drafted = draft(ahead.as_mut());
+    if let (Some(c), Some(fork)) = (constraint.as_mut(), ahead) {
+        c.absorb(fork);
+    }
+    drafted
+}
+
 /// Up to `room` tokens the draft model proposes greedily after `proposal`, stopping where the
 /// grammar (its copy `ahead`) forces tokens or ends the reply.
 fn draft_by_model(
@@ -273,11 +268,11 @@ fn draft_by_model(
     Ok(drafted)
 }
 
-/// The prompt-lookup proposal after `proposal`, cut where the grammar (its copy `ahead`)
-/// forces tokens, refuses one, or ends the reply.
-fn draft_by_lookup(proposal: &[u32], room: usize, mut ahead: Option<&mut StepConstraint>, ends: &[u32]) -> Vec<u32> {
+/// The prompt-lookup proposal `found` ([`lookup_draft`]), cut where the grammar (its copy
+/// `ahead`) forces tokens, refuses one, or ends the reply.
+fn draft_by_lookup(found: &[u32], mut ahead: Option<&mut StepConstraint>, ends: &[u32]) -> Vec<u32> {
     let mut drafted = Vec::new();
-    for &guess in lookup_draft(proposal, room) {
+    for &guess in found {
         if ends.contains(&guess) {
             break;
         }
