@@ -51,6 +51,19 @@ pub enum Drafter {
 /// The `--draft` value that drafts from the prompt instead of a model.
 pub const LOOKUP_SPEC: &str = "lookup";
 
+/// Tokens drafted per round from the prompt (`--draft lookup`): on the 1.5B's planning steps
+/// one drafted token is kept 81% of the time and costs half a decode step to check; longer
+/// drafts were slower (docs/kernels.md).
+pub const LOOKUP_LOOKAHEAD: usize = 1;
+
+/// Tokens a draft model proposes per round.
+pub const DRAFT_LOOKAHEAD: usize = 4;
+
+/// The measured best lookahead for the drafter `draft` names (`lookup` or a model).
+pub fn default_lookahead(draft: &str) -> usize {
+    if draft == LOOKUP_SPEC { LOOKUP_LOOKAHEAD } else { DRAFT_LOOKAHEAD }
+}
+
 /// The longest token n-gram prompt lookup matches.
 pub const LOOKUP_NGRAM: usize = 4;
 
@@ -167,13 +180,13 @@ impl Speculative {
             }
             let drafting = Instant::now();
             let room = (max - reply.ids.len()).min(self.lookahead);
-            let mut proposal = sequence.clone();
-            proposal.push(next);
+            // The sequence the drafter continues ends with the target's token.
+            sequence.push(next);
             let drafted = match &mut self.drafter {
                 Drafter::Model(draft) => {
-                    on_fork(&mut constraint, |ahead| draft_by_model(draft, &proposal, room, ahead, &ends))?
+                    on_fork(&mut constraint, |ahead| draft_by_model(draft, &sequence, room, ahead, &ends))?
                 }
-                Drafter::Lookup => match lookup_draft(&proposal, room) {
+                Drafter::Lookup => match lookup_draft(&sequence, room) {
                     // Nothing in the prompt matches: no grammar state to copy.
                     [] => Vec::new(),
                     found => on_fork(&mut constraint, |ahead| draft_by_lookup(found, ahead, &ends)),
@@ -182,7 +195,6 @@ impl Speculative {
             self.stats.draft_ms += drafting.elapsed().as_secs_f64() * 1e3;
             if drafted.is_empty() {
                 // Nothing proposed: a plain decode step, no round.
-                sequence.push(next);
                 logits = target.step(next)?;
                 continue;
             }
@@ -191,7 +203,6 @@ impl Speculative {
             let mut fed = vec![next];
             fed.extend_from_slice(&drafted);
             let rows = target.extend_all(&fed)?;
-            sequence.push(next);
             self.stats.rounds += 1;
             self.stats.drafted += drafted.len();
             let mut kept = 0;

@@ -211,7 +211,7 @@ impl Default for LocalOptions {
             context: 4096,
             weights: WeightLayout::Mapped,
             draft: None,
-            lookahead: 4,
+            lookahead: crate::llm::speculative::DRAFT_LOOKAHEAD,
             generate: GenerateOptions::default(),
             prefix_cache: None,
         }
