@@ -212,15 +212,24 @@ fn named_line(chosen: &Candidate) -> String {
 /// object `phrase` names (`goal` below): "<task>; next I pick the largest block." (for `put`
 /// the phrase names the place).
 pub fn goal_pattern(skill: &str, phrase: &str) -> String {
+    format!("[^\\n]*{}{}", regex_escape(NEXT), goal_tail(skill, phrase))
+}
+
+/// What the goal line says after [`NEXT`] before calling `skill` on the object `phrase` names,
+/// as a regular expression: "pick the largest block.".
+pub fn goal_tail(skill: &str, phrase: &str) -> String {
     let phrase = regex_escape(phrase);
     match skill {
-        "put" => format!("[^\\n]*; next I put the [^\\n]+ on or into the {phrase}\\."),
-        other => format!("[^\\n]*; next I {} the {phrase}\\.", regex_escape(verb(other))),
+        "put" => format!("put the [^\\n]+ on or into the {phrase}\\."),
+        other => format!("{} the {phrase}\\.", regex_escape(verb(other))),
     }
 }
 
+/// Where the writer's goal line turns from the task to the step: "<task>; next I pick ...".
+pub const NEXT: &str = "; next I ";
+
 /// `text` with the characters a regular expression gives meaning to escaped.
-fn regex_escape(text: &str) -> String {
+pub fn regex_escape(text: &str) -> String {
     let mut out = String::with_capacity(text.len());
     for c in text.chars() {
         if "\\.+*?()|[]{}^$#&-~/".contains(c) {
@@ -336,9 +345,12 @@ fn goal(instruction: &str, action: &ParsedAction, picked: Option<&str>) -> Strin
     format!("{task}; {next}.")
 }
 
-fn verb(skill: &str) -> &str {
+/// The verb the goal line uses for a call of `skill` ("press" for `pushButton`, "detect" for
+/// a detection, the skill's own name otherwise).
+pub fn verb(skill: &str) -> &str {
     match skill {
         "pushButton" => "press",
+        "2dDetection" => "detect",
         other => other,
     }
 }

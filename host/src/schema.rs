@@ -28,6 +28,11 @@ pub const SOURCE_KEY: &str = "x-lightplanner-source";
 /// The annotation naming the argument that holds the detected object's label (default `object`).
 pub const LABEL_KEY: &str = "x-lightplanner-label";
 
+/// The argument that names the object in the gripper (`put`'s `object1`): the host knows it
+/// (the name the call that took the object gave), so the step grammar fixes it and
+/// `--choose score` fills it.
+pub const HELD_ARGUMENT: &str = "object1";
+
 /// An argument JSON Schema cannot fully describe: its value must be a box that a detection of
 /// this run returned (`"x-lightplanner-source": "detection"`). The step grammar offers only
 /// remembered boxes there, and the planner re-checks every call (`planner::references`).

@@ -6,7 +6,7 @@ use clap::Subcommand;
 use indicatif::{ProgressBar, ProgressStyle};
 use lightplanner::llm::LocalModel;
 use lightplanner::llm::registry::{self, Progress};
-use lightplanner::llm::speculative::LOOKUP_SPEC;
+use lightplanner::llm::speculative::{LOOKUP_SPEC, default_lookahead};
 use lightplanner::llm::weights::WeightLayout;
 use lightplanner::model::{self, LocalOptions, ModelSpec, OpenOptions, Source};
 use lightplanner::planner::grammar::Constrain;
@@ -161,8 +161,10 @@ pub struct LocalArgs {
     /// start of the parameter line; `grounded` is `full` where a goal line that names the next
     /// object by its label or by a property ("next I pick the largest block") is followed by
     /// the host's parameter line for it (the comparison of the boxes in memory) and the call
-    /// on its box; `off` lets the
-    /// model write anything (the parser and validator still check it).
+    /// on its box; `bound` is `grounded` where a goal line that announces its step the
+    /// writer's way ("...; next I open the drawer.") gets a call of that skill, and only skills
+    /// the robot can call now can be announced; `off` lets the model write anything (the
+    /// parser and validator still check it).
     #[arg(long, value_enum, default_value_t = Constrain::Full)]
     pub constrain: Constrain,
     /// How a call is completed once its skill is written: `greedy` (token by token) or
@@ -197,14 +199,6 @@ pub struct LocalArgs {
 /// `--draft off`: no speculative decoding.
 pub const DRAFT_OFF: &str = "off";
 
-/// Tokens drafted per round from the prompt (`--draft lookup`): on the 1.5B's planning steps
-/// one drafted token is kept 81% of the time and costs half a decode step to check; longer
-/// drafts were slower (docs/kernels.md).
-pub const LOOKUP_LOOKAHEAD: usize = 1;
-
-/// Tokens a draft model proposes per round.
-pub const DRAFT_LOOKAHEAD: usize = 4;
-
 /// On or off.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Toggle {
@@ -226,8 +220,7 @@ pub enum Choose {
 impl LocalArgs {
     /// Tokens drafted per round: `--lookahead`, else the measured best for the drafter.
     pub fn lookahead(&self) -> usize {
-        let lookup = self.draft == LOOKUP_SPEC;
-        self.lookahead.unwrap_or(if lookup { LOOKUP_LOOKAHEAD } else { DRAFT_LOOKAHEAD })
+        self.lookahead.unwrap_or_else(|| default_lookahead(&self.draft))
     }
 
     /// The planner's `choose_max` for these flags (0: greedy).

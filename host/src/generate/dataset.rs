@@ -336,10 +336,10 @@ impl Model for Recording<'_> {
         let after = self.settle();
         let mut reply = self.inner.generate(request, &mut |_| {})?;
         let decided = oracle::next_action(self.task, request.history, &self.truth).ok();
-        // The step grammar leaves out a third identical detection in a row (the planner's loop
-        // guard); the oracle may want one after two noisy misses. Its reply would then be one
+        // The step grammar leaves out a third identical call in a row (the planner's loop
+        // guard); the oracle may want a detection after two noisy misses. Its reply would then be one
         // no constrained model can write, so the episode ends here and is not written.
-        let banned = crate::planner::repeated_detection(request.history, |skill| self.robot.role(skill));
+        let banned = crate::planner::repeated_call(request.history);
         if let (Some(banned), Some(Decision::Act(action))) = (&banned, &decided)
             && *banned == action.skill
         {

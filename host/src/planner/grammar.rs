@@ -20,8 +20,8 @@
 //! `<think>...</think>` instead of our headers.
 
 use crate::memory::{Candidate, names_for};
-use crate::reasoning::{GoalPick, goal_pattern, goal_picks};
-use crate::schema::DetectionSource;
+use crate::reasoning::{GoalPick, NEXT, goal_pattern, goal_picks, regex_escape, verb};
+use crate::schema::{DetectionSource, HELD_ARGUMENT};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
@@ -45,6 +45,12 @@ pub enum Constrain {
     /// model says which object (words it can copy from the instruction), the host does the
     /// lookup and arithmetic a 135M model gets wrong half the time.
     Grounded,
+    /// As `grounded`, and a goal line that says what it does next ("...; next I open the
+    /// drawer.") binds the call to that skill; a step the robot cannot take now (no drawer
+    /// detected, the gripper full for a pick) cannot be announced. The 1.5B wrote "next I open
+    /// the drawer" and then picked a block, or "next I pick the largest block" with only the
+    /// bowl detected and then detected the bowl again.
+    Bound,
 }
 
 /// How the model was taught to write a step.
@@ -100,6 +106,10 @@ pub struct StepInputs<'a> {
     /// Whether a call of the skill may run now on the object with the label (`None`: no box):
     /// the robot's feasibility check. Calls it refuses are not offered.
     pub feasible: &'a dyn Fn(&str, Option<&str>) -> bool,
+    /// What the gripper holds, by the name the call that took it gave (`None`: nothing or
+    /// unknown): the argument naming the held object ([`HELD_ARGUMENT`]) is fixed to it, so a
+    /// call cannot say it puts the green block while the gripper holds the blue one.
+    pub held: Option<&'a str>,
 }
 
 /// The Lark grammar of the next reply; `None` with [`Constrain::Off`].
@@ -113,16 +123,18 @@ pub fn build(constrain: Constrain, style: Style, inputs: &StepInputs<'_>) -> Opt
     let start = match (constrain, style) {
         (Constrain::Off, _) => return None,
         (Constrain::Grounded, Style::Native { reasoning: true }) => grounded(inputs),
-        (Constrain::Full | Constrain::Facts | Constrain::Grounded, Style::Native { reasoning: false }) => {
-            "start: \"[action]\" call \"[/action]\"".to_string()
-        }
+        (Constrain::Bound, Style::Native { reasoning: true }) => bound(inputs),
+        (
+            Constrain::Full | Constrain::Facts | Constrain::Grounded | Constrain::Bound,
+            Style::Native { reasoning: false },
+        ) => "start: \"[action]\" call \"[/action]\"".to_string(),
         (Constrain::Full | Constrain::Facts, Style::Native { reasoning: true }) => format!(
             "start: \"Feedback: \" feedback \"\\nGoal: \" goal \"\\nParameters: \" {facts}parameters \"\\n[action]\" call \"[/action]\"\n\
              feedback[max_tokens={line}]: /[^\\n]+/\n\
              goal[max_tokens={line}]: /[^\\n]+/\n\
              parameters[max_tokens={parameters}]: /[^\\n]+/"
         ),
-        (Constrain::Full | Constrain::Facts | Constrain::Grounded, Style::Reference) => format!(
+        (Constrain::Full | Constrain::Facts | Constrain::Grounded | Constrain::Bound, Style::Reference) => format!(
             "start: \"<think>\" think call \"[/action]\"\n\
              think[lazy, max_tokens={free}]: /(.|\\n)*<\\/think>[ \\n]*\\[action\\]/"
         ),
@@ -169,6 +181,84 @@ fn grounded(inputs: &StepInputs<'_>) -> String {
     rules.join("\n")
 }
 
+/// The bound step ([`Constrain::Bound`]). The goal line is either one without the writer's
+/// "; next I " (then the `full` step), or it runs to the first "; next I " and goes on with
+/// what one feasible skill's goal says there ("pick ", "detect ", "call taskFinish"): then the
+/// call is of that skill, and a goal that names an object of memory by its label or a property
+/// gets the writer's parameter line and that object's box, as under `grounded`. What follows
+/// "; next I " without a skill's words ("need to think") leaves the call free; the words of a
+/// skill the robot cannot call now are not offered.
+fn bound(inputs: &StepInputs<'_>) -> String {
+    let Bounds { line, parameters, .. } = inputs.bounds;
+    let next = regex_escape(NEXT);
+    let mut rules = vec![
+        "start: \"Feedback: \" feedback \"\\nGoal: \" step".to_string(),
+        format!("feedback[max_tokens={line}]: /[^\\n]+/"),
+        format!("parameters[max_tokens={parameters}]: /[^\\n]+/"),
+        format!("task[lazy, max_tokens={line}]: /[^\\n]*{next}/"),
+        format!("plain[max_tokens={line}]: PLAIN"),
+        format!("PLAIN: /[^\\n]+/ & ~/[^\\n]*{next}[^\\n]*/"),
+    ];
+    let free = "\"\\nParameters: \" parameters \"\\n[action]\"";
+    let steps = [format!("plain {free} call \"[/action]\""), "task then".to_string()];
+    let mut thens = Vec::new();
+    let mut leads = Vec::new();
+    let picks = grounded_picks(inputs);
+    for (index, tool) in inputs.tools.iter().enumerate() {
+        let function = tool.get("function").unwrap_or(tool);
+        let Some(name) = function.get("name").and_then(Value::as_str) else { continue };
+        let lead = goal_lead(name, function);
+        leads.push(lead.clone());
+        let only = StepInputs { tools: std::slice::from_ref(tool), facts: None, ..*inputs };
+        if call_branches(&only).is_empty() {
+            continue;
+        }
+        let mut tails = Vec::new();
+        for (at, (pattern, pick, _)) in picks.iter().enumerate().filter(|(_, (.., t))| std::ptr::eq(*t, tool)) {
+            let tail = pattern.strip_prefix(&format!("[^\\n]*{next}")).expect("a goal pattern ends with its tail");
+            let forced = Value::from(format!("\nParameters: {}\n[action]", pick.parameters));
+            let chosen = StepInputs { candidates: std::slice::from_ref(&pick.chosen), facts: None, ..only };
+            thens.push(format!("named{at} {forced} on{at} \"[/action]\""));
+            rules.push(format!("named{at}[max_tokens={line}]: NAMED{at}"));
+            rules.push(format!("NAMED{at}: /{tail}/"));
+            rules.push(format!("on{at}: %json {}", calls_schema(&chosen)));
+            tails.push(format!("(?:{tail})"));
+        }
+        let said = if tails.is_empty() {
+            format!("/{lead}{WORD_END}/")
+        } else {
+            format!("/{lead}{WORD_END}/ & ~/{}/", tails.join("|"))
+        };
+        thens.push(format!("said{index} {free} skill{index} \"[/action]\""));
+        rules.push(format!("said{index}[max_tokens={line}]: SAID{index}"));
+        rules.push(format!("SAID{index}: {said}"));
+        rules.push(format!("skill{index}: %json {}", calls_schema(&only)));
+    }
+    let leads: Vec<String> = leads.iter().map(|l| format!("(?:{l})")).collect();
+    thens.push(format!("other {free} call \"[/action]\""));
+    rules.push(format!("other[max_tokens={line}]: OTHER"));
+    rules.push(format!("OTHER: /[^\\n]+/ & ~/(?:{}){WORD_END}/", leads.join("|")));
+    rules.push(format!("step: {}", steps.join("\n    | ")));
+    rules.push(format!("then: {}", thens.join("\n    | ")));
+    rules.join("\n")
+}
+
+/// What the writer's goal line says after [`NEXT`] before a call of the skill, as a regular
+/// expression: its verb ("pick", "detect"), or "call NAME" for a skill that names no object
+/// (`taskFinish`'s goal line says the task is done instead, under the free branch). A whole
+/// word: followed by [`WORD_END`].
+fn goal_lead(name: &str, function: &Value) -> String {
+    let names_object = ["object", "object1", "object2"]
+        .iter()
+        .any(|field| function.pointer(&format!("/parameters/properties/{field}")).is_some());
+    if names_object { regex_escape(verb(name)) } else { format!("call {}", regex_escape(name)) }
+}
+
+/// The rest of a goal line after a skill's words: nothing, or anything after a character that
+/// ends the word ("pick." and "pick, then put" announce a pick as "pick the block" does; the
+/// 1.5B, its pick not offered, wrote "next I pick." and then put).
+const WORD_END: &str = "(?:[^A-Za-z0-9_\\n][^\\n]*)?";
+
 /// Each goal pattern with its pick and the tool the goal calls on it: every skill that takes a
 /// detected box, over every pick whose object the skill may act on now.
 fn grounded_picks<'a>(inputs: &StepInputs<'a>) -> Vec<(String, GoalPick, &'a Value)> {
@@ -194,22 +284,7 @@ fn grounded_picks<'a>(inputs: &StepInputs<'a>) -> Vec<(String, GoalPick, &'a Val
 /// One JSON Schema for the call object: a branch per skill (per remembered box for the skills
 /// that take one), each fixing `name` and holding that skill's own `parameters`.
 pub fn calls_schema(inputs: &StepInputs<'_>) -> Value {
-    let mut branches = Vec::new();
-    for tool in inputs.tools {
-        let function = tool.get("function").unwrap_or(tool);
-        let Some(name) = function.get("name").and_then(Value::as_str) else { continue };
-        if !(inputs.feasible)(name, None) {
-            continue;
-        }
-        let parameters = function.get("parameters").cloned().unwrap_or_else(|| json!({"type": "object"}));
-        let present = |field: &str| parameters.pointer(&format!("/properties/{field}")).is_some();
-        let sources: Vec<DetectionSource> = (inputs.sources)(name).into_iter().filter(|s| present(&s.field)).collect();
-        let candidates: Vec<Candidate> =
-            inputs.candidates.iter().filter(|c| (inputs.feasible)(name, Some(&c.label))).cloned().collect();
-        for arguments in argument_branches(&parameters, &sources, &candidates) {
-            branches.push(branch(name, arguments));
-        }
-    }
+    let mut branches = call_branches(inputs);
     if branches.is_empty() {
         // Every skill needs a detected box and none was detected (a robot without a detection
         // skill): offer them with their own schemas rather than nothing; the box check then
@@ -222,6 +297,33 @@ pub fn calls_schema(inputs: &StepInputs<'_>) -> Value {
         }
     }
     json!({"x-guidance": json_layout(), "anyOf": branches})
+}
+
+/// The call objects feasible now: a branch per skill (per remembered box for the skills that
+/// take one); none for a skill that needs a box memory does not hold.
+fn call_branches(inputs: &StepInputs<'_>) -> Vec<Value> {
+    let mut branches = Vec::new();
+    for tool in inputs.tools {
+        let function = tool.get("function").unwrap_or(tool);
+        let Some(name) = function.get("name").and_then(Value::as_str) else { continue };
+        if !(inputs.feasible)(name, None) {
+            continue;
+        }
+        let mut parameters = function.get("parameters").cloned().unwrap_or_else(|| json!({"type": "object"}));
+        if let (Some(held), Some(field)) =
+            (inputs.held, parameters.pointer_mut(&format!("/properties/{HELD_ARGUMENT}")))
+        {
+            *field = json!({"const": held});
+        }
+        let present = |field: &str| parameters.pointer(&format!("/properties/{field}")).is_some();
+        let sources: Vec<DetectionSource> = (inputs.sources)(name).into_iter().filter(|s| present(&s.field)).collect();
+        let candidates: Vec<Candidate> =
+            inputs.candidates.iter().filter(|c| (inputs.feasible)(name, Some(&c.label))).cloned().collect();
+        for arguments in argument_branches(&parameters, &sources, &candidates) {
+            branches.push(branch(name, arguments));
+        }
+    }
+    branches
 }
 
 /// The call object of skill `name` with `arguments` as its arguments' schema.

@@ -26,6 +26,7 @@ use crate::model::{Model, ModelError, Request};
 use crate::outcome::{Cause, Outcome};
 use crate::plan;
 use crate::robot::{Robot, WorldError};
+use crate::schema::HELD_ARGUMENT;
 use crate::task::Task;
 use crate::trace::{self, Event, PhaseTimes, TraceWriter};
 use serde::Serialize;
@@ -742,7 +743,7 @@ impl<'a> Planner<'a> {
         let candidates = memory.candidates();
         let feasibility = self.robot.feasibility();
         let only = self.options.feasible_only;
-        let looping = repeated_detection(memory.records(), |skill| self.robot.role(skill));
+        let looping = repeated_call(memory.records());
         let feasible = |skill: &str, label: Option<&str>| {
             looping.as_deref() != Some(skill) && (!only || feasibility.allows(skill, label).is_ok())
         };
@@ -753,24 +754,25 @@ impl<'a> Planner<'a> {
             bounds: grammar::Bounds::default(),
             facts: memory.latest_facts(),
             feasible: &feasible,
+            held: if feasibility.holding == Some(false) { None } else { feasibility.tracked.held_label.as_deref() },
         };
         grammar::build(self.options.constrain, style, &inputs)
     }
 }
 
-/// The detection skill the last two steps called with the same arguments, both successful:
-/// a third such call in a row cannot show anything new (nothing moved in between), so the step
-/// grammar leaves that skill out for one step (the 1.5B detected "block" 17 times in a row on
-/// a drawer task). Two in a row stay allowed: a noisy detection may miss an object once.
-pub fn repeated_detection(records: &[StepRecord], role: impl Fn(&str) -> Role) -> Option<String> {
+/// The skill the last two steps called with the same arguments and the same result status: a
+/// third such call in a row cannot do anything new (nothing moved in between), so the step
+/// grammar leaves that skill out for one step. The 1.5B detected "block" 17 times in a row on a
+/// drawer task, asked 13 times in a row for a block nothing showed, wiped one stain 9 times and
+/// pressed one button 7 times. Two in a row stay allowed: a noisy detection may miss an object
+/// once, a grasp may slip.
+pub fn repeated_call(records: &[StepRecord]) -> Option<String> {
     let [.., a, b] = records else { return None };
     let same = a.executed
         && b.executed
-        && a.outcome.is_success()
-        && b.outcome.is_success()
+        && a.outcome.is_success() == b.outcome.is_success()
         && a.action.as_ref().map(|x| (&x.name, &x.arguments)) == b.action.as_ref().map(|x| (&x.name, &x.arguments));
-    let skill = b.skill().filter(|s| same && role(s) == Role::Detection)?;
-    Some(skill.to_string())
+    b.skill().filter(|_| same).map(str::to_string)
 }
 
 impl Planner<'_> {
@@ -793,7 +795,7 @@ impl Planner<'_> {
                 .and_then(serde_json::Value::as_object)
                 .map(|p| p.keys().map(String::as_str).collect())
                 .unwrap_or_default();
-            if !names.iter().all(|n| [source.field.as_str(), label_field.as_str(), "object1"].contains(n)) {
+            if !names.iter().all(|n| [source.field.as_str(), label_field.as_str(), HELD_ARGUMENT].contains(n)) {
                 continue;
             }
             let mut calls = Vec::new();
@@ -802,8 +804,8 @@ impl Planner<'_> {
                 .filter(|c| feasibility.allows(name, Some(&c.label)).is_ok() || !self.options.feasible_only)
             {
                 let mut args = serde_json::Map::new();
-                if names.contains(&"object1") {
-                    args.insert("object1".into(), held.clone().into());
+                if names.contains(&HELD_ARGUMENT) {
+                    args.insert(HELD_ARGUMENT.into(), held.clone().into());
                 }
                 args.insert(label_field.clone(), c.label.clone().into());
                 args.insert(source.field.clone(), c.box_json());

@@ -47,7 +47,7 @@ fn robots() -> Vec<(&'static str, Robot)> {
 #[test]
 fn every_reply_the_grammar_accepts_passes_the_validator() {
     let robots = robots();
-    let modes = [Constrain::Action, Constrain::Full, Constrain::Grounded];
+    let modes = [Constrain::Action, Constrain::Full, Constrain::Grounded, Constrain::Bound];
     // Short bounds (one byte per token here): the walks stay a few hundred bytes long.
     let bounds = Bounds { line: 48, parameters: 160, free: 48 };
     let strategy = (0..robots.len(), 0..modes.len(), 0..3usize, any::<u64>());
@@ -63,6 +63,8 @@ fn every_reply_the_grammar_accepts_passes_the_validator() {
             bounds,
             facts: None,
             feasible: &|_, _| true,
+            // What the gripper holds, where its name is fixed in a put (quotes in the last set).
+            held: [None, Some("red block"), Some("the \"odd\" cup\\")][set],
         };
         let lark = grammar::build(modes[m], Style::Native { reasoning: true }, &inputs).expect("a grammar");
         let mut rng = ChaCha8Rng::seed_from_u64(seed);

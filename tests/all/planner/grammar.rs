@@ -54,6 +54,7 @@ fn lark(tools: &[Value], sources: &Sources, seen: &[Candidate], c: Constrain) ->
         bounds: unbounded(),
         facts: None,
         feasible: &|_, _| true,
+        held: None,
     };
     grammar::build(c, Style::Native { reasoning: true }, &inputs).expect("a grammar unless off")
 }
@@ -74,7 +75,7 @@ fn seen() -> Vec<Candidate> {
 #[test]
 fn every_pack_in_plugins_yields_a_compiling_grammar_in_every_mode() {
     for (pack, tools, sources) in packs() {
-        for constrain in [Constrain::Action, Constrain::Full, Constrain::Grounded] {
+        for constrain in [Constrain::Action, Constrain::Full, Constrain::Grounded, Constrain::Bound] {
             for candidates in [vec![], seen(), blocks()] {
                 let text = lark(&tools, &sources, &candidates, constrain);
                 grammar_accepts(&text, "").unwrap_or_else(|e| panic!("pack {pack}, {constrain:?}: {e}\n{text}"));
@@ -87,6 +88,7 @@ fn every_pack_in_plugins_yields_a_compiling_grammar_in_every_mode() {
                 bounds: Bounds::default(),
                 facts: None,
                 feasible: &|_, _| true,
+                held: None,
             };
             for style in [Style::Native { reasoning: false }, Style::Reference] {
                 let text = grammar::build(constrain, style, &inputs).unwrap();
@@ -101,6 +103,7 @@ fn every_pack_in_plugins_yields_a_compiling_grammar_in_every_mode() {
             bounds: Bounds::default(),
             facts: None,
             feasible: &|_, _| true,
+            held: None,
         };
         assert!(grammar::build(Constrain::Off, Style::Native { reasoning: true }, &inputs).is_none());
     }
@@ -267,7 +270,7 @@ fn checked_run(task: &task::Task, adjust: impl FnOnce(&mut RunOptions)) -> (Summ
 
 #[test]
 fn the_oracles_replies_follow_their_step_grammar_on_every_shipped_task() {
-    for constrain in [Constrain::Full, Constrain::Grounded] {
+    for constrain in [Constrain::Full, Constrain::Grounded, Constrain::Bound] {
         let (mut steps, mut compared) = (0, 0);
         for task in task::builtin().unwrap() {
             let (_, checked, recorder) = checked_run(&task, |opts| opts.constrain = constrain);
@@ -316,7 +319,8 @@ impl Model for Prober<'_> {
                 }
                 let mut args = serde_json::json!({"object": label, "box": boxed});
                 if name == "put" {
-                    args = serde_json::json!({"object1": "red block", "object2": label, "box": boxed});
+                    let held = feasibility.tracked.held_label.as_deref().unwrap_or("red block");
+                    args = serde_json::json!({"object1": held, "object2": label, "box": boxed});
                 }
                 let call = lightplanner::action::write_call(name, &args, function.get("parameters"));
                 let text = format!("Feedback: x.\nGoal: y.\nParameters: z.\n[action]{call}[/action]");
@@ -407,16 +411,107 @@ impl Model for Grammars {
 #[test]
 fn a_third_identical_detection_in_a_row_is_not_offered() {
     let task = task::Task::load("pick-largest-block").unwrap();
-    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
-    let detect = "Feedback: a.\nGoal: b.\nParameters: c.\n[action]{\"name\": \"2dDetection\", \"arguments\": {\"object\": \"block\"}}[/action]";
-    let finish =
-        "Feedback: a.\nGoal: b.\nParameters: c.\n[action]{\"name\": \"taskFinish\", \"arguments\": {}}[/action]";
-    let mut model = Grammars { replies: vec![detect, detect, finish], seen: vec![] };
-    Planner::new(&robot, &task, options(&task, MemoryMode::Compact), None)
-        .run(&mut model, &mut Recorder::default())
-        .unwrap();
-    let offers = |lark: &str| grammar_accepts(&regex_lite_lift(lark), detect).unwrap();
-    assert!(offers(&model.seen[0]) && offers(&model.seen[1]), "one repeat is allowed");
-    assert!(!offers(&model.seen[2]), "the third identical detection in a row is left out");
-    assert!(grammar_accepts(&regex_lite_lift(&model.seen[2]), finish).unwrap());
+    // Found twice, or found nothing twice (the scene has no cup): a third asks for nothing new.
+    for query in ["block", "cup"] {
+        let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
+        let detect: &'static str = Box::leak(
+            format!(
+                "Feedback: a.\nGoal: b.\nParameters: c.\n[action]{{\"name\": \"2dDetection\", \"arguments\": {{\"object\": \"{query}\"}}}}[/action]"
+            )
+            .into_boxed_str(),
+        );
+        let finish =
+            "Feedback: a.\nGoal: b.\nParameters: c.\n[action]{\"name\": \"taskFinish\", \"arguments\": {}}[/action]";
+        let mut model = Grammars { replies: vec![detect, detect, finish], seen: vec![] };
+        Planner::new(&robot, &task, options(&task, MemoryMode::Compact), None)
+            .run(&mut model, &mut Recorder::default())
+            .unwrap();
+        let offers = |lark: &str| grammar_accepts(&regex_lite_lift(lark), detect).unwrap();
+        assert!(offers(&model.seen[0]) && offers(&model.seen[1]), "{query}: one repeat is allowed");
+        assert!(!offers(&model.seen[2]), "{query}: the third identical detection in a row is left out");
+        assert!(grammar_accepts(&regex_lite_lift(&model.seen[2]), finish).unwrap());
+    }
+}
+
+#[test]
+fn the_bound_grammar_ties_the_call_to_the_step_the_goal_announces() {
+    let (_, tools, sources) = packs().into_iter().find(|(name, ..)| name == "tabletop").expect("the tabletop pack");
+    let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
+    // No drawer is detected: `open` has nothing to act on; the bowl cannot be picked.
+    let feasible = |skill: &str, label: Option<&str>| match (skill, label) {
+        ("open" | "close", Some(label)) => label.contains("drawer"),
+        ("pick", Some(label)) => label.contains("block"),
+        _ => true,
+    };
+    let candidates = blocks();
+    let inputs = StepInputs {
+        tools: &tools,
+        sources: &lookup,
+        candidates: &candidates,
+        bounds: unbounded(),
+        facts: None,
+        feasible: &feasible,
+        held: None,
+    };
+    let bound = grammar::build(Constrain::Bound, Style::Native { reasoning: true }, &inputs).unwrap();
+    let accepts = |goal: &str, parameters: &str, call: &str| {
+        let text = format!("Feedback: x.\nGoal: {goal}\nParameters: {parameters}\n[action]{call}[/action]");
+        grammar_accepts(&bound, &text).unwrap_or_else(|e| panic!("{e}\n{bound}"))
+    };
+    let detect = r#"{"name": "2dDetection", "arguments": {"object": "drawer"}}"#;
+    let red = r#"{"name": "pick", "arguments": {"object": "red block", "box": [10, 20, 40, 50]}}"#;
+    let task = "Put the red block in the drawer";
+    let detecting = format!("{task}; next I detect \"drawer\" to get the boxes I need.");
+    assert!(accepts(&detecting, "the query is \"drawer\".", detect), "{bound}");
+    assert!(!accepts(&detecting, "the query is \"drawer\".", red), "a pick after a goal that detects");
+    let opening = format!("{task}; next I open the drawer.");
+    assert!(!accepts(&opening, "its box.", detect), "a step the robot cannot take now is not announced");
+    assert!(!accepts(&opening, "its box.", red));
+    // The whole word: "pick." and "pick, put" announce a pick too (the 1.5B, its pick not
+    // offered while it held a block, wrote "next I pick." and put).
+    assert!(accepts(&format!("{task}; next I pick."), "its box.", red));
+    assert!(!accepts(&format!("{task}; next I pick."), "the query is \"drawer\".", detect));
+    assert!(!accepts(&format!("{task}; next I pick, put and detect."), "the query is \"drawer\".", detect));
+    assert!(!accepts(&format!("{task}; next I open."), "its box.", detect));
+    assert!(accepts(&format!("{task}; next I picture it."), "the query is \"drawer\".", detect), "another word");
+    // A goal that names a remembered object gets the writer's line and that object's box.
+    let picking = format!("{task}; next I pick the red block.");
+    assert!(accepts(&picking, "the red block's box is [10, 20, 40, 50].", red));
+    assert!(!accepts(&picking, "the red block's box is [10, 20, 40, 50].", detect));
+    let loosely = format!("{task}; next I pick up the red block and put it away.");
+    assert!(accepts(&loosely, "its box.", red));
+    assert!(!accepts(&loosely, "the query is \"drawer\".", detect), "a detection after a goal that picks");
+    // Goals in other words leave the call free.
+    assert!(accepts("I need the drawer first.", "the query is \"drawer\".", detect));
+    assert!(accepts(&format!("{task}; next I need to look."), "the query is \"drawer\".", detect));
+    assert!(accepts(&format!("{task}; next I need to look."), "its box.", red));
+}
+
+#[test]
+fn a_put_names_the_object_the_gripper_holds() {
+    let (_, tools, sources) = packs().into_iter().find(|(name, ..)| name == "tabletop").expect("the tabletop pack");
+    let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
+    let candidates = blocks();
+    let holding = |held: Option<&str>| {
+        let inputs = StepInputs {
+            tools: &tools,
+            sources: &lookup,
+            candidates: &candidates,
+            bounds: unbounded(),
+            facts: None,
+            feasible: &|_, _| true,
+            held,
+        };
+        grammar::build(Constrain::Full, Style::Native { reasoning: true }, &inputs).unwrap()
+    };
+    let put = |object1: &str| {
+        reply(&format!(
+            r#"{{"name": "put", "arguments": {{"object1": "{object1}", "object2": "bowl", "box": [500, 300, 580, 380]}}}}"#
+        ))
+    };
+    let held = holding(Some("green block"));
+    assert!(grammar_accepts(&held, &put("green block")).unwrap(), "{held}");
+    assert!(!grammar_accepts(&held, &put("red block")).unwrap(), "another block than the one held");
+    // Unknown to the host: any name, as the schema allows.
+    assert!(grammar_accepts(&holding(None), &put("red block")).unwrap());
 }
