@@ -225,9 +225,9 @@ fn bound(inputs: &StepInputs<'_>) -> String {
             tails.push(format!("(?:{tail})"));
         }
         let said = if tails.is_empty() {
-            format!("/{lead}{WORD_END}/")
+            format!("/{lead}{AFTER_WORDS}/")
         } else {
-            format!("/{lead}{WORD_END}/ & ~/{}/", tails.join("|"))
+            format!("/{lead}{AFTER_WORDS}/ & ~/{}/", tails.join("|"))
         };
         thens.push(format!("said{index} {free} skill{index} \"[/action]\""));
         rules.push(format!("said{index}[max_tokens={line}]: SAID{index}"));
@@ -237,7 +237,7 @@ fn bound(inputs: &StepInputs<'_>) -> String {
     let leads: Vec<String> = leads.iter().map(|l| format!("(?:{l})")).collect();
     thens.push(format!("other {free} call \"[/action]\""));
     rules.push(format!("other[max_tokens={line}]: OTHER"));
-    rules.push(format!("OTHER: /[^\\n]+/ & ~/(?:{}){WORD_END}/", leads.join("|")));
+    rules.push(format!("OTHER: /[^\\n]+/ & ~/(?:{}){AFTER_WORDS}/", leads.join("|")));
     rules.push(format!("step: {}", steps.join("\n    | ")));
     rules.push(format!("then: {}", thens.join("\n    | ")));
     rules.join("\n")
@@ -245,19 +245,23 @@ fn bound(inputs: &StepInputs<'_>) -> String {
 
 /// What the writer's goal line says after [`NEXT`] before a call of the skill, as a regular
 /// expression: its verb ("pick", "detect"), or "call NAME" for a skill that names no object
-/// (`taskFinish`'s goal line says the task is done instead, under the free branch). A whole
-/// word: followed by [`WORD_END`].
+/// (`taskFinish`'s goal line says the task is done instead, under the free branch), followed by
+/// [`AFTER_WORDS`].
 fn goal_lead(name: &str, function: &Value) -> String {
     let names_object = ["object", "object1", "object2"]
         .iter()
         .any(|field| function.pointer(&format!("/parameters/properties/{field}")).is_some());
-    if names_object { regex_escape(verb(name)) } else { format!("call {}", regex_escape(name)) }
+    let words = if names_object { verb(name).to_string() } else { format!("call {name}") };
+    // Either case of the first letter: "Open" announces an open as "open" does.
+    let mut chars = words.chars();
+    let first = chars.next().map(|c| format!("[{}{}]", c.to_lowercase(), c.to_uppercase())).unwrap_or_default();
+    format!("{first}{}", regex_escape(chars.as_str()))
 }
 
-/// The rest of a goal line after a skill's words: nothing, or anything after a character that
-/// ends the word ("pick." and "pick, then put" announce a pick as "pick the block" does; the
-/// 1.5B, its pick not offered, wrote "next I pick." and then put).
-const WORD_END: &str = "(?:[^A-Za-z0-9_\\n][^\\n]*)?";
+/// The rest of a goal line after a skill's words, glued to them or not: "pick." and "pickup"
+/// announce a pick as "pick the block" does. Masked off a skill's words, the 1.5B glued them to
+/// what it wanted to write ("next I pick." then a put, "openthe drawer" then a pick, "detectBlock").
+const AFTER_WORDS: &str = "[^\\n]*";
 
 /// Each goal pattern with its pick and the tool the goal calls on it: every skill that takes a
 /// detected box, over every pick whose object the skill may act on now.

@@ -467,13 +467,14 @@ fn the_bound_grammar_ties_the_call_to_the_step_the_goal_announces() {
     let opening = format!("{task}; next I open the drawer.");
     assert!(!accepts(&opening, "its box.", detect), "a step the robot cannot take now is not announced");
     assert!(!accepts(&opening, "its box.", red));
-    // The whole word: "pick." and "pick, put" announce a pick too (the 1.5B, its pick not
-    // offered while it held a block, wrote "next I pick." and put).
+    // A skill's words glued to others announce it too (the 1.5B, masked off them, wrote "next
+    // I pick." and put, "openthe drawer" and picked).
     assert!(accepts(&format!("{task}; next I pick."), "its box.", red));
     assert!(!accepts(&format!("{task}; next I pick."), "the query is \"drawer\".", detect));
-    assert!(!accepts(&format!("{task}; next I pick, put and detect."), "the query is \"drawer\".", detect));
-    assert!(!accepts(&format!("{task}; next I open."), "its box.", detect));
-    assert!(accepts(&format!("{task}; next I picture it."), "the query is \"drawer\".", detect), "another word");
+    assert!(!accepts(&format!("{task}; next I pickup, put and detect."), "the query is \"drawer\".", detect));
+    assert!(!accepts(&format!("{task}; next I openthe drawer."), "its box.", detect));
+    assert!(!accepts(&format!("{task}; next I openthe drawer."), "its box.", red));
+    assert!(!accepts(&format!("{task}; next I Open the drawer."), "its box.", red));
     // A goal that names a remembered object gets the writer's line and that object's box.
     let picking = format!("{task}; next I pick the red block.");
     assert!(accepts(&picking, "the red block's box is [10, 20, 40, 50].", red));
