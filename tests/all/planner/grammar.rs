@@ -433,16 +433,11 @@ fn a_third_identical_detection_in_a_row_is_not_offered() {
     }
 }
 
-#[test]
-fn the_bound_grammar_ties_the_call_to_the_step_the_goal_announces() {
+/// The tabletop pack's step grammar over [`blocks`], with the feasibility check and the held
+/// object given.
+fn tabletop_step(constrain: Constrain, feasible: &dyn Fn(&str, Option<&str>) -> bool, held: Option<&str>) -> String {
     let (_, tools, sources) = packs().into_iter().find(|(name, ..)| name == "tabletop").expect("the tabletop pack");
     let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
-    // No drawer is detected: `open` has nothing to act on; the bowl cannot be picked.
-    let feasible = |skill: &str, label: Option<&str>| match (skill, label) {
-        ("open" | "close", Some(label)) => label.contains("drawer"),
-        ("pick", Some(label)) => label.contains("block"),
-        _ => true,
-    };
     let candidates = blocks();
     let inputs = StepInputs {
         tools: &tools,
@@ -450,10 +445,21 @@ fn the_bound_grammar_ties_the_call_to_the_step_the_goal_announces() {
         candidates: &candidates,
         bounds: unbounded(),
         facts: None,
-        feasible: &feasible,
-        held: None,
+        feasible,
+        held,
     };
-    let bound = grammar::build(Constrain::Bound, Style::Native { reasoning: true }, &inputs).unwrap();
+    grammar::build(constrain, Style::Native { reasoning: true }, &inputs).expect("a grammar unless off")
+}
+
+#[test]
+fn the_bound_grammar_ties_the_call_to_the_step_the_goal_announces() {
+    // No drawer is detected: `open` has nothing to act on; the bowl cannot be picked.
+    let feasible = |skill: &str, label: Option<&str>| match (skill, label) {
+        ("open" | "close", Some(label)) => label.contains("drawer"),
+        ("pick", Some(label)) => label.contains("block"),
+        _ => true,
+    };
+    let bound = tabletop_step(Constrain::Bound, &feasible, None);
     let accepts = |goal: &str, parameters: &str, call: &str| {
         let text = format!("Feedback: x.\nGoal: {goal}\nParameters: {parameters}\n[action]{call}[/action]");
         grammar_accepts(&bound, &text).unwrap_or_else(|e| panic!("{e}\n{bound}"))
@@ -490,21 +496,7 @@ fn the_bound_grammar_ties_the_call_to_the_step_the_goal_announces() {
 
 #[test]
 fn a_put_names_the_object_the_gripper_holds() {
-    let (_, tools, sources) = packs().into_iter().find(|(name, ..)| name == "tabletop").expect("the tabletop pack");
-    let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
-    let candidates = blocks();
-    let holding = |held: Option<&str>| {
-        let inputs = StepInputs {
-            tools: &tools,
-            sources: &lookup,
-            candidates: &candidates,
-            bounds: unbounded(),
-            facts: None,
-            feasible: &|_, _| true,
-            held,
-        };
-        grammar::build(Constrain::Full, Style::Native { reasoning: true }, &inputs).unwrap()
-    };
+    let holding = |held: Option<&str>| tabletop_step(Constrain::Full, &|_, _| true, held);
     let put = |object1: &str| {
         reply(&format!(
             r#"{{"name": "put", "arguments": {{"object1": "{object1}", "object2": "bowl", "box": [500, 300, 580, 380]}}}}"#
