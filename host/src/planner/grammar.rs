@@ -183,8 +183,8 @@ fn grounded(inputs: &StepInputs<'_>) -> String {
 
 /// The bound step ([`Constrain::Bound`]). The goal line is either one without the writer's
 /// "; next I " (then the `full` step), or it runs to the first "; next I " and goes on with
-/// what one feasible skill's goal says there ("pick ", "detect ", "call taskFinish"): then the
-/// call is of that skill, and a goal that names an object of memory by its label or a property
+/// the words of one feasible skill ("pick", "detect", "call taskFinish"): then the call is of
+/// that skill, and a goal that names an object of memory by its label or a property
 /// gets the writer's parameter line and that object's box, as under `grounded`. What follows
 /// "; next I " without a skill's words ("need to think") leaves the call free; the words of a
 /// skill the robot cannot call now are not offered.
