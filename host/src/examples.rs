@@ -26,6 +26,9 @@ pub struct ExampleStep {
     pub memory: String,
     /// The reply: three reasoning lines and the action.
     pub reply: String,
+    /// Steps of the run were left out before this one (the example jumps to how it ends).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub skipped: bool,
 }
 
 /// One worked example: a generated task's instruction and the steps that show its reasoning.
@@ -37,7 +40,8 @@ pub struct Example {
     pub template: String,
     /// Its instruction.
     pub instruction: String,
-    /// Its steps, the decisive ones (where a box is chosen) and the one after.
+    /// Its steps: the decisive one (where a box is chosen) and the one after, then the last
+    /// two (the action that completes the task and the finish).
     pub steps: Vec<ExampleStep>,
 }
 
@@ -201,7 +205,11 @@ pub fn render(examples: &[&Example]) -> String {
     for (i, example) in examples.iter().enumerate() {
         out.push_str(&format!("Example {}. Task goal: {}\n", i + 1, example.instruction));
         for (j, step) in example.steps.iter().enumerate() {
-            let lead = if j == 0 { "Memories: " } else { "Next step. Memories: " };
+            let lead = match (j, step.skipped) {
+                (0, _) => "Memories: ",
+                (_, true) => "Later step. Memories: ",
+                _ => "Next step. Memories: ",
+            };
             out.push_str(&format!("{lead}{}\nReply:\n{}\n", step.memory, step.reply));
         }
         out.push_str(EXAMPLE_END);

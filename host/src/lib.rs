@@ -37,6 +37,7 @@ pub mod schema;
 pub mod serve;
 pub mod serve_llm;
 pub mod shared;
+pub mod stacked;
 pub mod task;
 pub mod trace;
 

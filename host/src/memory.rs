@@ -350,7 +350,8 @@ fn describe(s: &Seen, derived: bool) -> String {
 /// the areas and centres (a lightweight model compares two numbers well and sorts four badly),
 /// each order's ends named by the words instructions use: "By area: the yellow block is the
 /// largest, then the red block, the blue block; the green block is the smallest." and the same
-/// from left to right by centre x.
+/// from left to right by centre x; then the stacks the boxes show ("Stacked: the white block's
+/// box lies over the purple block's: ...", see [`crate::stacked`]).
 fn orders(seen: &[Seen]) -> String {
     let area = |s: &Seen| (s.bbox[2] - s.bbox[0]) * (s.bbox[3] - s.bbox[1]);
     let centre = |s: &Seen| s.bbox[0] + s.bbox[2];
@@ -364,11 +365,20 @@ fn orders(seen: &[Seen]) -> String {
         let then = if middle.is_empty() { String::new() } else { format!(", then {}", middle.join(", ")) };
         format!("{} is the {first}{then}; {} is the {last}.", name(list[0]), name(list[list.len() - 1]))
     };
-    format!(
+    let mut out = format!(
         "By area: {}\nFrom left to right: {}\n",
         line(&by_area, "largest", "smallest"),
         line(&by_x, "leftmost", "rightmost")
-    )
+    );
+    let objects: Vec<(&str, [f64; 4])> = seen.iter().map(|s| (s.label.as_str(), s.bbox)).collect();
+    let stacks: Vec<String> = crate::stacked::pairs(&objects)
+        .into_iter()
+        .map(|(top, below)| crate::stacked::sentence(&prompt_text(&seen[top].label), &prompt_text(&seen[below].label)))
+        .collect();
+    if !stacks.is_empty() {
+        let _ = writeln!(out, "Stacked: {}.", stacks.join("; "));
+    }
+    out
 }
 
 /// Longest perception label a prompt shows (characters).

@@ -7,8 +7,9 @@
 //! - **Feedback** says what the last outcome was.
 //! - **Goal** names the next subgoal in words, after the instruction.
 //! - **Parameters** gives the comparison that picks the box when the instruction asks for a
-//!   property ("yellow block 18496 > red block 11025, so the largest is the yellow block"),
-//!   else which detection's box it is.
+//!   property ("yellow block 18496 > red block 11025, so the largest is the yellow block") or
+//!   a stack ("the white block's box lies over the purple block's"), else which detection's
+//!   box it is.
 
 use crate::action::ParsedAction;
 use crate::memory::{Candidate, StepRecord, box_text, label_matches};
@@ -172,7 +173,7 @@ pub struct GoalPick {
 
 /// Every object a goal line can name among the candidates: each label held by one candidate
 /// alone, then each criterion over each kind with at least two candidates (one alone is named,
-/// not compared), ranked as the writer ranks them.
+/// not compared), ranked as the writer ranks them, and the top of the kind's one stack.
 pub fn goal_picks(candidates: &[Candidate]) -> Vec<GoalPick> {
     let mut picks: Vec<GoalPick> = candidates
         .iter()
@@ -199,8 +200,35 @@ pub fn goal_picks(candidates: &[Candidate]) -> Vec<GoalPick> {
                 chosen: ranked[0].0.clone(),
             });
         }
+        if let Some((top, parameters)) = on_top(&peers) {
+            picks.push(GoalPick { phrase: on_top_phrase(class), parameters, chosen: top.clone() });
+        }
     }
     picks
+}
+
+/// What instructions say to pick the object on top of a stack by ("the block that sits on
+/// another block", "the block off the top of the stack"); "stack X on top of Y" names a place.
+const ON_TOP: &[&str] = &["sits on another", "top of the stack"];
+
+/// How the goal line names the object on top of a stack: "block that sits on another block".
+fn on_top_phrase(class: &str) -> String {
+    format!("{class} that sits on another {class}")
+}
+
+/// The top of the one stack among the peers of the latest detection (the boxes memory's
+/// `Stacked:` line speaks of), with its parameter line; `None` without exactly one object on
+/// top of another (a tower of three has two).
+fn on_top<'a>(peers: &[&'a Candidate]) -> Option<(&'a Candidate, String)> {
+    let latest: Vec<&Candidate> = peers.iter().copied().filter(|c| c.latest).collect();
+    let objects: Vec<(&str, [f64; 4])> = latest.iter().map(|c| (c.label.as_str(), c.bbox)).collect();
+    let pairs = crate::stacked::pairs(&objects);
+    let (top, below) = *pairs.first()?;
+    if pairs.iter().any(|&(t, _)| t != top) {
+        return None;
+    }
+    let (top, below) = (latest[top], latest[below]);
+    Some((top, format!("{}: box {}.", crate::stacked::sentence(&top.label, &below.label), box_text(&top.bbox))))
 }
 
 /// The parameter line for an object the instruction names: "the red block's box is [...]".
@@ -302,7 +330,7 @@ fn conditional(instruction: &str, chosen: &Candidate, candidates: &[Candidate]) 
 
 /// The object names a call's arguments use, the held one first (`put`: object1, object2).
 fn named(action: &ParsedAction) -> Vec<String> {
-    ["object", "object1", "object2"]
+    crate::schema::OBJECT_ARGUMENTS
         .iter()
         .filter_map(|k| action.arguments.get(*k).and_then(Value::as_str).map(str::to_string))
         .collect()
@@ -379,6 +407,12 @@ fn parameters(instruction: &str, action: &ParsedAction, candidates: &[Candidate]
     }
     if let Some(line) = conditional(instruction, chosen, candidates) {
         return (line, Some(format!("{class} the condition asks for")));
+    }
+    if ON_TOP.iter().any(|w| instruction.to_lowercase().contains(w))
+        && let Some((top, line)) = on_top(&peers)
+        && top == chosen
+    {
+        return (line, Some(on_top_phrase(&class)));
     }
     for criterion in Criterion::all_in(instruction) {
         if peers.len() < 2 {

@@ -33,6 +33,11 @@ pub const LABEL_KEY: &str = "x-lightplanner-label";
 /// `--choose score` fills it.
 pub const HELD_ARGUMENT: &str = "object1";
 
+/// The arguments that name an object, the one a call acts on or holds first (`pick`'s
+/// `object`, `put`'s `object1` then `object2`): what the reasoning writer quotes, what the
+/// goal grammar takes as a skill that names an object, what the host names a held object by.
+pub const OBJECT_ARGUMENTS: [&str; 3] = ["object", HELD_ARGUMENT, "object2"];
+
 /// An argument JSON Schema cannot fully describe: its value must be a box that a detection of
 /// this run returned (`"x-lightplanner-source": "detection"`). The step grammar offers only
 /// remembered boxes there, and the planner re-checks every call (`planner::references`).

@@ -131,6 +131,30 @@ fn retrieval_finds_worked_examples_of_the_tasks_own_kind() {
 }
 
 #[test]
+fn every_worked_example_ends_with_the_step_that_completes_the_task_and_the_finish() {
+    // The 1.5B put the red block in the bowl and went on detecting: no example showed a put
+    // task finishing. Each now ends with its completing action and taskFinish; a jump over
+    // left-out steps is marked, and a step after left-out ones shows its listing whole.
+    let bank = Bank::builtin().unwrap();
+    let mut jumps = 0;
+    for example in &bank.examples {
+        let last = example.steps.last().unwrap();
+        assert!(last.reply.contains("\"name\": \"taskFinish\""), "{}: {}", example.instruction, last.reply);
+        let before = &example.steps[example.steps.len() - 2];
+        assert!(before.reply.contains("\"box\""), "{}: the completing step acts on a box", example.instruction);
+        for step in &example.steps[1..] {
+            if step.skipped {
+                jumps += 1;
+                assert!(!step.memory.starts_with("Detections: as above."), "{}", example.instruction);
+            }
+        }
+        let shown = lightplanner::examples::render(&[example]);
+        assert_eq!(shown.matches("Later step. Memories: ").count(), example.steps.iter().filter(|s| s.skipped).count());
+    }
+    assert!(jumps > 0, "the long examples leave out their middle steps");
+}
+
+#[test]
 fn the_committed_bank_is_what_bank_build_makes_now() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("bank.json");

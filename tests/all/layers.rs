@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 /// The library's top-level modules, lowest layer first. A module may use only modules of
 /// layers below its own.
 const LAYERS: &[&[&str]] = &[
-    &["shared", "diagnostic", "outcome", "annotation"],
+    &["shared", "diagnostic", "outcome", "annotation", "stacked"],
     &["catalog"],
     &["schema", "goal", "action", "examples"],
     &["memory"],

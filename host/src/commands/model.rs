@@ -146,7 +146,7 @@ pub struct LocalArgs {
     #[arg(long)]
     pub threads: Option<usize>,
     /// Context-size limit in tokens for local models.
-    #[arg(long, default_value_t = 4096)]
+    #[arg(long, default_value_t = lightplanner::llm::DEFAULT_CONTEXT)]
     pub context: usize,
     /// How the weights are held: `mapped` (the GGUF file mapped, one copy, multiplied in place
     /// by our AVX-512 VNNI or AVX2 kernels: ~1.35 GB resident for the 1.5B model) or
@@ -154,7 +154,7 @@ pub struct LocalArgs {
     /// ~2.8x the memory).
     #[arg(long, default_value = "mapped")]
     pub weights: WeightLayout,
-    /// Constrained decoding: `full` (the default) masks every token against the step grammar
+    /// Constrained decoding: `full` masks every token against the step grammar
     /// built from the robot's skill schemas and memory — reasoning headers, one action, its
     /// arguments valid for its skill, boxes only from detections; `action` constrains only the
     /// action; `facts` is `full` with the latest detection's boxes written by the host at the
@@ -163,9 +163,9 @@ pub struct LocalArgs {
     /// the host's parameter line for it (the comparison of the boxes in memory) and the call
     /// on its box; `bound` is `grounded` where a goal line that announces its step the
     /// writer's way ("...; next I open the drawer.") gets a call of that skill, and only skills
-    /// the robot can call now can be announced; `off` lets the model write anything (the
-    /// parser and validator still check it).
-    #[arg(long, value_enum, default_value_t = Constrain::Full)]
+    /// the robot can call now can be announced (the default); `off` lets the model write
+    /// anything (the parser and validator still check it).
+    #[arg(long, value_enum, default_value_t = Constrain::default())]
     pub constrain: Constrain,
     /// How a call is completed once its skill is written: `greedy` (token by token) or
     /// `score` (the most likely of the skill's feasible calls, when at most --choose-max

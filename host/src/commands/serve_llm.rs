@@ -31,7 +31,7 @@ pub struct ServeLlmArgs {
     #[arg(long)]
     threads: Option<usize>,
     /// Context-size limit in tokens (prompt and reply).
-    #[arg(long, default_value_t = 4096)]
+    #[arg(long, default_value_t = lightplanner::llm::DEFAULT_CONTEXT)]
     context: usize,
     /// How the weights are held (`mapped` or `repacked`, as for `run`).
     #[arg(long, default_value = "mapped")]

@@ -1,7 +1,9 @@
 //! `lightplanner bank build`: solve generated tasks with the scripted model through the real
 //! planner (so each step's memory is exactly what a model is shown, and each reply is the
 //! reasoning writer's three lines and the oracle's action), and keep the steps that show the
-//! reasoning: the first step that acts on a detected box, and the one after it.
+//! reasoning: the first step that acts on a detected box and the one after it, and the last two
+//! steps (the action that completes the task and the finish after it), so every example shows
+//! when a task is done.
 
 use super::{GenerateError, Generated};
 use crate::examples::{Bank, Example, ExampleStep};
@@ -12,8 +14,10 @@ use crate::planner::{Observer, Planner, RunOptions};
 use crate::trace::Event;
 use std::path::Path;
 
-/// Steps kept per example: the decisive one and the one after it.
+/// Steps kept from the decisive one on: it and the one after it.
 const STEPS_KEPT: usize = 2;
+/// Steps kept at the end: the one that completes the task and the finish.
+const LAST_KEPT: usize = 2;
 
 /// Collects each step's memory and reply.
 #[derive(Default)]
@@ -44,11 +48,20 @@ pub fn example(generated: &Generated) -> Option<Example> {
         return None;
     }
     let decisive = steps.replies.iter().position(|r| r.contains("\"box\""))?;
-    let kept = (decisive..steps.replies.len().min(decisive + STEPS_KEPT))
-        .map(|i| {
+    let total = steps.replies.len();
+    let mut shown: Vec<usize> = (decisive..total.min(decisive + STEPS_KEPT)).collect();
+    let last_start = total.saturating_sub(LAST_KEPT).max(decisive + shown.len());
+    shown.extend(last_start..total);
+    let kept = shown
+        .iter()
+        .enumerate()
+        .map(|(j, &i)| {
+            // A step right after a shown one says their shared listing in three words; a step
+            // after left-out ones shows its memory whole.
+            let after_shown = j > 0 && shown[j - 1] + 1 == i;
             let memory =
-                if i > decisive { shorten(&steps.memory[i], &steps.memory[i - 1]) } else { steps.memory[i].clone() };
-            ExampleStep { memory, reply: steps.replies[i].clone() }
+                if after_shown { shorten(&steps.memory[i], &steps.memory[i - 1]) } else { steps.memory[i].clone() };
+            ExampleStep { memory, reply: steps.replies[i].clone(), skipped: j > 0 && !after_shown }
         })
         .collect();
     Some(Example {

@@ -254,35 +254,42 @@ impl Transformer {
         c.kv_heads * len * c.head_dim
     }
 
-    /// A cache holding the first `keep` of `len` positions, its parts (the layout of
-    /// [`KvCache::export_part`], in order) given by `next_part`, in buffers of the whole
-    /// context as a prefill makes them.
+    /// Make `into` hold the first `keep` of `len` positions, its parts (the layout of
+    /// [`KvCache::export_part`], in order) given by `next_part`, in the buffers it has (of the
+    /// whole context, as a prefill makes them; allocated where it has none). Reusing them
+    /// matters: a buffer dropped and allocated again comes back from the heap, where the
+    /// allocator zeroes it whole, so every context position became resident (peak RSS 1,756
+    /// against 1,454 MiB over three tasks of an eval at a context of 8192). On an error `into`
+    /// holds nothing.
     pub fn import_cache(
         &self,
+        into: &mut KvCache,
         len: usize,
         keep: usize,
         mut next_part: impl FnMut(usize) -> Result<Vec<f32>>,
-    ) -> Result<KvCache> {
+    ) -> Result<()> {
         let c = &self.config;
         if keep > len || len > c.context {
             candle_core::bail!("a stored cache of {len} positions does not fit a context of {}", c.context);
         }
         let device = self.cos.device();
-        let mut layers = Vec::with_capacity(c.layers);
-        for _ in 0..c.layers {
-            let mut pair = Vec::with_capacity(2);
-            for _ in 0..2 {
+        // What it held is overwritten from here on.
+        into.len = 0;
+        into.layers.resize(c.layers, None);
+        for slot in into.layers.iter_mut() {
+            if slot.is_none() {
+                let zeros = || Tensor::zeros((c.kv_heads, c.context, c.head_dim), DType::F32, device);
+                *slot = Some((zeros()?, zeros()?));
+            }
+            let (k, v) = slot.as_ref().expect("allocated above");
+            for buf in [k, v] {
                 let part = next_part(self.cache_part_floats(len))?;
-                let buf = Tensor::zeros((c.kv_heads, c.context, c.head_dim), DType::F32, device)?;
                 let stored = Tensor::from_vec(part, (c.kv_heads, len, c.head_dim), device)?.narrow(1, 0, keep)?;
                 buf.slice_set(&stored.contiguous()?, 1, 0)?;
-                pair.push(buf);
             }
-            let v = pair.pop().expect("two halves");
-            let k = pair.pop().expect("two halves");
-            layers.push(Some((k, v)));
         }
-        Ok(KvCache { layers, len: keep })
+        into.len = keep;
+        Ok(())
     }
 
     /// Feed `tokens` after what `cache` holds; returns the logits of the last position.

@@ -15,6 +15,12 @@ pub mod speculative;
 pub mod tokenizer;
 pub mod weights;
 
+/// Context-size limit in tokens (prompt and reply) when none is given; a model's own limit
+/// caps it. A long task's prompt with two worked examples that end in the finish reaches 4,400
+/// tokens (14,507 characters on `second-from-left-on-plate`); the key-value cache is allocated
+/// for it but only the positions written take memory.
+pub const DEFAULT_CONTEXT: usize = 8192;
+
 use candle_core::{Device, Tensor};
 use candle_transformers::generation::{LogitsProcessor, Sampling};
 use constrain::{ConstrainError, Constrainer, StepConstraint};
@@ -215,7 +221,8 @@ impl LocalModel {
 
     /// Forget the KV cache (the next prompt is prefilled whole).
     pub fn clear_cache(&mut self) {
-        self.cache = self.transformer.new_cache();
+        // Its buffers stay (see `Transformer::import_cache` on why they are not dropped).
+        self.cache.truncate(0);
         self.cached.clear();
     }
 
@@ -229,14 +236,21 @@ impl LocalModel {
         self.restored = 0;
         if let Some(store) = &self.store
             && shared + STORE_AFTER < tokens.len()
-            && let Some(restored) = store.restore(tokens, &self.transformer, shared, self.options.prefill_chunk)
-            && restored.tokens > shared
         {
-            tracing::info!("prefix cache: {} of {} prompt tokens restored from disk", restored.tokens, tokens.len());
-            self.cache = restored.cache;
-            self.cached = tokens[..restored.tokens].to_vec();
-            self.restored = restored.tokens;
-            shared = restored.tokens;
+            match store.restore(tokens, &self.transformer, shared, self.options.prefill_chunk, &mut self.cache) {
+                Some(restored) => {
+                    tracing::info!("prefix cache: {restored} of {} prompt tokens restored from disk", tokens.len());
+                    self.cached = tokens[..restored].to_vec();
+                    self.restored = restored;
+                    shared = restored;
+                }
+                // An unreadable entry was read over what the cache held.
+                None if self.cache.len() < shared => {
+                    self.cached.clear();
+                    shared = 0;
+                }
+                None => {}
+            }
         }
         // At least the last token is fed again, so there are logits to sample from.
         let keep = shared.min(tokens.len() - 1);

@@ -50,14 +50,6 @@ struct Header {
     part_floats: usize,
 }
 
-/// A prefix read back: how many tokens it covers and their cache.
-pub struct Restored {
-    /// Tokens of the prompt it covers.
-    pub tokens: usize,
-    /// Their keys and values.
-    pub cache: KvCache,
-}
-
 impl PrefixStore {
     /// The store of the model at `model_path` (with `chat_template` and `layout`) in
     /// `dir`; the model file is hashed once and the hash remembered by its size and mtime.
@@ -108,8 +100,16 @@ impl PrefixStore {
     /// `from` (what the caller holds already) by whole multiples of `align` (the prefill chunk:
     /// what is fed after it is then fed in the chunks the caller would have fed from `from`, so
     /// a rerun restores exactly what its first run computed, bit for bit), and short of the
-    /// last token (fed for its logits); read into a cache for `model`.
-    pub fn restore(&self, tokens: &[u32], model: &Transformer, from: usize, align: usize) -> Option<Restored> {
+    /// last token (fed for its logits); read into `into` (its buffers reused), and how many
+    /// positions it holds then. When an entry turns out unreadable, `into` holds nothing.
+    pub fn restore(
+        &self,
+        tokens: &[u32],
+        model: &Transformer,
+        from: usize,
+        align: usize,
+        into: &mut KvCache,
+    ) -> Option<usize> {
         let align = align.max(1);
         let limit = tokens.len().saturating_sub(1);
         let mut best: Option<(usize, PathBuf)> = None;
@@ -125,16 +125,17 @@ impl PrefixStore {
             }
         }
         let (shared, path) = best?;
-        match read_entry(&path, model, shared) {
-            Ok(cache) => {
+        match read_entry(&path, model, shared, into) {
+            Ok(()) => {
                 // Used now: the last to be dropped.
                 let _ =
                     File::options().append(true).open(&path).and_then(|f| f.set_modified(std::time::SystemTime::now()));
-                Some(Restored { tokens: shared, cache })
+                Some(shared)
             }
             Err(why) => {
                 tracing::warn!("prefix cache {}: {why}; it is removed and the prompt prefilled", path.display());
                 let _ = std::fs::remove_file(&path);
+                into.truncate(0);
                 None
             }
         }
@@ -226,8 +227,8 @@ fn read_header(path: &Path) -> std::io::Result<Header> {
 }
 
 /// The first `keep` positions of the entry at `path`, read a part at a time and checked whole
-/// (length and checksum) before the cache is handed out.
-fn read_entry(path: &Path, model: &Transformer, keep: usize) -> Result<KvCache, String> {
+/// (length and checksum) before `into` is said to hold it.
+fn read_entry(path: &Path, model: &Transformer, keep: usize, into: &mut KvCache) -> Result<(), String> {
     let mut file = BufReader::new(File::open(path).map_err(|e| e.to_string())?);
     let header = read_header_from(&mut file).map_err(|e| e.to_string())?;
     let len = header.tokens.len();
@@ -242,8 +243,8 @@ fn read_entry(path: &Path, model: &Transformer, keep: usize) -> Result<KvCache, 
     }
     let mut crc = crc32fast::Hasher::new();
     let mut bytes = Vec::new();
-    let cache = model
-        .import_cache(len, keep, |floats| {
+    model
+        .import_cache(into, len, keep, |floats| {
             bytes.resize(floats * 4, 0);
             file.read_exact(&mut bytes).map_err(|e| candle_core::Error::Msg(format!("it is cut ({e})")))?;
             crc.update(&bytes);
@@ -255,7 +256,7 @@ fn read_entry(path: &Path, model: &Transformer, keep: usize) -> Result<KvCache, 
     if crc.finalize() != u32::from_le_bytes(stored) {
         return Err("its data does not match its checksum".into());
     }
-    Ok(cache)
+    Ok(())
 }
 
 /// The sha256 of `path`, remembered in `dir` by the file's path, size and mtime, so a 1 GB

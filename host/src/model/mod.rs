@@ -208,7 +208,7 @@ impl Default for LocalOptions {
     fn default() -> Self {
         Self {
             threads: None,
-            context: 4096,
+            context: crate::llm::DEFAULT_CONTEXT,
             weights: WeightLayout::Mapped,
             draft: None,
             lookahead: crate::llm::speculative::DRAFT_LOOKAHEAD,

@@ -20,7 +20,7 @@
 //! `<think>...</think>` instead of our headers.
 
 use crate::memory::{Candidate, names_for};
-use crate::reasoning::{GoalPick, NEXT, goal_pattern, goal_picks, regex_escape, verb};
+use crate::reasoning::{GoalPick, NEXT, goal_pattern, goal_picks, goal_tail, regex_escape, verb};
 use crate::schema::{DetectionSource, HELD_ARGUMENT};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -34,7 +34,6 @@ pub enum Constrain {
     /// Only the action: free text up to `[action]`, then a call valid for its skill.
     Action,
     /// The reasoning headers too, each level one bounded line.
-    #[default]
     Full,
     /// As `full`, and the parameter line starts with the latest detection's boxes (with centre
     /// and area) written by the host as forced text: the model only compares and chooses.
@@ -49,7 +48,9 @@ pub enum Constrain {
     /// drawer.") binds the call to that skill; a step the robot cannot take now (no drawer
     /// detected, the gripper full for a pick) cannot be announced. The 1.5B wrote "next I open
     /// the drawer" and then picked a block, or "next I pick the largest block" with only the
-    /// bowl detected and then detected the bowl again.
+    /// bowl detected and then detected the bowl again. The default: the stock 1.5B's short
+    /// tasks at SR 60 against 44-50 under `full` (docs/results.md, "Since 2026-12-23").
+    #[default]
     Bound,
 }
 
@@ -214,8 +215,8 @@ fn bound(inputs: &StepInputs<'_>) -> String {
             continue;
         }
         let mut tails = Vec::new();
-        for (at, (pattern, pick, _)) in picks.iter().enumerate().filter(|(_, (.., t))| std::ptr::eq(*t, tool)) {
-            let tail = pattern.strip_prefix(&format!("[^\\n]*{next}")).expect("a goal pattern ends with its tail");
+        for (at, (_, pick, _)) in picks.iter().enumerate().filter(|(_, (.., t))| std::ptr::eq(*t, tool)) {
+            let tail = goal_tail(name, &pick.phrase);
             let forced = Value::from(format!("\nParameters: {}\n[action]", pick.parameters));
             let chosen = StepInputs { candidates: std::slice::from_ref(&pick.chosen), facts: None, ..only };
             thens.push(format!("named{at} {forced} on{at} \"[/action]\""));
@@ -248,7 +249,7 @@ fn bound(inputs: &StepInputs<'_>) -> String {
 /// (`taskFinish`'s goal line says the task is done instead, under the free branch), followed by
 /// [`AFTER_WORDS`].
 fn goal_lead(name: &str, function: &Value) -> String {
-    let names_object = ["object", "object1", "object2"]
+    let names_object = crate::schema::OBJECT_ARGUMENTS
         .iter()
         .any(|field| function.pointer(&format!("/parameters/properties/{field}")).is_some());
     let words = if names_object { verb(name).to_string() } else { format!("call {name}") };

@@ -113,7 +113,7 @@ impl RunOptions {
             trace_prompts: false,
             reasoning: true,
             static_skills: false,
-            constrain: grammar::Constrain::Full,
+            constrain: grammar::Constrain::default(),
             feasible_only: true,
             choose_max: 0,
             plan: DEFAULT_PLAN,

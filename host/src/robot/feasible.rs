@@ -146,11 +146,16 @@ impl Tracked {
                 self.drawers.insert(drawer, *effect == Effect::DrawerOpen);
             }
         }
+        // A call that needs an empty hand and leaves it holding took something new: its name
+        // replaces whatever an earlier failed put left behind. The detection's label comes
+        // first ("yellow block" for a pick that called it "block"): it is what the box shows.
+        let took = annotations.requires.contains(&Condition::HandEmpty);
         match now_holding {
             Some(false) => self.held_label = None,
-            Some(true) if self.held_label.is_none() => {
-                let named = ["object", "object1"].iter().find_map(|k| args.get(*k).and_then(Value::as_str));
-                self.held_label = named.or(label).map(str::to_string);
+            Some(true) if took || self.held_label.is_none() => {
+                let named =
+                    crate::schema::OBJECT_ARGUMENTS[..2].iter().find_map(|k| args.get(*k).and_then(Value::as_str));
+                self.held_label = label.or(named).map(str::to_string);
             }
             _ => {}
         }

@@ -282,6 +282,22 @@ fn packs_swapped_between_steps_serve_the_next_step_and_the_run_goes_on() {
 }
 
 #[test]
+fn the_held_object_is_named_by_the_label_of_the_box_the_pick_took() {
+    // A pick that calls its object "block" took the box labelled "yellow block": memory and the
+    // put's forced object1 say what the gripper holds, not the word the call used.
+    let task = Task::load("pick-largest-block").unwrap();
+    let replies = [
+        action("2dDetection", json!({"object": "block"})),
+        action("pick", json!({"object": "block", "box": [306, 172, 442, 308]})),
+        action("taskFinish", json!({})),
+    ];
+    let mut model = Canned::new(&replies.iter().map(String::as_str).collect::<Vec<_>>());
+    let (summary, rec, _robot) = run_with(&task, &mut model, MemoryMode::Compact, None);
+    assert!(summary.success, "{summary:?}");
+    assert!(rec.memory_at(3).contains("Holding: yellow block."), "{}", rec.memory_at(3));
+}
+
+#[test]
 fn an_infeasible_pick_is_refused_before_anything_moves_and_counted_apart() {
     let task = Task::load("pick-largest-block").unwrap();
     let red = json!({"object": "red block", "box": [100, 20, 205, 125]});
