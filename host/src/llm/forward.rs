@@ -259,8 +259,8 @@ impl Transformer {
     /// whole context, as a prefill makes them; allocated where it has none). Reusing them
     /// matters: a buffer dropped and allocated again comes back from the heap, where the
     /// allocator zeroes it whole, so every context position became resident (peak RSS 1,756
-    /// against 1,454 MiB over three tasks of an eval at a context of 8192). On an error `into`
-    /// holds nothing.
+    /// MiB over three tasks of an eval at a context of 8192; 1,458 MiB with the buffers reused).
+    /// On an error `into` holds nothing.
     pub fn import_cache(
         &self,
         into: &mut KvCache,
