@@ -336,7 +336,10 @@ fn named(action: &ParsedAction) -> Vec<String> {
         .collect()
 }
 
-fn feedback(history: &[StepRecord]) -> String {
+/// The feedback line on the last step's outcome: what the worked examples say, and what the
+/// bound step grammar forces (the host knows the outcome; the model copied the previous
+/// step's line instead).
+pub fn feedback(history: &[StepRecord]) -> String {
     let Some(last) = history.last() else { return "nothing has been done yet.".into() };
     let skill = last.skill().unwrap_or("the last step");
     if !last.outcome.is_success() {
@@ -364,7 +367,10 @@ fn goal(instruction: &str, action: &ParsedAction, picked: Option<&str>) -> Strin
         *last = phrase.to_string();
     }
     let next = match (action.name.as_str(), names.as_slice()) {
-        ("taskFinish", _) => return format!("everything the task asks ({task}) is done, so I finish."),
+        // Said after "; next I " like every other step, so the choice to finish is made there,
+        // with the last outcome ("put succeeded.") just above: as a goal of its own first
+        // words ("everything the task asks ... is done") the 1.5B never chose it after a put.
+        ("taskFinish", _) => "next I call taskFinish: everything the task asks is done".to_string(),
         ("2dDetection", [query, ..]) => format!("next I detect \"{query}\" to get the boxes I need"),
         ("put", [held, place, ..]) => format!("next I put the {held} on or into the {place}"),
         (skill, [object, ..]) => format!("next I {} the {object}", verb(skill)),

@@ -336,10 +336,11 @@ impl Model for Recording<'_> {
         let after = self.settle();
         let mut reply = self.inner.generate(request, &mut |_| {})?;
         let decided = oracle::next_action(self.task, request.history, &self.truth).ok();
-        // The step grammar leaves out a third identical call in a row (the planner's loop
-        // guard); the oracle may want a detection after two noisy misses. Its reply would then be one
-        // no constrained model can write, so the episode ends here and is not written.
-        let banned = crate::planner::repeated_call(request.history);
+        // The step grammar leaves out a skill that loops (the planner's loop guard); the
+        // oracle may want a detection after two noisy misses. Its reply would then be one no
+        // constrained model can write, so the episode ends here and is not written.
+        let is_detection = |skill: &str| self.robot.role(skill) == Role::Detection;
+        let banned = crate::planner::looping_skill(request.history, &is_detection);
         if let (Some(banned), Some(Decision::Act(action))) = (&banned, &decided)
             && *banned == action.skill
         {

@@ -48,8 +48,11 @@ pub enum Constrain {
     /// drawer.") binds the call to that skill; a step the robot cannot take now (no drawer
     /// detected, the gripper full for a pick) cannot be announced. The 1.5B wrote "next I open
     /// the drawer" and then picked a block, or "next I pick the largest block" with only the
-    /// bowl detected and then detected the bowl again. The default: the stock 1.5B's short
-    /// tasks at SR 60 against 44-50 under `full` (docs/results.md, "Since 2026-12-23").
+    /// bowl detected and then detected the bowl again. The feedback line is the host's
+    /// statement of the last outcome (the writer's, as in the worked examples): after a pick
+    /// the 1.5B copied the previous "the detection succeeded and found 4" and put on a block.
+    /// The default: the stock 1.5B's short tasks at SR 60 against 44-50 under `full`
+    /// (docs/results.md, "Since 2026-12-23").
     #[default]
     Bound,
 }
@@ -111,6 +114,9 @@ pub struct StepInputs<'a> {
     /// unknown): the argument naming the held object ([`HELD_ARGUMENT`]) is fixed to it, so a
     /// call cannot say it puts the green block while the gripper holds the blue one.
     pub held: Option<&'a str>,
+    /// The host's feedback line on the last outcome (the reasoning writer's, as the worked
+    /// examples have it), forced under [`Constrain::Bound`]; `None`: the model writes its own.
+    pub feedback: Option<&'a str>,
 }
 
 /// The Lark grammar of the next reply; `None` with [`Constrain::Off`].
@@ -188,18 +194,24 @@ fn grounded(inputs: &StepInputs<'_>) -> String {
 /// that skill, and a goal that names an object of memory by its label or a property
 /// gets the writer's parameter line and that object's box, as under `grounded`. What follows
 /// "; next I " without a skill's words ("need to think") leaves the call free; the words of a
-/// skill the robot cannot call now are not offered.
+/// skill the robot cannot call now are not offered. The feedback line is forced when the
+/// host gives one ([`StepInputs::feedback`]).
 fn bound(inputs: &StepInputs<'_>) -> String {
     let Bounds { line, parameters, .. } = inputs.bounds;
     let next = regex_escape(NEXT);
-    let mut rules = vec![
-        "start: \"Feedback: \" feedback \"\\nGoal: \" step".to_string(),
-        format!("feedback[max_tokens={line}]: /[^\\n]+/"),
+    let mut rules = match inputs.feedback {
+        Some(text) => vec![format!("start: {} step", Value::from(format!("Feedback: {text}\nGoal: ")))],
+        None => vec![
+            "start: \"Feedback: \" feedback \"\\nGoal: \" step".to_string(),
+            format!("feedback[max_tokens={line}]: /[^\\n]+/"),
+        ],
+    };
+    rules.extend([
         format!("parameters[max_tokens={parameters}]: /[^\\n]+/"),
         format!("task[lazy, max_tokens={line}]: /[^\\n]*{next}/"),
         format!("plain[max_tokens={line}]: PLAIN"),
         format!("PLAIN: /[^\\n]+/ & ~/[^\\n]*{next}[^\\n]*/"),
-    ];
+    ]);
     let free = "\"\\nParameters: \" parameters \"\\n[action]\"";
     let steps = [format!("plain {free} call \"[/action]\""), "task then".to_string()];
     let mut thens = Vec::new();

@@ -743,10 +743,19 @@ impl<'a> Planner<'a> {
         let candidates = memory.candidates();
         let feasibility = self.robot.feasibility();
         let only = self.options.feasible_only;
-        let looping = repeated_call(memory.records());
+        let is_detection = |skill: &str| self.robot.role(skill) == Role::Detection;
+        let looping = looping_skill(memory.records(), &is_detection);
+        // Nothing has run yet: the model has seen nothing of the scene, so it cannot know the
+        // task is done (the 1.5B finished "Open the drawer" at step 1).
+        let blind = !memory.records().iter().any(|r| r.executed);
         let feasible = |skill: &str, label: Option<&str>| {
-            looping.as_deref() != Some(skill) && (!only || feasibility.allows(skill, label).is_ok())
+            looping.as_deref() != Some(skill)
+                && !(blind && self.robot.role(skill) == Role::Finish)
+                && (!only || feasibility.allows(skill, label).is_ok())
         };
+        // The host's line on the last outcome, unless a plan is kept (its Feedback line is
+        // where the model asks to replan).
+        let feedback = self.plan.is_none().then(|| crate::reasoning::feedback(memory.records()));
         let inputs = grammar::StepInputs {
             tools: &self.tools,
             sources: &sources,
@@ -755,6 +764,7 @@ impl<'a> Planner<'a> {
             facts: memory.latest_facts(),
             feasible: &feasible,
             held: if feasibility.holding == Some(false) { None } else { feasibility.tracked.held_label.as_deref() },
+            feedback: feedback.as_deref(),
         };
         grammar::build(self.options.constrain, style, &inputs)
     }
@@ -766,13 +776,54 @@ impl<'a> Planner<'a> {
 /// drawer task, asked 13 times in a row for a block nothing showed, wiped one stain 9 times and
 /// pressed one button 7 times. Two in a row stay allowed: a noisy detection may miss an object
 /// once, a grasp may slip.
-pub fn repeated_call(records: &[StepRecord]) -> Option<String> {
+fn repeated_call(records: &[StepRecord]) -> Option<String> {
     let [.., a, b] = records else { return None };
     let same = a.executed
         && b.executed
         && a.outcome.is_success() == b.outcome.is_success()
         && a.action.as_ref().map(|x| (&x.name, &x.arguments)) == b.action.as_ref().map(|x| (&x.name, &x.arguments));
     b.skill().filter(|_| same).map(str::to_string)
+}
+
+/// A detection that just returned the labels an identical detection returned since the last
+/// call that could have moved something (any other call that ran): looking again shows nothing
+/// new, so the step grammar leaves detection out for one step. Holding the red block with the
+/// bowl detected, the 1.5B alternated detect "bowl" and detect "block" for nine steps
+/// (`red-block-in-bowl`, eval-results/680784b), which the identical-call rule never caught.
+fn repeated_detection(records: &[StepRecord], is_detection: &dyn Fn(&str) -> bool) -> Option<String> {
+    let (last, earlier) = records.split_last()?;
+    let skill = last.skill().filter(|s| last.executed && last.outcome.is_success() && is_detection(s))?;
+    let labels = |r: &StepRecord| {
+        let mut found: Vec<String> =
+            (r.outcome.result.as_ref().and_then(serde_json::Value::as_array).into_iter().flatten())
+                .filter_map(|d| d.get("label").and_then(serde_json::Value::as_str).map(str::to_string))
+                .collect();
+        found.sort();
+        found
+    };
+    let arguments = |r: &StepRecord| r.action.as_ref().map(|a| a.arguments.clone());
+    for record in earlier.iter().rev().filter(|r| r.executed) {
+        let Some(called) = record.skill() else { continue };
+        if !is_detection(called) {
+            return None;
+        }
+        if called == skill
+            && record.outcome.is_success()
+            && arguments(record) == arguments(last)
+            && labels(record) == labels(last)
+        {
+            return Some(skill.to_string());
+        }
+    }
+    None
+}
+
+/// The skill the step grammar leaves out for one step because calling it again cannot do
+/// anything new: a third identical call in a row, or a detection that repeats what one since
+/// the last move returned. The planner's loop guard; the dataset writer ends an episode whose
+/// oracle would need it.
+pub fn looping_skill(records: &[StepRecord], is_detection: &dyn Fn(&str) -> bool) -> Option<String> {
+    repeated_call(records).or_else(|| repeated_detection(records, is_detection))
 }
 
 impl Planner<'_> {

@@ -65,6 +65,9 @@ fn every_reply_the_grammar_accepts_passes_the_validator() {
             feasible: &|_, _| true,
             // What the gripper holds, where its name is fixed in a put (quotes in the last set).
             held: [None, Some("red block"), Some("the \"odd\" cup\\")][set],
+            // The host's feedback line, forced under bound (quotes and a backslash in the last).
+            feedback: [None, Some("pick succeeded."), Some("put failed (the \"odd\" cup\\); I must try another way.")]
+                [set],
         };
         let lark = grammar::build(modes[m], Style::Native { reasoning: true }, &inputs).expect("a grammar");
         let mut rng = ChaCha8Rng::seed_from_u64(seed);

@@ -55,6 +55,7 @@ fn lark(tools: &[Value], sources: &Sources, seen: &[Candidate], c: Constrain) ->
         facts: None,
         feasible: &|_, _| true,
         held: None,
+        feedback: None,
     };
     grammar::build(c, Style::Native { reasoning: true }, &inputs).expect("a grammar unless off")
 }
@@ -89,6 +90,7 @@ fn every_pack_in_plugins_yields_a_compiling_grammar_in_every_mode() {
                 facts: None,
                 feasible: &|_, _| true,
                 held: None,
+                feedback: None,
             };
             for style in [Style::Native { reasoning: false }, Style::Reference] {
                 let text = grammar::build(constrain, style, &inputs).unwrap();
@@ -104,6 +106,7 @@ fn every_pack_in_plugins_yields_a_compiling_grammar_in_every_mode() {
             facts: None,
             feasible: &|_, _| true,
             held: None,
+            feedback: None,
         };
         assert!(grammar::build(Constrain::Off, Style::Native { reasoning: true }, &inputs).is_none());
     }
@@ -323,7 +326,9 @@ impl Model for Prober<'_> {
                     args = serde_json::json!({"object1": held, "object2": label, "box": boxed});
                 }
                 let call = lightplanner::action::write_call(name, &args, function.get("parameters"));
-                let text = format!("Feedback: x.\nGoal: y.\nParameters: z.\n[action]{call}[/action]");
+                // The host's feedback line: the default (bound) grammar forces it.
+                let feedback = lightplanner::reasoning::feedback(request.history);
+                let text = format!("Feedback: {feedback}\nGoal: y.\nParameters: z.\n[action]{call}[/action]");
                 let accepted = grammar_accepts(&lark, &text).unwrap();
                 match feasibility.allows(name, Some(label)) {
                     Err(why) => {
@@ -387,10 +392,12 @@ fn the_oracles_plans_follow_the_plan_grammar_and_are_ticked_off_on_every_shipped
     assert!(plans >= 10, "only {plans} tasks planned");
 }
 
-/// Replies in order, as a constraining model, keeping each step's grammar.
+/// Replies in order, as a constraining model, keeping each step's grammar and the writer's
+/// feedback line on the history it was asked with.
 struct Grammars {
     replies: Vec<&'static str>,
     seen: Vec<String>,
+    feedback: Vec<String>,
 }
 
 impl Model for Grammars {
@@ -399,6 +406,7 @@ impl Model for Grammars {
     }
     fn generate(&mut self, request: &Request<'_>, on_token: &mut dyn FnMut(&str)) -> Result<Reply, ModelError> {
         self.seen.push(request.grammar.unwrap_or_default().to_string());
+        self.feedback.push(lightplanner::reasoning::feedback(request.history));
         let text = self.replies.remove(0).to_string();
         on_token(&text);
         Ok(Reply { text, ..Default::default() })
@@ -422,14 +430,87 @@ fn a_third_identical_detection_in_a_row_is_not_offered() {
         );
         let finish =
             "Feedback: a.\nGoal: b.\nParameters: c.\n[action]{\"name\": \"taskFinish\", \"arguments\": {}}[/action]";
-        let mut model = Grammars { replies: vec![detect, detect, finish], seen: vec![] };
-        Planner::new(&robot, &task, options(&task, MemoryMode::Compact), None)
-            .run(&mut model, &mut Recorder::default())
-            .unwrap();
+        let mut model = Grammars { replies: vec![detect, detect, finish], seen: vec![], feedback: vec![] };
+        // Under `full` the model writes its own feedback line ("a."); `bound` forces the host's.
+        let opts = RunOptions { constrain: Constrain::Full, ..options(&task, MemoryMode::Compact) };
+        Planner::new(&robot, &task, opts, None).run(&mut model, &mut Recorder::default()).unwrap();
         let offers = |lark: &str| grammar_accepts(&regex_lite_lift(lark), detect).unwrap();
         assert!(offers(&model.seen[0]) && offers(&model.seen[1]), "{query}: one repeat is allowed");
         assert!(!offers(&model.seen[2]), "{query}: the third identical detection in a row is left out");
         assert!(grammar_accepts(&regex_lite_lift(&model.seen[2]), finish).unwrap());
+    }
+}
+
+/// The reply of a step under the default (`bound`) grammar: the feedback line given, a goal
+/// without "; next I ", and the call.
+fn plain_step(feedback: &str, call: &str) -> String {
+    format!("Feedback: {feedback}\nGoal: b.\nParameters: c.\n[action]{call}[/action]")
+}
+
+#[test]
+fn a_detection_that_repeats_what_one_since_the_last_move_returned_is_not_offered() {
+    let task = task::Task::load("pick-largest-block").unwrap();
+    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
+    let call = |query: &str| format!(r#"{{"name": "2dDetection", "arguments": {{"object": "{query}"}}}}"#);
+    let finish = r#"{"name": "taskFinish", "arguments": {}}"#;
+    let replies: Vec<&'static str> = ["block", "bowl", "block"]
+        .iter()
+        .map(|q| call(q))
+        .chain([finish.to_string()])
+        .map(|r| &*Box::leak(plain_step("a.", &r).into_boxed_str()))
+        .collect();
+    let mut model = Grammars { replies, seen: vec![], feedback: vec![] };
+    let opts = RunOptions { constrain: Constrain::Full, ..options(&task, MemoryMode::Compact) };
+    let mut recorder = Recorder::default();
+    Planner::new(&robot, &task, opts, None).run(&mut model, &mut recorder).unwrap();
+    let found: Vec<String> = recorder
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Outcome { outcome, .. } => Some(outcome.result.clone().unwrap_or_default().to_string()),
+            _ => None,
+        })
+        .collect();
+    let labels = |text: &str| {
+        let mut l: Vec<String> = serde_json::from_str::<Value>(text)
+            .unwrap()
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|d| d["label"].to_string())
+            .collect();
+        l.sort();
+        l
+    };
+    assert_eq!(labels(&found[0]), labels(&found[2]), "the scene looked the same twice");
+    let offers =
+        |lark: &str, query: &str| grammar_accepts(&regex_lite_lift(lark), &plain_step("a.", &call(query))).unwrap();
+    // Another query between two of the same does not make the second one new.
+    assert!(offers(&model.seen[1], "bowl") && offers(&model.seen[2], "block"), "the first repeat is allowed");
+    assert!(!offers(&model.seen[3], "bowl") && !offers(&model.seen[3], "cup"), "nothing moved since: no detection");
+    assert!(grammar_accepts(&regex_lite_lift(&model.seen[3]), &plain_step("a.", finish)).unwrap());
+}
+
+#[test]
+fn the_bound_grammar_forces_the_hosts_feedback_line() {
+    let task = task::Task::load("pick-largest-block").unwrap();
+    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
+    let detect = r#"{"name": "2dDetection", "arguments": {"object": "block"}}"#;
+    let finish = r#"{"name": "taskFinish", "arguments": {}}"#;
+    let replies = vec![
+        &*Box::leak(plain_step("a.", detect).into_boxed_str()),
+        &*Box::leak(plain_step("a.", finish).into_boxed_str()),
+    ];
+    let mut model = Grammars { replies, seen: vec![], feedback: vec![] };
+    let opts = options(&task, MemoryMode::Compact);
+    assert_eq!(opts.constrain, Constrain::Bound, "bound is the default");
+    Planner::new(&robot, &task, opts, None).run(&mut model, &mut Recorder::default()).unwrap();
+    assert_eq!(model.feedback[0], "nothing has been done yet.");
+    assert!(model.feedback[1].starts_with("the detection succeeded and found "), "{}", model.feedback[1]);
+    for (lark, feedback) in model.seen.iter().zip(&model.feedback) {
+        let lark = regex_lite_lift(lark);
+        assert!(grammar_accepts(&lark, &plain_step(feedback, finish)).unwrap(), "{feedback}\n{lark}");
+        assert!(!grammar_accepts(&lark, &plain_step("pick succeeded.", finish)).unwrap(), "another feedback line");
     }
 }
 
@@ -447,6 +528,7 @@ fn tabletop_step(constrain: Constrain, feasible: &dyn Fn(&str, Option<&str>) -> 
         facts: None,
         feasible,
         held,
+        feedback: None,
     };
     grammar::build(constrain, Style::Native { reasoning: true }, &inputs).expect("a grammar unless off")
 }

@@ -8,9 +8,12 @@ use lightplanner::stacked;
 use lightplanner_sim::World;
 use std::collections::BTreeSet;
 
+/// Stacks as (top, below) labels.
+type Stacks = BTreeSet<(String, String)>;
+
 /// The stacks `stacked::pairs` finds among the blocks a noise-free detection returns, and the
 /// ones the world holds among them, as (top, below) labels.
-fn found_and_true(world: &World) -> (BTreeSet<(String, String)>, BTreeSet<(String, String)>) {
+fn found_and_true(world: &World) -> (Stacks, Stacks) {
     let detections = world.detect_ground_truth("block");
     let objects: Vec<(&str, [f64; 4])> = detections.iter().map(|d| (d.label.as_str(), d.bbox)).collect();
     let found = stacked::pairs(&objects)
