@@ -507,11 +507,14 @@ fn the_bound_grammar_forces_the_hosts_feedback_line() {
     Planner::new(&robot, &task, opts, None).run(&mut model, &mut Recorder::default()).unwrap();
     assert_eq!(model.feedback[0], "nothing has been done yet.");
     assert!(model.feedback[1].starts_with("the detection succeeded and found "), "{}", model.feedback[1]);
-    for (lark, feedback) in model.seen.iter().zip(&model.feedback) {
+    // Step 1 detects (nothing has run, so it cannot finish); step 2 finishes.
+    for ((lark, feedback), call) in model.seen.iter().zip(&model.feedback).zip([detect, finish]) {
         let lark = regex_lite_lift(lark);
-        assert!(grammar_accepts(&lark, &plain_step(feedback, finish)).unwrap(), "{feedback}\n{lark}");
-        assert!(!grammar_accepts(&lark, &plain_step("pick succeeded.", finish)).unwrap(), "another feedback line");
+        assert!(grammar_accepts(&lark, &plain_step(feedback, call)).unwrap(), "{feedback}\n{lark}");
+        assert!(!grammar_accepts(&lark, &plain_step("pick succeeded.", call)).unwrap(), "another feedback line");
     }
+    let first = regex_lite_lift(&model.seen[0]);
+    assert!(!grammar_accepts(&first, &plain_step(&model.feedback[0], finish)).unwrap(), "a finish before anything ran");
 }
 
 /// The tabletop pack's step grammar over [`blocks`], with the feasibility check and the held
