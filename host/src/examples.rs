@@ -40,8 +40,8 @@ pub struct Example {
     pub template: String,
     /// Its instruction.
     pub instruction: String,
-    /// Its steps: the decisive one (where a box is chosen) and the one after, then the last
-    /// two (the action that completes the task and the finish).
+    /// Its steps: the first (what to look for first), the decisive one (where a box is chosen)
+    /// and the one after, then the last two (the action that completes the task and the finish).
     pub steps: Vec<ExampleStep>,
 }
 

@@ -138,6 +138,13 @@ fn every_worked_example_ends_with_the_step_that_completes_the_task_and_the_finis
     let bank = Bank::builtin().unwrap();
     let mut jumps = 0;
     for example in &bank.examples {
+        // Each starts where the task starts: what to look for first is shown too.
+        assert!(
+            example.steps[0].memory.contains("This is step 1 of"),
+            "{}: {}",
+            example.instruction,
+            example.steps[0].memory
+        );
         let last = example.steps.last().unwrap();
         assert!(last.reply.contains("\"name\": \"taskFinish\""), "{}: {}", example.instruction, last.reply);
         let before = &example.steps[example.steps.len() - 2];

@@ -1,8 +1,8 @@
 //! `lightplanner bank build`: solve generated tasks with the scripted model through the real
 //! planner (so each step's memory is exactly what a model is shown, and each reply is the
 //! reasoning writer's three lines and the oracle's action), and keep the steps that show the
-//! reasoning: the first step that acts on a detected box and the one after it, and the last two
-//! steps (the action that completes the task and the finish after it), so every example shows
+//! reasoning: the first step (what to look for first), the first step that acts on a detected
+//! box and the one after it, and the last two steps (the action that completes the task and the finish after it), so every example shows
 //! when a task is done.
 
 use super::{GenerateError, Generated};
@@ -49,8 +49,12 @@ pub fn example(generated: &Generated) -> Option<Example> {
     }
     let decisive = steps.replies.iter().position(|r| r.contains("\"box\""))?;
     let total = steps.replies.len();
-    let mut shown: Vec<usize> = (decisive..total.min(decisive + STEPS_KEPT)).collect();
-    let last_start = total.saturating_sub(LAST_KEPT).max(decisive + shown.len());
+    // The first step too: which object to look for first is a choice of its own (the 1.5B,
+    // never shown one, detected blocks first on "press the button, then ..." and "open the
+    // drawer and ..." tasks, and then could neither press nor open).
+    let mut shown: Vec<usize> = (decisive > 0).then_some(0).into_iter().collect();
+    shown.extend(decisive..total.min(decisive + STEPS_KEPT));
+    let last_start = total.saturating_sub(LAST_KEPT).max(shown.last().map_or(0, |l| l + 1));
     shown.extend(last_start..total);
     let kept = shown
         .iter()
