@@ -34,9 +34,9 @@ pub struct GenerateArgs {
 #[derive(Debug, Subcommand)]
 pub enum BankCommand {
     /// Generate tasks, solve them with the scripted model through the planner, and write the
-    /// worked examples (the first step of each, the decisive step and the one after, the completing step and
-    /// the finish) as a bank. `run --bank
-    /// FILE` and `eval --bank FILE` retrieve from it; the default bank is this command's
+    /// worked examples (the first step of each, the decisive step and the one after, the
+    /// completing step and the finish) as a bank. `run --bank FILE` and `eval --bank FILE`
+    /// retrieve from it; the default bank is this command's
     /// output at its default arguments, committed as tasks/bank/bank.json.
     Build {
         /// How many tasks to generate (some yield no example).

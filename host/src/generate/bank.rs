@@ -2,8 +2,8 @@
 //! planner (so each step's memory is exactly what a model is shown, and each reply is the
 //! reasoning writer's three lines and the oracle's action), and keep the steps that show the
 //! reasoning: the first step (what to look for first), the first step that acts on a detected
-//! box and the one after it, and the last two steps (the action that completes the task and the finish after it), so every example shows
-//! when a task is done.
+//! box and the one after it, and the last two steps (the action that completes the task and
+//! the finish after it), so every example shows when a task is done.
 
 use super::{GenerateError, Generated};
 use crate::examples::{Bank, Example, ExampleStep};

@@ -235,7 +235,11 @@ impl Answer {
     /// Content, then each tool call written as an `[action]` block (parsed like any reply).
     fn into_text(self, on_token: &mut dyn FnMut(&str)) -> String {
         let mut text = self.content;
-        if let Some(close) = unclosed(&text) {
+        // Cut by the token budget ("length"), the block was not ended by a stop text: a local
+        // run's reply stays open there too, and the parser says so.
+        if self.finish_reason.as_deref() != Some("length")
+            && let Some(close) = unclosed(&text)
+        {
             on_token(close);
             text.push_str(close);
         }

@@ -52,7 +52,8 @@ pub enum Constrain {
     /// statement of the last outcome (the writer's, as in the worked examples): after a pick
     /// the 1.5B copied the previous "the detection succeeded and found 4" and put on a block.
     /// The default: the stock 1.5B's short tasks at SR 60 against 44-50 under `full`
-    /// (docs/results.md, "Since 2026-12-23").
+    /// (docs/results.md, "Since 2026-12-23"), SR 80 / CR 100 with the forced feedback line
+    /// and the examples' first steps ("Since 2026-12-23 (evening)").
     #[default]
     Bound,
 }

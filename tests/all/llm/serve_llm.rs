@@ -105,7 +105,17 @@ fn a_planner_over_the_endpoint_replies_as_a_local_run() {
     ];
     let (local_summary, local) = run_traced(&args);
     let (remote_summary, remote) = run_traced_on(&format!("openai:{}", server.url), &args);
-    let (local_replies, remote_replies) = (replies(&local), replies(&remote));
+    // OpenAI's API ends an answer where the stop text starts and leaves it out (a local run
+    // keeps the whole token that completed it: "[/action]."); the client puts "[/action]" back
+    // where it closed an open block, but one the model wrote with no block open (SmolLM2
+    // copying "end it with [/action]." from its feedback) cannot be told from an end of text.
+    let stray_close = |reply: String| match reply.find("[/action]") {
+        Some(at) if !reply[..at].contains("[action]") => reply[..at].to_string(),
+        Some(at) => reply[..at + "[/action]".len()].to_string(),
+        None => reply,
+    };
+    let local_replies: Vec<String> = replies(&local).into_iter().map(stray_close).collect();
+    let remote_replies = replies(&remote);
     assert!(!local_replies.is_empty(), "the local run made no step: {local_summary}");
     assert_eq!(
         remote_replies,

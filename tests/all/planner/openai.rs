@@ -112,6 +112,23 @@ fn non_streaming_content_and_request_shape() {
 }
 
 #[test]
+fn a_block_cut_at_a_stop_text_is_closed_and_one_cut_by_the_token_budget_is_not() {
+    // The endpoint leaves the stop text "[/action]" out; a reply cut by max_tokens must stay
+    // as open as a local run's (SmolLM2 ended a reply at "[action]{" on its 64th token).
+    let answer = |reason: &str| {
+        format!(
+            r#"{{"choices":[{{"message":{{"role":"assistant","content":"Feedback: none.\n[action]{{\"name\": \"taskFinish\", \"arguments\": {{}}}}"}},"finish_reason":"{reason}"}}]}}"#
+        )
+    };
+    let (url, _) = serve(vec![Answer::Json(answer("stop")), Answer::Json(answer("length"))]);
+    let mut model = OpenAiModel::new(&url, None, options(false));
+    let (stopped, _) = ask(&mut model);
+    assert!(stopped.as_ref().unwrap().ends_with("}}[/action]"), "{stopped:?}");
+    let (cut, _) = ask(&mut model);
+    assert!(cut.as_ref().unwrap().ends_with("{}}"), "{cut:?}");
+}
+
+#[test]
 fn streaming_content_arrives_token_by_token() {
     let chunks =
         ["Feedback: ", "none.\\n[action]{\\\"name\\\": \\\"taskFinish\\\", ", "\\\"arguments\\\": {}}[/action]"]
