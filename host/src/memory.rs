@@ -51,18 +51,31 @@ pub struct StepRecord {
     pub outcome: Outcome,
     /// Whether the call ran (a skill was invoked); `false`: refused before anything moved.
     pub executed: bool,
-    /// The box of the object the gripper took with this call (it was empty before and holds
-    /// something after, as the arm reports): that object has moved, so the boxes earlier
-    /// detections gave it no longer show where it is.
+    /// What this call moved: the boxes earlier detections gave it no longer show where it is.
+    #[serde(flatten)]
+    pub moved: Moved,
+}
+
+/// What one call moved that earlier detections saw, so that memory stops offering their boxes.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Moved {
+    /// The box of the object the gripper took (it was empty before and holds something after,
+    /// as the arm reports).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub took: Option<[f64; 4]>,
+    /// The drawer the call opened or closed (as [`crate::robot::feasible::drawer_of`] names
+    /// it): the drawer and its handle slid, so a put into it needs a fresh detection (the 1.5B
+    /// put a block on the closed drawer's old box, `blue-block-into-open-drawer`,
+    /// eval-results/745a0c0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drawer: Option<String>,
 }
 
 impl StepRecord {
     /// A call that ran, with no model text around it (the oracle's steps).
     pub fn call(step: usize, skill: &str, arguments: Value, outcome: Outcome) -> Self {
         let action = ParsedAction { name: skill.to_string(), arguments, dialect: Dialect::Native, repairs: Vec::new() };
-        Self { step, reply: String::new(), action: Some(action), outcome, executed: true, took: None }
+        Self { step, reply: String::new(), action: Some(action), outcome, executed: true, moved: Moved::default() }
     }
 
     /// The skill called, when an action was parsed.
@@ -124,9 +137,14 @@ impl Memory {
         &self.records
     }
 
-    /// Whether the gripper took the object at `bbox` after the detection of step `step`.
-    fn moved_since(&self, step: usize, bbox: &[f64; 4]) -> bool {
-        self.records.iter().any(|r| r.step > step && r.took.as_ref() == Some(bbox))
+    /// Whether a call after the detection of step `step` moved what it saw as `seen`: the
+    /// gripper took the object at its box, or it is (the handle of) a drawer that slid.
+    fn moved_since(&self, step: usize, seen: &Seen) -> bool {
+        let drawer = crate::robot::feasible::drawer_of(&seen.label);
+        self.records
+            .iter()
+            .filter(|r| r.step > step)
+            .any(|r| r.moved.took.as_ref() == Some(&seen.bbox) || r.moved.drawer.as_ref() == Some(&drawer))
     }
 
     /// The compact memory text for the user turn (`Memories: ...`). What changes least comes
@@ -150,20 +168,20 @@ impl Memory {
                 seen.len()
             );
             let (moved, seen): (Vec<Seen>, Vec<Seen>) =
-                seen.into_iter().partition(|s| self.moved_since(record.step, &s.bbox));
+                seen.into_iter().partition(|s| self.moved_since(record.step, s));
             for s in &seen {
                 let _ = writeln!(out, "- {}", describe(s, self.derived));
             }
             if self.derived && seen.len() > 1 {
                 let _ = write!(out, "{}", orders(&seen));
             }
-            if !moved.is_empty() {
-                let names: Vec<String> = moved.iter().map(|s| prompt_text(&s.label)).collect();
-                let _ = writeln!(
-                    out,
-                    "Moved since, taken by the gripper (detect again to act on it): {}.",
-                    names.join(", ")
-                );
+            let (taken, slid): (Vec<Seen>, Vec<Seen>) =
+                moved.into_iter().partition(|s| self.records.iter().any(|r| r.moved.took.as_ref() == Some(&s.bbox)));
+            for (moved, how) in [(taken, "taken by the gripper"), (slid, "a drawer opened or closed")] {
+                if !moved.is_empty() {
+                    let names: Vec<String> = moved.iter().map(|s| prompt_text(&s.label)).collect();
+                    let _ = writeln!(out, "Moved since, {how} (detect again to act on it): {}.", names.join(", "));
+                }
             }
             // Boxes of earlier detections whose labels the latest did not return are still
             // what a call on those objects must copy (a block detected before the bowl).
@@ -228,9 +246,9 @@ impl Memory {
                 if !labels_here.contains(&key) {
                     labels_here.push(key);
                 }
-                // Taken by the gripper since: this box, and the older ones of its label, are
-                // where it was.
-                if self.moved_since(record.step, &s.bbox) {
+                // Taken by the gripper, or a drawer that slid, since: this box, and the older
+                // ones of its label, are where it was.
+                if self.moved_since(record.step, &s) {
                     continue;
                 }
                 let candidate = Candidate { label: s.label, bbox: s.bbox, step: record.step, latest: index == 0 };
@@ -550,7 +568,7 @@ mod tests {
         };
         let mut pick =
             StepRecord::call(2, "pick", serde_json::json!({"object": "green block", "box": [10, 10, 20, 20]}), ok);
-        pick.took = Some([10.0, 10.0, 20.0, 20.0]);
+        pick.moved.took = Some([10.0, 10.0, 20.0, 20.0]);
         memory.record(pick);
         let labels: Vec<String> = memory.candidates().into_iter().map(|c| c.label).collect();
         assert_eq!(labels, ["blue block"]);
@@ -560,5 +578,37 @@ mod tests {
         // A detection after the take gives the object a box again.
         memory.record(detection(3));
         assert_eq!(memory.candidates().len(), 2);
+    }
+
+    #[test]
+    fn the_boxes_of_a_drawer_and_its_handle_are_no_longer_offered_once_it_slid() {
+        let success = |skill: &str, result: Option<serde_json::Value>| Outcome {
+            skill: skill.into(),
+            status: crate::outcome::Status::Success,
+            result,
+            feedback: None,
+            cause: None,
+            violations: vec![],
+        };
+        let seen = serde_json::json!([
+            {"label": "drawer", "box": [100, 10, 300, 200], "score": 1.0},
+            {"label": "drawer handle", "box": [150, 180, 250, 210], "score": 1.0},
+            {"label": "blue block", "box": [30, 300, 50, 320], "score": 1.0},
+        ]);
+        let mut memory = Memory::new(MemoryMode::Compact, true);
+        let look = serde_json::json!({"object": "drawer"});
+        memory.record(StepRecord::call(1, "2dDetection", look, success("2dDetection", Some(seen))));
+        let handle = serde_json::json!({"object": "drawer", "box": [150, 180, 250, 210]});
+        let mut open = StepRecord::call(2, "open", handle, success("open", None));
+        open.moved.drawer = Some("drawer".into());
+        memory.record(open);
+        let labels: Vec<String> = memory.candidates().into_iter().map(|c| c.label).collect();
+        assert_eq!(labels, ["blue block"], "only the block is where the detection saw it");
+        let text = memory.compact_text(10, None);
+        assert!(
+            text.contains("Moved since, a drawer opened or closed (detect again to act on it): drawer, drawer handle."),
+            "{text}"
+        );
+        assert!(!text.contains("taken by the gripper"), "{text}");
     }
 }

@@ -136,7 +136,7 @@ fn every_worked_example_ends_with_the_step_that_completes_the_task_and_the_finis
     // task finishing. Each now ends with its completing action and taskFinish; a jump over
     // left-out steps is marked, and a step after left-out ones shows its listing whole.
     let bank = Bank::builtin().unwrap();
-    let mut jumps = 0;
+    let (mut jumps, mut drawer_puts) = (0, 0);
     for example in &bank.examples {
         // Each starts where the task starts: what to look for first is shown too.
         assert!(
@@ -149,6 +149,16 @@ fn every_worked_example_ends_with_the_step_that_completes_the_task_and_the_finis
         assert!(last.reply.contains("\"name\": \"taskFinish\""), "{}: {}", example.instruction, last.reply);
         let before = &example.steps[example.steps.len() - 2];
         assert!(before.reply.contains("\"box\""), "{}: the completing step acts on a box", example.instruction);
+        // A put into a drawer the task opened shows the drawer looked at again while holding
+        // the block: it slid, so its old box is not where it is now.
+        if example.instruction.starts_with("Open the drawer and put") {
+            let looks_again = example.steps.iter().any(|s| {
+                s.reply.contains(r#""name": "2dDetection", "arguments": {"object": "drawer"}"#)
+                    && !s.memory.contains("Holding: nothing")
+            });
+            assert!(looks_again, "{}: the drawer is not detected again after the pick", example.instruction);
+            drawer_puts += 1;
+        }
         for step in &example.steps[1..] {
             if step.skipped {
                 jumps += 1;
@@ -159,6 +169,7 @@ fn every_worked_example_ends_with_the_step_that_completes_the_task_and_the_finis
         assert_eq!(shown.matches("Later step. Memories: ").count(), example.steps.iter().filter(|s| s.skipped).count());
     }
     assert!(jumps > 0, "the long examples leave out their middle steps");
+    assert!(drawer_puts > 0, "the bank has tasks that open a drawer and put a block in it");
 }
 
 #[test]

@@ -3,7 +3,8 @@
 //! reasoning writer's three lines and the oracle's action), and keep the steps that show the
 //! reasoning: the first step (what to look for first), the first step that acts on a detected
 //! box and the one after it, and the last two steps (the action that completes the task and
-//! the finish after it), so every example shows when a task is done.
+//! the finish after it), so every example shows when a task is done, with the detection before
+//! them when one comes right before (what to look at once the object is held).
 
 use super::{GenerateError, Generated};
 use crate::examples::{Bank, Example, ExampleStep};
@@ -54,7 +55,14 @@ pub fn example(generated: &Generated) -> Option<Example> {
     // drawer and ..." tasks, and then could neither press nor open).
     let mut shown: Vec<usize> = (decisive > 0).then_some(0).into_iter().collect();
     shown.extend(decisive..total.min(decisive + STEPS_KEPT));
-    let last_start = total.saturating_sub(LAST_KEPT).max(shown.last().map_or(0, |l| l + 1));
+    // And the detection right before the completing action: what to look at once the object
+    // is held (the 1.5B, shown "detect block" and then the put, detected blocks again after
+    // its pick on drawer and press tasks and never the place, eval-results/745a0c0).
+    let mut last_start = total.saturating_sub(LAST_KEPT);
+    if last_start > 0 && !steps.replies[last_start - 1].contains("\"box\"") {
+        last_start -= 1;
+    }
+    let last_start = last_start.max(shown.last().map_or(0, |l| l + 1));
     shown.extend(last_start..total);
     let kept = shown
         .iter()

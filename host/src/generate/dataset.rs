@@ -340,11 +340,19 @@ impl Model for Recording<'_> {
         // oracle may want a detection after two noisy misses. Its reply would then be one no
         // constrained model can write, so the episode ends here and is not written.
         let is_detection = |skill: &str| self.robot.role(skill) == Role::Detection;
-        let banned = crate::planner::looping_skill(request.history, &is_detection);
+        let banned = crate::planner::looping_skill(request.history);
         if let (Some(banned), Some(Decision::Act(action))) = (&banned, &decided)
             && *banned == action.skill
         {
             return Err(ModelError::GaveUp(format!("a third {banned} in a row, which the step grammar refuses")));
+        }
+        let looked = crate::planner::looked_in_vain(request.history, &is_detection);
+        if let (Some((skill, queries)), Some(Decision::Act(action))) = (&looked, &decided)
+            && *skill == action.skill
+            && let Some(query) = action.args.get("object").and_then(|q| q.as_str())
+            && queries.iter().any(|q| q == query)
+        {
+            return Err(ModelError::GaveUp(format!("{skill} \"{query}\" again, which the step grammar refuses")));
         }
         let due = match (self.plan, &decided) {
             (Some(plan), Some(Decision::Act(action))) if self.injected.is_none() && action.step == plan.step => {

@@ -5,7 +5,7 @@
 //! takes the robot's [`ControlLock`], so a planner task running in `serve` excludes it.
 
 use crate::action::{Dialect, ParsedAction};
-use crate::memory::{Memory, MemoryMode, StepRecord};
+use crate::memory::{Memory, MemoryMode, Moved, StepRecord};
 use crate::outcome::{Cause, Outcome};
 use crate::planner::dispatch::{self, Approval, Approver};
 use crate::robot::Robot;
@@ -127,36 +127,43 @@ impl Controller {
         let approver: Option<Approver<'_>> = Some(&mut ask);
         let done = dispatch::dispatch(&self.robot, &action, &checked, approver, None);
         drop(held);
-        let (outcome, executed, took) = match done {
-            Some(done) => (done.outcome, done.executed, done.took),
+        let (outcome, executed, moved) = match done {
+            Some(done) => (done.outcome, done.executed, done.moved),
             None => {
                 let why = "The operator stopped this call. Nothing moved.";
-                (Outcome::host_failure(skill, Cause::Denied, why), false, None)
+                (Outcome::host_failure(skill, Cause::Denied, why), false, Moved::default())
             }
         };
-        Some(self.record(&mut session, action, outcome, executed, took))
+        Some(self.record(&mut session, action, outcome, executed, moved))
     }
 
     /// Refuse `action` before anything runs, with `why`, and keep it in the session.
     fn refuse(&self, session: &mut Session, action: ParsedAction, why: String) -> CallReport {
         let outcome = Outcome::host_failure(&action.name, Cause::Denied, why);
-        self.record(session, action, outcome, false, None)
+        self.record(session, action, outcome, false, Moved::default())
     }
 
     /// Keep the call in the session: its detections are the boxes later calls may use, and
-    /// what the gripper `took` tells the box rule that object moved.
+    /// what the call `moved` tells the box rule which of them no longer hold.
     fn record(
         &self,
         session: &mut Session,
         action: ParsedAction,
         outcome: Outcome,
         executed: bool,
-        took: Option<[f64; 4]>,
+        moved: Moved,
     ) -> CallReport {
         session.calls += 1;
         let step = session.calls;
         let report = CallReport { outcome: outcome.clone(), executed };
-        session.memory.record(StepRecord { step, reply: String::new(), action: Some(action), outcome, executed, took });
+        session.memory.record(StepRecord {
+            step,
+            reply: String::new(),
+            action: Some(action),
+            outcome,
+            executed,
+            moved,
+        });
         session.memory.forget_oldest(REMEMBERED_CALLS);
         report
     }

@@ -7,7 +7,7 @@
 
 use super::references;
 use crate::action::ParsedAction;
-use crate::memory::Candidate;
+use crate::memory::{Candidate, Moved};
 use crate::outcome::{Cause, Outcome, Violation};
 use crate::robot::Robot;
 use std::time::Instant;
@@ -75,15 +75,15 @@ pub struct Dispatched {
     pub outcome: Outcome,
     /// Whether a skill ran (`false`: refused before anything moved).
     pub executed: bool,
-    /// The box of the object the gripper took (empty before, holding after).
-    pub took: Option<[f64; 4]>,
+    /// What the call moved that earlier detections saw.
+    pub moved: Moved,
     /// How long the skill ran (ms), when it ran.
     pub skill_ms: Option<f64>,
 }
 
 impl Dispatched {
     fn refused(outcome: Outcome) -> Self {
-        Self { outcome, executed: false, took: None, skill_ms: None }
+        Self { outcome, executed: false, moved: Moved::default(), skill_ms: None }
     }
 }
 
@@ -137,10 +137,19 @@ pub fn dispatch(
     };
     let executed = valid && !outcome.refused_before_dispatch();
     let skill_ms = executed.then(|| t.elapsed().as_secs_f64() * 1000.0);
-    let took =
-        (executed && outcome.is_success() && held_before == Some(false) && robot.gripper_holding() == Some(true))
-            .then(|| robot.detection_sources(&action.name).into_iter().next())
-            .flatten()
-            .and_then(|source| crate::robot::feasible::box_of(&action.arguments, &source.field));
-    Some(Dispatched { outcome, executed, took, skill_ms })
+    let moved = if executed && outcome.is_success() { moved_by(robot, action, held_before) } else { Moved::default() };
+    Some(Dispatched { outcome, executed, moved, skill_ms })
+}
+
+/// What a successful call moved: the object its box showed when the gripper was empty before
+/// and holds something now, the drawer its box showed when the skill opens or closes one.
+fn moved_by(robot: &Robot, action: &ParsedAction, held_before: Option<bool>) -> Moved {
+    let source = robot.detection_sources(&action.name).into_iter().next();
+    let Some(bbox) = source.and_then(|s| crate::robot::feasible::box_of(&action.arguments, &s.field)) else {
+        return Moved::default();
+    };
+    let took = (held_before == Some(false) && robot.gripper_holding() == Some(true)).then_some(bbox);
+    let slides = robot.annotated().of(&action.name).is_some_and(|a| !a.effects.is_empty());
+    let drawer = slides.then(|| robot.feasibility().label_of(&bbox).map(crate::robot::feasible::drawer_of)).flatten();
+    Moved { took, drawer }
 }

@@ -118,6 +118,11 @@ pub struct StepInputs<'a> {
     /// The host's feedback line on the last outcome (the reasoning writer's, as the worked
     /// examples have it), forced under [`Constrain::Bound`]; `None`: the model writes its own.
     pub feedback: Option<&'a str>,
+    /// A detection skill and the query it was just called with to no new effect (it returned
+    /// what the same query did since the last call that could move something): that query is
+    /// not offered again, any other is, so a model that looked in vain can look for something
+    /// else instead of being pushed to act.
+    pub looked: Option<(&'a str, &'a [String])>,
 }
 
 /// The Lark grammar of the next reply; `None` with [`Constrain::Off`].
@@ -238,6 +243,10 @@ fn bound(inputs: &StepInputs<'_>) -> String {
             rules.push(format!("on{at}: %json {}", calls_schema(&chosen)));
             tails.push(format!("(?:{tail})"));
         }
+        // A query looked for in vain is not announced again either.
+        for (_, queries) in inputs.looked.iter().filter(|(skill, _)| *skill == name) {
+            tails.extend(queries.iter().map(|query| format!("(?:{})", announces(query))));
+        }
         let said = if tails.is_empty() {
             format!("/{lead}{AFTER_WORDS}/")
         } else {
@@ -333,6 +342,14 @@ fn call_branches(inputs: &StepInputs<'_>) -> Vec<Value> {
         {
             *field = json!({"const": held});
         }
+        let asked =
+            crate::schema::OBJECT_ARGUMENTS.iter().find(|f| parameters.pointer(&format!("/properties/{f}")).is_some());
+        if let Some((_, queries)) = inputs.looked.filter(|(skill, _)| *skill == name)
+            && let Some(field) =
+                asked.and_then(|f| parameters.pointer_mut(&format!("/properties/{f}"))).and_then(Value::as_object_mut)
+        {
+            field.insert("pattern".into(), Value::from(format!("^{}$", other_than(queries))));
+        }
         let present = |field: &str| parameters.pointer(&format!("/properties/{field}")).is_some();
         let sources: Vec<DetectionSource> = (inputs.sources)(name).into_iter().filter(|s| present(&s.field)).collect();
         let candidates: Vec<Candidate> =
@@ -342,6 +359,55 @@ fn call_branches(inputs: &StepInputs<'_>) -> Vec<Value> {
         }
     }
     branches
+}
+
+/// A regular expression of every text that is none of `words` in any letter case: down the
+/// tree of their letters, a text that turns off at some letter, stops short of a word's end,
+/// or goes on past it. JSON Schema has no "none of these strings" the decoder honours; a
+/// pattern it does (an empty text is left to `minLength`).
+fn other_than(words: &[String]) -> String {
+    fn class(c: char) -> String {
+        let both: String = if c.to_ascii_lowercase() == c.to_ascii_uppercase() {
+            c.to_string()
+        } else {
+            [c.to_ascii_lowercase(), c.to_ascii_uppercase()].iter().collect()
+        };
+        both.chars().map(|c| if "\\]^-[".contains(c) { format!("\\{c}") } else { c.to_string() }).collect()
+    }
+    fn rest(words: &[Vec<char>], depth: usize) -> String {
+        let ends = words.iter().any(|w| w.len() == depth);
+        let mut next: Vec<char> = words.iter().filter_map(|w| w.get(depth).copied()).collect();
+        next.sort_unstable();
+        next.dedup();
+        let mut ways = vec![if next.is_empty() {
+            ".+".to_string()
+        } else {
+            format!("[^{}].*", next.iter().map(|c| class(*c)).collect::<String>())
+        }];
+        for c in &next {
+            let on: Vec<Vec<char>> = words.iter().filter(|w| w.get(depth) == Some(c)).cloned().collect();
+            ways.push(format!("[{}]{}", class(*c), rest(&on, depth + 1)));
+        }
+        format!("(?:{}){}", ways.join("|"), if ends { "" } else { "?" })
+    }
+    let words: Vec<Vec<char>> = words.iter().map(|w| w.to_ascii_lowercase().chars().collect()).collect();
+    rest(&words, 0)
+}
+
+/// The goal-line words that announce a detection of `query` ("detect \"block\""), any case,
+/// as a regular expression.
+fn announces(query: &str) -> String {
+    let letters: String = query
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphabetic() {
+                format!("[{}{}]", c.to_ascii_lowercase(), c.to_ascii_uppercase())
+            } else {
+                regex_escape(&c.to_string())
+            }
+        })
+        .collect();
+    format!("[^\\n]*\"{letters}\"[^\\n]*")
 }
 
 /// The call object of skill `name` with `arguments` as its arguments' schema.

@@ -594,7 +594,7 @@ impl<'a> Planner<'a> {
         let t = Instant::now();
         let parsed = action::parse(&reply.text);
         times.parse_ms = ms(t);
-        let mut took = None;
+        let mut moved = crate::memory::Moved::default();
         let mut synced = false;
         let (outcome, executed, action) = match parsed {
             Err(err) => {
@@ -663,7 +663,7 @@ impl<'a> Planner<'a> {
                 if let Some(skill_ms) = done.skill_ms {
                     times.skill_ms = skill_ms;
                 }
-                took = done.took;
+                moved = done.moved;
                 (done.outcome, done.executed, Some(action))
             }
         };
@@ -673,7 +673,7 @@ impl<'a> Planner<'a> {
         } else {
             self.emit(observer, event)?
         }
-        let record = Box::new(StepRecord { step, reply: reply.text, action, outcome, executed, took });
+        let record = Box::new(StepRecord { step, reply: reply.text, action, outcome, executed, moved });
         Ok(Step::Done { record, times })
     }
 
@@ -744,12 +744,19 @@ impl<'a> Planner<'a> {
         let feasibility = self.robot.feasibility();
         let only = self.options.feasible_only;
         let is_detection = |skill: &str| self.robot.role(skill) == Role::Detection;
-        let looping = looping_skill(memory.records(), &is_detection);
+        let looping = looping_skill(memory.records());
+        let looked = looked_in_vain(memory.records(), &is_detection);
+        let done_on = repeated_effect(memory.records(), &is_detection).and_then(|(skill, args)| {
+            let field = self.robot.detection_sources(skill).into_iter().next()?.field;
+            let label = feasibility.label_of(&crate::robot::feasible::box_of(args, &field)?)?;
+            Some((skill.to_string(), label.to_ascii_lowercase()))
+        });
         // Nothing has run yet: the model has seen nothing of the scene, so it cannot know the
         // task is done (the 1.5B finished "Open the drawer" at step 1).
         let blind = !memory.records().iter().any(|r| r.executed);
         let feasible = |skill: &str, label: Option<&str>| {
             looping.as_deref() != Some(skill)
+                && done_on.as_ref().is_none_or(|(s, l)| s != skill || label.is_none_or(|x| !x.eq_ignore_ascii_case(l)))
                 && !(blind && self.robot.role(skill) == Role::Finish)
                 && (!only || feasibility.allows(skill, label).is_ok())
         };
@@ -765,6 +772,7 @@ impl<'a> Planner<'a> {
             feasible: &feasible,
             held: if feasibility.holding == Some(false) { None } else { feasibility.tracked.held_label.as_deref() },
             feedback: feedback.as_deref(),
+            looked: looked.as_ref().map(|(skill, queries)| (skill.as_str(), queries.as_slice())),
         };
         grammar::build(self.options.constrain, style, &inputs)
     }
@@ -785,14 +793,15 @@ fn repeated_call(records: &[StepRecord]) -> Option<String> {
     b.skill().filter(|_| same).map(str::to_string)
 }
 
-/// A detection that just returned the labels an identical detection returned since the last
-/// call that could have moved something (any other call that ran): looking again shows nothing
-/// new, so the step grammar leaves detection out for one step. Holding the red block with the
-/// bowl detected, the 1.5B alternated detect "bowl" and detect "block" for nine steps
-/// (`red-block-in-bowl`, eval-results/680784b), which the identical-call rule never caught.
-fn repeated_detection(records: &[StepRecord], is_detection: &dyn Fn(&str) -> bool) -> Option<String> {
-    let (last, earlier) = records.split_last()?;
-    let skill = last.skill().filter(|s| last.executed && last.outcome.is_success() && is_detection(s))?;
+/// The detection skill and the queries it was asked twice since the last call that could have
+/// moved something (any other call that ran), with the same labels found: asking again shows
+/// nothing new, so the step grammar offers those queries no more until something moves (any
+/// other query stays offered). Holding the red block with the bowl detected, the 1.5B
+/// alternated detect "bowl" and detect "block" for nine steps (`red-block-in-bowl`,
+/// eval-results/680784b); when a repeat took detection away altogether it had to act, and put
+/// on a block where it meant the plate it never looked for (`blue-on-red-green-on-plate`,
+/// eval-results/745a0c0).
+pub fn looked_in_vain(records: &[StepRecord], is_detection: &dyn Fn(&str) -> bool) -> Option<(String, Vec<String>)> {
     let labels = |r: &StepRecord| {
         let mut found: Vec<String> =
             (r.outcome.result.as_ref().and_then(serde_json::Value::as_array).into_iter().flatten())
@@ -801,29 +810,57 @@ fn repeated_detection(records: &[StepRecord], is_detection: &dyn Fn(&str) -> boo
         found.sort();
         found
     };
-    let arguments = |r: &StepRecord| r.action.as_ref().map(|a| a.arguments.clone());
-    for record in earlier.iter().rev().filter(|r| r.executed) {
-        let Some(called) = record.skill() else { continue };
-        if !is_detection(called) {
-            return None;
-        }
-        if called == skill
-            && record.outcome.is_success()
-            && arguments(record) == arguments(last)
-            && labels(record) == labels(last)
-        {
-            return Some(skill.to_string());
+    let query = |r: &StepRecord| {
+        crate::schema::OBJECT_ARGUMENTS
+            .iter()
+            .find_map(|f| r.arguments().get(*f))
+            .and_then(|q| q.as_str())
+            .map(str::to_string)
+    };
+    let since_move: Vec<&StepRecord> = records
+        .iter()
+        .rev()
+        .filter(|r| r.executed)
+        .take_while(|r| r.skill().is_some_and(is_detection))
+        .filter(|r| r.outcome.is_success())
+        .collect();
+    let mut skill = None;
+    let mut queries: Vec<String> = Vec::new();
+    for (i, later) in since_move.iter().enumerate() {
+        let Some(asked) = query(later) else { continue };
+        let again = since_move[i + 1..].iter().any(|earlier| {
+            earlier.skill() == later.skill()
+                && query(earlier).as_ref() == Some(&asked)
+                && labels(earlier) == labels(later)
+        });
+        if again && !queries.contains(&asked) {
+            skill = later.skill().map(str::to_string);
+            queries.push(asked);
         }
     }
-    None
+    skill.map(|s| (s, queries))
+}
+
+/// The skill and arguments of the last call that acted on an object without taking it (a
+/// press, a wipe, an open), when it succeeded and only detections ran since: the same call on
+/// the same object cannot do anything new, so the step grammar does not offer that skill on
+/// that object until another call runs. The 1.5B pressed the red button, detected the green
+/// block twice and pressed the button again, four times over (`press-then-green-on-blue`,
+/// eval-results/745a0c0).
+fn repeated_effect<'r>(
+    records: &'r [StepRecord],
+    is_detection: &dyn Fn(&str) -> bool,
+) -> Option<(&'r str, &'r serde_json::Value)> {
+    let last = records.iter().rev().filter(|r| r.executed).find(|r| r.skill().is_some_and(|s| !is_detection(s)))?;
+    let skill = last.skill()?;
+    (last.outcome.is_success() && last.moved.took.is_none()).then(|| (skill, last.arguments()))
 }
 
 /// The skill the step grammar leaves out for one step because calling it again cannot do
-/// anything new: a third identical call in a row, or a detection that repeats what one since
-/// the last move returned. The planner's loop guard; the dataset writer ends an episode whose
-/// oracle would need it.
-pub fn looping_skill(records: &[StepRecord], is_detection: &dyn Fn(&str) -> bool) -> Option<String> {
-    repeated_call(records).or_else(|| repeated_detection(records, is_detection))
+/// anything new: a third identical call in a row. The planner's loop guard, with
+/// [`looked_in_vain`]; the dataset writer ends an episode whose oracle would need either.
+pub fn looping_skill(records: &[StepRecord]) -> Option<String> {
+    repeated_call(records)
 }
 
 impl Planner<'_> {

@@ -156,7 +156,7 @@ pub fn rerun(path: &Path) -> Result<RerunReport, RerunError> {
                     action: Some(action),
                     outcome: done.outcome,
                     executed: done.executed,
-                    took: done.took,
+                    moved: done.moved,
                 };
                 memory.record(record);
             }

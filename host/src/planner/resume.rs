@@ -205,7 +205,7 @@ pub fn rebuild(
                     intent = None;
                 }
                 let action = actions.get(step).cloned();
-                let mut took = None;
+                let mut moved = crate::memory::Moved::default();
                 if let (true, Some(action)) = (*executed, &action) {
                     if simulate {
                         let checked = dispatch::check(robot, action, &out.memory.candidates());
@@ -223,7 +223,7 @@ pub fn rebuild(
                                 now: serde_json::to_string(&done.outcome).unwrap_or_default(),
                             });
                         }
-                        took = done.took;
+                        moved = done.moved;
                         out.rebuilt += 1;
                     }
                     if robot.role(&action.name) == Role::Detection && outcome.is_success() {
@@ -237,7 +237,7 @@ pub fn rebuild(
                     action,
                     outcome: outcome.clone(),
                     executed: *executed,
-                    took,
+                    moved,
                 });
             }
         }
@@ -317,7 +317,14 @@ impl Planner<'_> {
             observer,
             Event::Outcome { step, outcome: outcome.clone(), executed: false, times: PhaseTimes::default() },
         )?;
-        memory.record(StepRecord { step, reply, action: Some(action.clone()), outcome, executed: false, took: None });
+        memory.record(StepRecord {
+            step,
+            reply,
+            action: Some(action.clone()),
+            outcome,
+            executed: false,
+            moved: Default::default(),
+        });
         if let Some(detection) = detection {
             let step = next;
             next += 1;
@@ -345,7 +352,7 @@ impl Planner<'_> {
                 action: Some(detection),
                 outcome: done.outcome,
                 executed: done.executed,
-                took: done.took,
+                moved: done.moved,
             });
         }
         if self.options.approve && observer.resolve_interrupted(&action) == Approval::Stop {

@@ -98,7 +98,7 @@ mod tests {
             action: None,
             outcome: detection,
             executed: true,
-            took: None,
+            moved: Default::default(),
         });
         let mut action = call(json!({"object": "Red block", "box": [9, 9, 9, 9]}));
         fill_box(&mut action, &tools(), &memory);

@@ -56,6 +56,11 @@ fn every_reply_the_grammar_accepts_passes_the_validator() {
         let tools = robot.tools();
         let seen = candidates(set);
         let sources = |skill: &str| robot.detection_sources(skill);
+        let asked: [Vec<String>; 3] = [
+            vec![],
+            vec!["block".into(), "bowl".into()],
+            vec!["a-b]^[c".into(), "the \"odd\" cup\\".into(), "b".into()],
+        ];
         let inputs = StepInputs {
             tools: &tools,
             sources: &sources,
@@ -68,6 +73,9 @@ fn every_reply_the_grammar_accepts_passes_the_validator() {
             // The host's feedback line, forced under bound (quotes and a backslash in the last).
             feedback: [None, Some("pick succeeded."), Some("put failed (the \"odd\" cup\\); I must try another way.")]
                 [set],
+            // Queries looked for in vain, whose words the grammar excludes (class characters
+            // and quotes in the last).
+            looked: [None, Some(("2dDetection", &asked[1][..])), Some(("2dDetection", &asked[2][..]))][set],
         };
         let lark = grammar::build(modes[m], Style::Native { reasoning: true }, &inputs).expect("a grammar");
         let mut rng = ChaCha8Rng::seed_from_u64(seed);

@@ -56,6 +56,7 @@ fn lark(tools: &[Value], sources: &Sources, seen: &[Candidate], c: Constrain) ->
         feasible: &|_, _| true,
         held: None,
         feedback: None,
+        looked: None,
     };
     grammar::build(c, Style::Native { reasoning: true }, &inputs).expect("a grammar unless off")
 }
@@ -91,6 +92,7 @@ fn every_pack_in_plugins_yields_a_compiling_grammar_in_every_mode() {
                 feasible: &|_, _| true,
                 held: None,
                 feedback: None,
+                looked: None,
             };
             for style in [Style::Native { reasoning: false }, Style::Reference] {
                 let text = grammar::build(constrain, style, &inputs).unwrap();
@@ -107,6 +109,7 @@ fn every_pack_in_plugins_yields_a_compiling_grammar_in_every_mode() {
             feasible: &|_, _| true,
             held: None,
             feedback: None,
+            looked: None,
         };
         assert!(grammar::build(Constrain::Off, Style::Native { reasoning: true }, &inputs).is_none());
     }
@@ -448,12 +451,12 @@ fn plain_step(feedback: &str, call: &str) -> String {
 }
 
 #[test]
-fn a_detection_that_repeats_what_one_since_the_last_move_returned_is_not_offered() {
+fn a_query_that_repeats_what_it_found_since_the_last_move_is_not_offered_again() {
     let task = task::Task::load("pick-largest-block").unwrap();
     let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
     let call = |query: &str| format!(r#"{{"name": "2dDetection", "arguments": {{"object": "{query}"}}}}"#);
     let finish = r#"{"name": "taskFinish", "arguments": {}}"#;
-    let replies: Vec<&'static str> = ["block", "bowl", "block"]
+    let replies: Vec<&'static str> = ["block", "bowl", "block", "bowl"]
         .iter()
         .map(|q| call(q))
         .chain([finish.to_string()])
@@ -487,8 +490,39 @@ fn a_detection_that_repeats_what_one_since_the_last_move_returned_is_not_offered
         |lark: &str, query: &str| grammar_accepts(&regex_lite_lift(lark), &plain_step("a.", &call(query))).unwrap();
     // Another query between two of the same does not make the second one new.
     assert!(offers(&model.seen[1], "bowl") && offers(&model.seen[2], "block"), "the first repeat is allowed");
-    assert!(!offers(&model.seen[3], "bowl") && !offers(&model.seen[3], "cup"), "nothing moved since: no detection");
-    assert!(grammar_accepts(&regex_lite_lift(&model.seen[3]), &plain_step("a.", finish)).unwrap());
+    assert!(!offers(&model.seen[3], "block") && !offers(&model.seen[3], "Block"), "nothing moved since: not again");
+    assert!(offers(&model.seen[3], "bowl") && offers(&model.seen[3], "blocks") && offers(&model.seen[3], "bloc"));
+    // Each query asked twice in vain stays refused until something moves: no alternation.
+    assert!(!offers(&model.seen[4], "block") && !offers(&model.seen[4], "bowl"), "both asked in vain");
+    assert!(offers(&model.seen[4], "cup") && offers(&model.seen[4], "plate"), "another query is still offered");
+    assert!(grammar_accepts(&regex_lite_lift(&model.seen[4]), &plain_step("a.", finish)).unwrap());
+}
+
+#[test]
+fn a_press_that_succeeded_is_not_offered_again_on_that_button_while_only_detections_ran() {
+    let path = repo_root().join("tasks/lightplan-sim/press-red-button.json");
+    let task = task::Task::load(path.to_str().unwrap()).unwrap();
+    let look = serde_json::json!({"object": "red button"});
+    let seen = task.sim_robot("ur3-tabletop", 0).unwrap().call("2dDetection", &look).unwrap().result.unwrap();
+    let button = seen.as_array().unwrap().iter().find(|d| d["label"] == "red button").expect("a red button");
+    let detect = r#"{"name": "2dDetection", "arguments": {"object": "red button"}}"#;
+    let bbox = button["box"].to_string().replace(',', ", ");
+    let press = format!(r#"{{"name": "pushButton", "arguments": {{"object": "red button", "box": {bbox}}}}}"#);
+    let finish = r#"{"name": "taskFinish", "arguments": {}}"#;
+    let replies: Vec<&'static str> =
+        [detect, &press, detect, finish].iter().map(|r| &*Box::leak(plain_step("a.", r).into_boxed_str())).collect();
+    let mut model = Grammars { replies, seen: vec![], feedback: vec![] };
+    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
+    Planner::new(&robot, &task, options(&task, MemoryMode::Compact), None)
+        .run(&mut model, &mut Recorder::default())
+        .unwrap();
+    let offers = |step: usize, call: &str| {
+        grammar_accepts(&regex_lite_lift(&model.seen[step - 1]), &plain_step(&model.feedback[step - 1], call)).unwrap()
+    };
+    assert!(offers(2, &press), "the first press is offered:\n{}", model.seen[1]);
+    assert!(model.feedback[2].starts_with("pushButton succeeded"), "{}", model.feedback[2]);
+    assert!(!offers(4, &press), "pressed, then only looked: the same press again is not offered");
+    assert!(offers(4, finish) && offers(4, detect), "finishing and looking stay offered");
 }
 
 #[test]
@@ -532,6 +566,7 @@ fn tabletop_step(constrain: Constrain, feasible: &dyn Fn(&str, Option<&str>) -> 
         feasible,
         held,
         feedback: None,
+        looked: None,
     };
     grammar::build(constrain, Style::Native { reasoning: true }, &inputs).expect("a grammar unless off")
 }
