@@ -30,6 +30,7 @@ pub mod outcome;
 pub mod pack;
 pub mod plan;
 pub mod planner;
+pub mod progress;
 pub mod reasoning;
 pub mod robot;
 pub mod runtime;

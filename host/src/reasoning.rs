@@ -360,8 +360,9 @@ pub fn feedback(history: &[StepRecord]) -> String {
 
 /// The goal line; `picked` is how the instruction names the object the parameter line works out
 /// ("largest block"): the goal names that, not the answer, which only the comparison gives.
-fn goal(instruction: &str, action: &ParsedAction, picked: Option<&str>) -> String {
-    let task = instruction.trim().trim_end_matches('.');
+fn goal(instruction: &str, history: &[StepRecord], action: &ParsedAction, picked: Option<&str>) -> String {
+    // What is left of the task (`progress`): the bound step grammar forces the same words.
+    let task = crate::progress::remaining(instruction, history);
     let mut names = named(action);
     if let (Some(phrase), Some(last)) = (picked, names.last_mut()) {
         *last = phrase.to_string();
@@ -439,5 +440,5 @@ fn parameters(instruction: &str, action: &ParsedAction, candidates: &[Candidate]
 /// memory holds (what the planner shows the model).
 pub fn write(instruction: &str, history: &[StepRecord], candidates: &[Candidate], action: &ParsedAction) -> Lines {
     let (parameters, picked) = parameters(instruction, action, candidates);
-    Lines { feedback: feedback(history), goal: goal(instruction, action, picked.as_deref()), parameters }
+    Lines { feedback: feedback(history), goal: goal(instruction, history, action, picked.as_deref()), parameters }
 }

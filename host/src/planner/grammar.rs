@@ -51,7 +51,9 @@ pub enum Constrain {
     /// bowl detected and then detected the bowl again. The feedback line is the host's
     /// statement of the last outcome (the writer's, as in the worked examples): after a pick
     /// the 1.5B copied the previous "the detection succeeded and found 4" and put on a block.
-    /// The default: the stock 1.5B's short tasks at SR 60 against 44-50 under `full`
+    /// So is the goal line's task, up to "; next I ": what is left of it
+    /// ([`crate::progress::remaining`]; the 1.5B did the first part of two-part tasks over and
+    /// over). The default: the stock 1.5B's short tasks at SR 60 against 44-50 under `full`
     /// (docs/results.md, "Since 2026-12-23"), SR 80 / CR 100 with the forced feedback line
     /// and the examples' first steps ("Since 2026-12-23 (evening)").
     #[default]
@@ -123,6 +125,10 @@ pub struct StepInputs<'a> {
     /// not offered again, any other is, so a model that looked in vain can look for something
     /// else instead of being pushed to act.
     pub looked: Option<(&'a str, &'a [String])>,
+    /// What is left of the task, as the goal line names it before [`NEXT`]
+    /// ([`crate::progress::remaining`]), forced under [`Constrain::Bound`] with the feedback
+    /// line; `None`: the model writes its own goal.
+    pub task: Option<&'a str>,
 }
 
 /// The Lark grammar of the next reply; `None` with [`Constrain::Off`].
@@ -205,19 +211,26 @@ fn grounded(inputs: &StepInputs<'_>) -> String {
 fn bound(inputs: &StepInputs<'_>) -> String {
     let Bounds { line, parameters, .. } = inputs.bounds;
     let next = regex_escape(NEXT);
-    let mut rules = match inputs.feedback {
-        Some(text) => vec![format!("start: {} step", Value::from(format!("Feedback: {text}\nGoal: ")))],
-        None => vec![
+    let mut rules = match (inputs.feedback, inputs.task) {
+        // The host says both what happened and what is left: the model goes on after "; next I ".
+        (Some(text), Some(task)) => {
+            vec![format!("start: {} then", Value::from(format!("Feedback: {text}\nGoal: {task}{NEXT}")))]
+        }
+        (Some(text), None) => vec![format!("start: {} step", Value::from(format!("Feedback: {text}\nGoal: ")))],
+        (None, _) => vec![
             "start: \"Feedback: \" feedback \"\\nGoal: \" step".to_string(),
             format!("feedback[max_tokens={line}]: /[^\\n]+/"),
         ],
     };
-    rules.extend([
-        format!("parameters[max_tokens={parameters}]: /[^\\n]+/"),
-        format!("task[lazy, max_tokens={line}]: /[^\\n]*{next}/"),
-        format!("plain[max_tokens={line}]: PLAIN"),
-        format!("PLAIN: /[^\\n]+/ & ~/[^\\n]*{next}[^\\n]*/"),
-    ]);
+    let forced_task = inputs.feedback.is_some() && inputs.task.is_some();
+    rules.push(format!("parameters[max_tokens={parameters}]: /[^\\n]+/"));
+    if !forced_task {
+        rules.extend([
+            format!("task[lazy, max_tokens={line}]: /[^\\n]*{next}/"),
+            format!("plain[max_tokens={line}]: PLAIN"),
+            format!("PLAIN: /[^\\n]+/ & ~/[^\\n]*{next}[^\\n]*/"),
+        ]);
+    }
     let free = "\"\\nParameters: \" parameters \"\\n[action]\"";
     let steps = [format!("plain {free} call \"[/action]\""), "task then".to_string()];
     let mut thens = Vec::new();
@@ -261,7 +274,9 @@ fn bound(inputs: &StepInputs<'_>) -> String {
     thens.push(format!("other {free} call \"[/action]\""));
     rules.push(format!("other[max_tokens={line}]: OTHER"));
     rules.push(format!("OTHER: /[^\\n]+/ & ~/(?:{}){AFTER_WORDS}/", leads.join("|")));
-    rules.push(format!("step: {}", steps.join("\n    | ")));
+    if !forced_task {
+        rules.push(format!("step: {}", steps.join("\n    | ")));
+    }
     rules.push(format!("then: {}", thens.join("\n    | ")));
     rules.join("\n")
 }

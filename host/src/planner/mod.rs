@@ -763,6 +763,9 @@ impl<'a> Planner<'a> {
         // The host's line on the last outcome, unless a plan is kept (its Feedback line is
         // where the model asks to replan).
         let feedback = self.plan.is_none().then(|| crate::reasoning::feedback(memory.records()));
+        // And what is left of the task, as the worked examples' goal lines name it.
+        let task =
+            self.plan.is_none().then(|| crate::progress::remaining(&self.task.spec.instruction, memory.records()));
         let inputs = grammar::StepInputs {
             tools: &self.tools,
             sources: &sources,
@@ -773,6 +776,7 @@ impl<'a> Planner<'a> {
             held: if feasibility.holding == Some(false) { None } else { feasibility.tracked.held_label.as_deref() },
             feedback: feedback.as_deref(),
             looked: looked.as_ref().map(|(skill, queries)| (skill.as_str(), queries.as_slice())),
+            task: task.as_deref(),
         };
         grammar::build(self.options.constrain, style, &inputs)
     }

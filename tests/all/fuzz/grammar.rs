@@ -76,6 +76,8 @@ fn every_reply_the_grammar_accepts_passes_the_validator() {
             // Queries looked for in vain, whose words the grammar excludes (class characters
             // and quotes in the last).
             looked: [None, Some(("2dDetection", &asked[1][..])), Some(("2dDetection", &asked[2][..]))][set],
+            // What is left of the task, forced with the feedback line (quotes in the last).
+            task: [None, Some("Put the red block in the bowl"), Some("Put the \"odd\" cup\\ away")][set],
         };
         let lark = grammar::build(modes[m], Style::Native { reasoning: true }, &inputs).expect("a grammar");
         let mut rng = ChaCha8Rng::seed_from_u64(seed);

@@ -35,6 +35,7 @@ fn a_constrained_reply_is_a_valid_call_with_a_detected_box() {
         held: None,
         feedback: None,
         looked: None,
+        task: None,
     };
     let lark = grammar::build(Constrain::Full, Style::Native { reasoning: true }, &inputs).unwrap();
     let mut model = model();

@@ -57,6 +57,7 @@ fn lark(tools: &[Value], sources: &Sources, seen: &[Candidate], c: Constrain) ->
         held: None,
         feedback: None,
         looked: None,
+        task: None,
     };
     grammar::build(c, Style::Native { reasoning: true }, &inputs).expect("a grammar unless off")
 }
@@ -93,6 +94,7 @@ fn every_pack_in_plugins_yields_a_compiling_grammar_in_every_mode() {
                 held: None,
                 feedback: None,
                 looked: None,
+                task: None,
             };
             for style in [Style::Native { reasoning: false }, Style::Reference] {
                 let text = grammar::build(constrain, style, &inputs).unwrap();
@@ -110,6 +112,7 @@ fn every_pack_in_plugins_yields_a_compiling_grammar_in_every_mode() {
             held: None,
             feedback: None,
             looked: None,
+            task: None,
         };
         assert!(grammar::build(Constrain::Off, Style::Native { reasoning: true }, &inputs).is_none());
     }
@@ -298,6 +301,7 @@ fn the_oracles_replies_follow_their_step_grammar_on_every_shipped_task() {
 struct Prober<'a> {
     inner: ScriptedModel<'a>,
     robot: &'a lightplanner::Robot,
+    instruction: String,
     refused: usize,
     offered: usize,
 }
@@ -329,9 +333,12 @@ impl Model for Prober<'_> {
                     args = serde_json::json!({"object1": held, "object2": label, "box": boxed});
                 }
                 let call = lightplanner::action::write_call(name, &args, function.get("parameters"));
-                // The host's feedback line: the default (bound) grammar forces it.
+                // The host's feedback line and what is left of the task: the default (bound)
+                // grammar forces them; "<verb> it." announces the skill without naming a box.
                 let feedback = lightplanner::reasoning::feedback(request.history);
-                let text = format!("Feedback: {feedback}\nGoal: y.\nParameters: z.\n[action]{call}[/action]");
+                let goal = lightplanner::progress::remaining(&self.instruction, request.history);
+                let words = format!("{} it.", lightplanner::reasoning::verb(name));
+                let text = bound_step(&feedback, &goal, &words, &call);
                 let accepted = grammar_accepts(&lark, &text).unwrap();
                 match feasibility.allows(name, Some(label)) {
                     Err(why) => {
@@ -363,7 +370,8 @@ fn the_step_grammar_offers_no_infeasible_call_in_any_state_the_oracle_passes_thr
     for task in task::builtin().unwrap().into_iter().filter(|t| t.robot() == "ur3-tabletop") {
         let robot = task.sim_robot("ur3-tabletop", 1).unwrap();
         let inner = ScriptedModel::new(&task, Box::new(SimTruth(&robot)));
-        let mut model = Prober { inner, robot: &robot, refused: 0, offered: 0 };
+        let instruction = task.spec.instruction.clone();
+        let mut model = Prober { inner, robot: &robot, instruction, refused: 0, offered: 0 };
         let mut opts = options(&task, MemoryMode::Compact);
         opts.seed = 1;
         let summary = Planner::new(&robot, &task, opts, None).run(&mut model, &mut Recorder::default()).unwrap();
@@ -444,10 +452,16 @@ fn a_third_identical_detection_in_a_row_is_not_offered() {
     }
 }
 
-/// The reply of a step under the default (`bound`) grammar: the feedback line given, a goal
-/// without "; next I ", and the call.
+/// The reply of a step under `full`: the feedback line given, a goal without "; next I ", and
+/// the call.
 fn plain_step(feedback: &str, call: &str) -> String {
     format!("Feedback: {feedback}\nGoal: b.\nParameters: c.\n[action]{call}[/action]")
+}
+
+/// The reply of a step under the default (`bound`) grammar: the host's feedback line and what
+/// is left of the task, the words after "; next I " and the call.
+fn bound_step(feedback: &str, task: &str, words: &str, call: &str) -> String {
+    format!("Feedback: {feedback}\nGoal: {task}; next I {words}\nParameters: c.\n[action]{call}[/action]")
 }
 
 #[test]
@@ -509,15 +523,23 @@ fn a_press_that_succeeded_is_not_offered_again_on_that_button_while_only_detecti
     let bbox = button["box"].to_string().replace(',', ", ");
     let press = format!(r#"{{"name": "pushButton", "arguments": {{"object": "red button", "box": {bbox}}}}}"#);
     let finish = r#"{"name": "taskFinish", "arguments": {}}"#;
-    let replies: Vec<&'static str> =
-        [detect, &press, detect, finish].iter().map(|r| &*Box::leak(plain_step("a.", r).into_boxed_str())).collect();
+    let words = |call: &str| match call {
+        c if c.contains("pushButton") => "press it.",
+        c if c.contains("taskFinish") => "call taskFinish: done.",
+        _ => "detect \"red button\" again.",
+    };
+    let replies: Vec<&'static str> = [detect, &press, detect, finish]
+        .iter()
+        .map(|r| &*Box::leak(bound_step("a.", "Press the red button", words(r), r).into_boxed_str()))
+        .collect();
     let mut model = Grammars { replies, seen: vec![], feedback: vec![] };
     let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
     Planner::new(&robot, &task, options(&task, MemoryMode::Compact), None)
         .run(&mut model, &mut Recorder::default())
         .unwrap();
     let offers = |step: usize, call: &str| {
-        grammar_accepts(&regex_lite_lift(&model.seen[step - 1]), &plain_step(&model.feedback[step - 1], call)).unwrap()
+        let reply = bound_step(&model.feedback[step - 1], "Press the red button", words(call), call);
+        grammar_accepts(&regex_lite_lift(&model.seen[step - 1]), &reply).unwrap()
     };
     assert!(offers(2, &press), "the first press is offered:\n{}", model.seen[1]);
     assert!(model.feedback[2].starts_with("pushButton succeeded"), "{}", model.feedback[2]);
@@ -531,9 +553,11 @@ fn the_bound_grammar_forces_the_hosts_feedback_line() {
     let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
     let detect = r#"{"name": "2dDetection", "arguments": {"object": "block"}}"#;
     let finish = r#"{"name": "taskFinish", "arguments": {}}"#;
+    let goal = "Pick up the largest block";
+    let words = |call: &str| if call == detect { "detect \"block\" first." } else { "call taskFinish: done." };
     let replies = vec![
-        &*Box::leak(plain_step("a.", detect).into_boxed_str()),
-        &*Box::leak(plain_step("a.", finish).into_boxed_str()),
+        &*Box::leak(bound_step("a.", goal, words(detect), detect).into_boxed_str()),
+        &*Box::leak(bound_step("a.", goal, words(finish), finish).into_boxed_str()),
     ];
     let mut model = Grammars { replies, seen: vec![], feedback: vec![] };
     let opts = options(&task, MemoryMode::Compact);
@@ -544,11 +568,18 @@ fn the_bound_grammar_forces_the_hosts_feedback_line() {
     // Step 1 detects (nothing has run, so it cannot finish); step 2 finishes.
     for ((lark, feedback), call) in model.seen.iter().zip(&model.feedback).zip([detect, finish]) {
         let lark = regex_lite_lift(lark);
-        assert!(grammar_accepts(&lark, &plain_step(feedback, call)).unwrap(), "{feedback}\n{lark}");
-        assert!(!grammar_accepts(&lark, &plain_step("pick succeeded.", call)).unwrap(), "another feedback line");
+        let accepts = |reply: &str| grammar_accepts(&lark, reply).unwrap();
+        assert!(accepts(&bound_step(feedback, goal, words(call), call)), "{feedback}\n{lark}");
+        assert!(!accepts(&bound_step("pick succeeded.", goal, words(call), call)), "another feedback line");
+        // What is left of the task is the host's too.
+        assert!(!accepts(&bound_step(feedback, "Pick up the smallest block", words(call), call)), "another task");
+        assert!(!accepts(&plain_step(feedback, call)), "a goal of the model's own words");
     }
     let first = regex_lite_lift(&model.seen[0]);
-    assert!(!grammar_accepts(&first, &plain_step(&model.feedback[0], finish)).unwrap(), "a finish before anything ran");
+    assert!(
+        !grammar_accepts(&first, &bound_step(&model.feedback[0], goal, words(finish), finish)).unwrap(),
+        "a finish before anything ran"
+    );
 }
 
 /// The tabletop pack's step grammar over [`blocks`], with the feasibility check and the held
@@ -567,6 +598,7 @@ fn tabletop_step(constrain: Constrain, feasible: &dyn Fn(&str, Option<&str>) -> 
         held,
         feedback: None,
         looked: None,
+        task: None,
     };
     grammar::build(constrain, Style::Native { reasoning: true }, &inputs).expect("a grammar unless off")
 }
@@ -627,4 +659,36 @@ fn a_put_names_the_object_the_gripper_holds() {
     assert!(!grammar_accepts(&held, &put("red block")).unwrap(), "another block than the one held");
     // Unknown to the host: any name, as the schema allows.
     assert!(grammar_accepts(&holding(None), &put("red block")).unwrap());
+}
+
+#[test]
+fn under_bound_a_query_asked_in_vain_is_neither_announced_nor_called_again() {
+    let (_, tools, sources) = packs().into_iter().find(|(name, ..)| name == "tabletop").expect("the tabletop pack");
+    let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
+    let candidates = blocks();
+    let asked = vec!["block".to_string()];
+    let task = "Put the red block in the bowl";
+    let inputs = StepInputs {
+        tools: &tools,
+        sources: &lookup,
+        candidates: &candidates,
+        bounds: unbounded(),
+        facts: None,
+        feasible: &|_, _| true,
+        held: None,
+        feedback: Some("the detection succeeded and found 2: red block, blue block."),
+        looked: Some(("2dDetection", &asked)),
+        task: Some(task),
+    };
+    let lark = grammar::build(Constrain::Bound, Style::Native { reasoning: true }, &inputs).unwrap();
+    let accepts = |words: &str, query: &str| {
+        let call = format!(r#"{{"name": "2dDetection", "arguments": {{"object": "{query}"}}}}"#);
+        let reply = bound_step(inputs.feedback.unwrap(), task, words, &call);
+        grammar_accepts(&lark, &reply).unwrap_or_else(|e| panic!("{e}\n{lark}"))
+    };
+    assert!(accepts("detect \"bowl\" to get the boxes I need.", "bowl"), "{lark}");
+    assert!(!accepts("detect \"block\" to get the boxes I need.", "block"), "the query asked in vain");
+    assert!(!accepts("detect \"Block\" to get the boxes I need.", "bowl"), "announced in another case");
+    assert!(!accepts("detect \"bowl\" to get the boxes I need.", "block"), "called under another goal");
+    assert!(accepts("detect \"blocks\" to get the boxes I need.", "blocks"), "another query, however close");
 }
