@@ -177,10 +177,14 @@ impl Memory {
             }
             let (taken, slid): (Vec<Seen>, Vec<Seen>) =
                 moved.into_iter().partition(|s| self.records.iter().any(|r| r.moved.took.as_ref() == Some(&s.bbox)));
-            for (moved, how) in [(taken, "taken by the gripper"), (slid, "a drawer opened or closed")] {
+            // A drawer's line does not ask for a fresh look: after "Open the drawer" that is the
+            // end of the task, and told to detect again the 1.5B looked, and then closed it.
+            for (moved, how) in
+                [(taken, "taken by the gripper (detect again to act on it)"), (slid, "a drawer opened or closed")]
+            {
                 if !moved.is_empty() {
                     let names: Vec<String> = moved.iter().map(|s| prompt_text(&s.label)).collect();
-                    let _ = writeln!(out, "Moved since, {how} (detect again to act on it): {}.", names.join(", "));
+                    let _ = writeln!(out, "Moved since, {how}: {}.", names.join(", "));
                 }
             }
             // Boxes of earlier detections whose labels the latest did not return are still
@@ -605,10 +609,7 @@ mod tests {
         let labels: Vec<String> = memory.candidates().into_iter().map(|c| c.label).collect();
         assert_eq!(labels, ["blue block"], "only the block is where the detection saw it");
         let text = memory.compact_text(10, None);
-        assert!(
-            text.contains("Moved since, a drawer opened or closed (detect again to act on it): drawer, drawer handle."),
-            "{text}"
-        );
+        assert!(text.contains("Moved since, a drawer opened or closed: drawer, drawer handle."), "{text}");
         assert!(!text.contains("taken by the gripper"), "{text}");
     }
 }
