@@ -220,3 +220,10 @@ impl KindMap {
         acts_on.is_empty() || self.kinds_of(label).is_none_or(|kinds| kinds.iter().any(|k| acts_on.contains(k)))
     }
 }
+
+/// The drawer a handle's label belongs to ("red drawer handle" -> "red drawer"): what a
+/// drawer effect changes, and what memory's moved-box rule drops.
+pub fn drawer_of(label: &str) -> String {
+    let trimmed = label.trim();
+    trimmed.strip_suffix(" handle").unwrap_or(trimmed).to_ascii_lowercase()
+}

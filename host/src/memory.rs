@@ -63,7 +63,7 @@ pub struct Moved {
     /// as the arm reports).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub took: Option<[f64; 4]>,
-    /// The drawer the call opened or closed (as [`crate::robot::feasible::drawer_of`] names
+    /// The drawer the call opened or closed (as [`crate::annotation::drawer_of`] names
     /// it): the drawer and its handle slid, so a put into it needs a fresh detection (the 1.5B
     /// put a block on the closed drawer's old box, `blue-block-into-open-drawer`,
     /// eval-results/745a0c0).
@@ -140,7 +140,7 @@ impl Memory {
     /// Whether a call after the detection of step `step` moved what it saw as `seen`: the
     /// gripper took the object at its box, or it is (the handle of) a drawer that slid.
     fn moved_since(&self, step: usize, seen: &Seen) -> bool {
-        let drawer = crate::robot::feasible::drawer_of(&seen.label);
+        let drawer = crate::annotation::drawer_of(&seen.label);
         self.records
             .iter()
             .filter(|r| r.step > step)

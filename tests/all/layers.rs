@@ -22,6 +22,7 @@ const LAYERS: &[&[&str]] = &[
     &["catalog"],
     &["schema", "goal", "action", "examples"],
     &["memory"],
+    &["progress"],
     &["reasoning", "plan"],
     &["capability"],
     &["runtime"],

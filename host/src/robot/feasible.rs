@@ -36,11 +36,7 @@ pub struct Feasibility {
     pub tracked: Tracked,
 }
 
-/// The drawer a handle's label belongs to ("red drawer handle" -> "red drawer").
-pub fn drawer_of(label: &str) -> String {
-    let trimmed = label.trim();
-    trimmed.strip_suffix(" handle").unwrap_or(trimmed).to_ascii_lowercase()
-}
+pub use crate::annotation::drawer_of;
 
 impl Feasibility {
     /// Whether `skill` may run now on the object labelled `label` (the detection its box came
