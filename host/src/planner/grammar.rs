@@ -120,9 +120,9 @@ pub struct StepInputs<'a> {
     /// The host's feedback line on the last outcome (the reasoning writer's, as the worked
     /// examples have it), forced under [`Constrain::Bound`]; `None`: the model writes its own.
     pub feedback: Option<&'a str>,
-    /// A detection skill and the query it was just called with to no new effect (it returned
-    /// what the same query did since the last call that could move something): that query is
-    /// not offered again, any other is, so a model that looked in vain can look for something
+    /// A detection skill and the queries it was asked to no new effect (each returned what the
+    /// same query did since the last call that could move something): those queries are not
+    /// offered again, any other is, so a model that looked in vain can look for something
     /// else instead of being pushed to act.
     pub looked: Option<(&'a str, &'a [String])>,
     /// What is left of the task, as the goal line names it before [`NEXT`]
