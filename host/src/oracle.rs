@@ -216,7 +216,17 @@ pub fn next_action(task: &Task, history: &[StepRecord], truth: &dyn GroundTruth)
         act(detect, json!({ "object": query.unwrap_or(&label) }), true)
     };
     let Some(detection) = latest else { return detect_again(None) };
-    let redetect = || detect_again(query_of(detection));
+    // A query that found something is not asked again at once (the step grammar refuses it,
+    // `planner::refused_query`): right after one, ask by the target's label, else its kind.
+    let redetect = || {
+        let asked = query_of(detection);
+        let just_found =
+            executed(history).next_back().is_some_and(|l| std::ptr::eq(l, detection)) && detection.outcome.is_success();
+        let kind = label.split_whitespace().last().unwrap_or(&label);
+        let refused = |q: &str| asked.is_some_and(|a| q.to_ascii_lowercase().starts_with(&a.to_ascii_lowercase()));
+        let query = if just_found { [label.as_str(), kind].into_iter().find(|q| !refused(q)) } else { asked };
+        detect_again(query.or(asked))
+    };
     // After a failed call the world may have changed (a nudged object, a half-open drawer):
     // look again before the retry.
     let at = |record: &StepRecord| history.iter().position(|r| std::ptr::eq(r, record));

@@ -244,14 +244,19 @@ pub fn goal_pattern(skill: &str, phrase: &str) -> String {
 }
 
 /// What the goal line says after [`NEXT`] before calling `skill` on the object `phrase` names,
-/// as a regular expression: "pick the largest block.".
+/// as a regular expression: "pick the largest block.", "put the red block on or into the
+/// bowl." (or "on", "in", "into", "onto", "on top of": the 1.5B says where it puts in its own
+/// words).
 pub fn goal_tail(skill: &str, phrase: &str) -> String {
     let phrase = regex_escape(phrase);
     match skill {
-        "put" => format!("put the [^\\n]+ on or into the {phrase}\\."),
+        "put" => format!("put the [^\\n]+ {PLACING} the {phrase}\\."),
         other => format!("{} the {phrase}\\.", regex_escape(verb(other))),
     }
 }
+
+/// The words before the place a put's goal line names, as a regular expression.
+pub const PLACING: &str = "(?:on or into|on top of|onto|into|on|in)";
 
 /// Where the writer's goal line turns from the task to the step: "<task>; next I pick ...".
 pub const NEXT: &str = "; next I ";

@@ -38,6 +38,12 @@ pub const HELD_ARGUMENT: &str = "object1";
 /// goal grammar takes as a skill that names an object, what the host names a held object by.
 pub const OBJECT_ARGUMENTS: [&str; 3] = ["object", HELD_ARGUMENT, "object2"];
 
+/// The first object name a call's arguments give ([`OBJECT_ARGUMENTS`] in order): a
+/// detection's query, a pick's object; what the loop guards compare calls by.
+pub fn first_object_name(arguments: &Value) -> Option<&str> {
+    OBJECT_ARGUMENTS.iter().find_map(|f| arguments.get(*f)).and_then(Value::as_str)
+}
+
 /// An argument JSON Schema cannot fully describe: its value must be a box that a detection of
 /// this run returned (`"x-lightplanner-source": "detection"`). The step grammar offers only
 /// remembered boxes there, and the planner re-checks every call (`planner::references`).

@@ -346,13 +346,23 @@ impl Model for Recording<'_> {
         {
             return Err(ModelError::GaveUp(format!("a third {banned} in a row, which the step grammar refuses")));
         }
-        let looked = crate::planner::looked_in_vain(request.history, &is_detection);
-        if let (Some((skill, queries)), Some(Decision::Act(action))) = (&looked, &decided)
+        let refused = crate::planner::refused_query(request.history, &is_detection);
+        if let (Some((skill, refused)), Some(Decision::Act(action))) = (&refused, &decided)
             && *skill == action.skill
-            && let Some(query) = action.args.get("object").and_then(|q| q.as_str())
-            && queries.iter().any(|q| q == query)
+            && crate::schema::first_object_name(&action.args)
+                .is_some_and(|q| q.to_ascii_lowercase().starts_with(&refused.to_ascii_lowercase()))
         {
-            return Err(ModelError::GaveUp(format!("{skill} \"{query}\" again, which the step grammar refuses")));
+            return Err(ModelError::GaveUp(format!(
+                "{skill} \"{refused}\" again at once, which the step grammar refuses"
+            )));
+        }
+        if let Some(Decision::Act(action)) = &decided
+            && is_detection(&action.skill)
+            && crate::planner::looked_again(request.history, &is_detection)
+        {
+            return Err(ModelError::GaveUp(
+                "a detection right after a repeated one, which the step grammar refuses".into(),
+            ));
         }
         let due = match (self.plan, &decided) {
             (Some(plan), Some(Decision::Act(action))) if self.injected.is_none() && action.step == plan.step => {

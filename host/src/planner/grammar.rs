@@ -20,7 +20,7 @@
 //! `<think>...</think>` instead of our headers.
 
 use crate::memory::{Candidate, names_for};
-use crate::reasoning::{GoalPick, NEXT, goal_pattern, goal_picks, goal_tail, regex_escape, verb};
+use crate::reasoning::{GoalPick, NEXT, PLACING, goal_pattern, goal_picks, goal_tail, regex_escape, verb};
 use crate::schema::{DetectionSource, HELD_ARGUMENT};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -120,10 +120,11 @@ pub struct StepInputs<'a> {
     /// The host's feedback line on the last outcome (the reasoning writer's, as the worked
     /// examples have it), forced under [`Constrain::Bound`]; `None`: the model writes its own.
     pub feedback: Option<&'a str>,
-    /// A detection skill and the queries it was asked to no new effect (each returned what the
-    /// same query did since the last call that could move something): those queries are not
-    /// offered again, any other is, so a model that looked in vain can look for something
-    /// else instead of being pushed to act.
+    /// The detection skill and the queries it may not be asked now (`crate::planner::refused_queries`):
+    /// its query is a name ([`NAME_CHARS`]) that neither is nor starts with one of them, in the
+    /// call and in the goal line; any other query is offered, so a model that looked in vain
+    /// can look for something else instead of being pushed to act. `None`: queries as the
+    /// skill's schema allows.
     pub looked: Option<(&'a str, &'a [String])>,
     /// What is left of the task, as the goal line names it before [`NEXT`]
     /// ([`crate::progress::remaining`]), forced under [`Constrain::Bound`] with the feedback
@@ -256,9 +257,19 @@ fn bound(inputs: &StepInputs<'_>) -> String {
             rules.push(format!("on{at}: %json {}", calls_schema(&chosen)));
             tails.push(format!("(?:{tail})"));
         }
-        // A query looked for in vain is not announced again either.
+        // A refused query is not announced either.
         for (_, queries) in inputs.looked.iter().filter(|(skill, _)| *skill == name) {
             tails.extend(queries.iter().map(|query| format!("(?:{})", announces(query))));
+        }
+        // A put does not name a place of the task memory holds no box of: holding the pink
+        // block with only blocks detected, the 1.5B said "put the pink block on the plate"
+        // and put it on the orange block, never having looked for the plate
+        // (eval-results/73ec4d3).
+        if puts(name, function, inputs) {
+            for place in unseen_places(inputs) {
+                let place = regex_escape(&place);
+                tails.push(format!("(?:{lead} the [^\\n]+ {PLACING} the (?:[^\\n]* )?{place}[.,;!]?)"));
+            }
         }
         let said = if tails.is_empty() {
             format!("/{lead}{AFTER_WORDS}/")
@@ -279,6 +290,48 @@ fn bound(inputs: &StepInputs<'_>) -> String {
     }
     rules.push(format!("then: {}", thens.join("\n    | ")));
     rules.join("\n")
+}
+
+/// Whether the skill puts the held object on a detected place: it names the held object
+/// ([`HELD_ARGUMENT`]) and takes a detected box.
+fn puts(name: &str, function: &Value, inputs: &StepInputs<'_>) -> bool {
+    function.pointer(&format!("/parameters/properties/{HELD_ARGUMENT}")).is_some() && !(inputs.sources)(name).is_empty()
+}
+
+/// Words that end the phrase naming a place: "in the drawer into the bowl".
+const STOPS: &[&str] =
+    &["then", "and", "so", "on", "in", "into", "onto", "of", "to", "from", "with", "that", "near", "nearest", "next"];
+
+/// The places the task's words put something on or in ("on the plate", "into the drawer")
+/// whose kind (last word) no box in memory has: the step cannot put there yet.
+fn unseen_places(inputs: &StepInputs<'_>) -> Vec<String> {
+    let Some(task) = inputs.task else { return Vec::new() };
+    let words: Vec<String> = task.split_whitespace().map(str::to_ascii_lowercase).collect();
+    let seen = |kind: &str| inputs.candidates.iter().any(|c| c.label.split_whitespace().last() == Some(kind));
+    let mut places = Vec::new();
+    for (i, word) in words.iter().enumerate() {
+        if !["on", "in", "into", "onto", "of"].contains(&word.as_str())
+            || words.get(i + 1).map(String::as_str) != Some("the")
+        {
+            continue;
+        }
+        // The phrase after "the", up to a punctuation mark or a word that starts a new clause.
+        let mut kind = None;
+        for next in words.iter().skip(i + 2).take(3) {
+            let bare = next.trim_end_matches(|c: char| !c.is_alphanumeric());
+            if STOPS.contains(&bare) {
+                break;
+            }
+            kind = Some(bare.to_string());
+            if bare.len() != next.len() {
+                break;
+            }
+        }
+        if let Some(kind) = kind.filter(|k| !k.is_empty() && !seen(k) && !places.contains(k)) {
+            places.push(kind);
+        }
+    }
+    places
 }
 
 /// What the writer's goal line says after [`NEXT`] before a call of the skill, as a regular
@@ -376,41 +429,54 @@ fn call_branches(inputs: &StepInputs<'_>) -> Vec<Value> {
     branches
 }
 
-/// A regular expression of every text that is none of `words` in any letter case: down the
-/// tree of their letters, a text that turns off at some letter, stops short of a word's end,
-/// or goes on past it. JSON Schema has no "none of these strings" the decoder honours; a
-/// pattern it does (an empty text is left to `minLength`).
+/// The characters of an object's name: what a detection query may hold. The 1.5B asked for
+/// "red button, green block" at once (nothing is labelled so) and ended a query with `}}`.
+const NAME_CHARS: &str = "A-Za-z0-9 '\\-";
+
+/// A regular expression of every name ([`NAME_CHARS`]) that neither is nor starts with one of
+/// `words`, in any letter case: down the tree of their letters, a text that turns off at some
+/// letter or stops short of every word's end. A query that starts with a refused one ("bowl
+/// to get the boxes I need") looks for the same thing in more words. JSON Schema has no "none
+/// of these strings" the decoder honours; a pattern it does (an empty text is left to
+/// `minLength`).
 fn other_than(words: &[String]) -> String {
-    fn class(c: char) -> String {
-        let both: String = if c.to_ascii_lowercase() == c.to_ascii_uppercase() {
-            c.to_string()
-        } else {
-            [c.to_ascii_lowercase(), c.to_ascii_uppercase()].iter().collect()
-        };
-        both.chars().map(|c| if "\\]^-[".contains(c) { format!("\\{c}") } else { c.to_string() }).collect()
+    fn letters(c: char) -> Vec<char> {
+        let mut both = vec![c.to_ascii_lowercase(), c.to_ascii_uppercase()];
+        both.dedup();
+        both
     }
-    fn rest(words: &[Vec<char>], depth: usize) -> String {
-        let ends = words.iter().any(|w| w.len() == depth);
+    fn escaped(c: char) -> String {
+        if "\\]^-[".contains(c) { format!("\\{c}") } else { c.to_string() }
+    }
+    // Every name character but `taken` (any case), as a class.
+    fn turning_off(taken: &[char]) -> String {
+        let all = ('a'..='z').chain('A'..='Z').chain('0'..='9').chain([' ', '\'', '-']);
+        let left: String = all.filter(|c| !taken.iter().any(|t| letters(*t).contains(c))).map(escaped).collect();
+        format!("[{left}]")
+    }
+    // `None`: every text down this branch starts with a refused word.
+    fn rest(words: &[Vec<char>], depth: usize) -> Option<String> {
+        if words.iter().any(|w| w.len() == depth) {
+            return None;
+        }
         let mut next: Vec<char> = words.iter().filter_map(|w| w.get(depth).copied()).collect();
         next.sort_unstable();
         next.dedup();
-        let mut ways = vec![if next.is_empty() {
-            ".+".to_string()
-        } else {
-            format!("[^{}].*", next.iter().map(|c| class(*c)).collect::<String>())
-        }];
+        let mut ways = vec![format!("{}[{NAME_CHARS}]*", turning_off(&next))];
         for c in &next {
             let on: Vec<Vec<char>> = words.iter().filter(|w| w.get(depth) == Some(c)).cloned().collect();
-            ways.push(format!("[{}]{}", class(*c), rest(&on, depth + 1)));
+            if let Some(after) = rest(&on, depth + 1) {
+                ways.push(format!("[{}]{after}", letters(*c).into_iter().map(escaped).collect::<String>()));
+            }
         }
-        format!("(?:{}){}", ways.join("|"), if ends { "" } else { "?" })
+        Some(format!("(?:{})?", ways.join("|")))
     }
     let words: Vec<Vec<char>> = words.iter().map(|w| w.to_ascii_lowercase().chars().collect()).collect();
-    rest(&words, 0)
+    rest(&words, 0).unwrap_or_default()
 }
 
-/// The goal-line words that announce a detection of `query` ("detect \"block\""), any case,
-/// as a regular expression.
+/// The goal-line words that announce a detection of `query` or of a query starting with it
+/// ("detect \"block\"", "detect \"block to get\""), any case, as a regular expression.
 fn announces(query: &str) -> String {
     let letters: String = query
         .chars()
@@ -422,7 +488,7 @@ fn announces(query: &str) -> String {
             }
         })
         .collect();
-    format!("[^\\n]*\"{letters}\"[^\\n]*")
+    format!("[^\\n]*\"{letters}[^\\n]*")
 }
 
 /// The call object of skill `name` with `arguments` as its arguments' schema.

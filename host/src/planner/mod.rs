@@ -745,7 +745,17 @@ impl<'a> Planner<'a> {
         let only = self.options.feasible_only;
         let is_detection = |skill: &str| self.robot.role(skill) == Role::Detection;
         let looping = looping_skill(memory.records());
-        let looked = looked_in_vain(memory.records(), &is_detection);
+        let detector = self.tools.iter().find_map(|t| {
+            let name = t.get("function").unwrap_or(t).get("name")?.as_str()?;
+            is_detection(name).then(|| name.to_string())
+        });
+        let refused: Vec<String> = refused_query(memory.records(), &is_detection)
+            .filter(|(skill, _)| Some(skill) == detector.as_ref())
+            .map(|(_, query)| query)
+            .into_iter()
+            .collect();
+        let looked = detector.map(|skill| (skill, refused));
+        let looking_round = looked_again(memory.records(), &is_detection);
         let done_on = repeated_effect(memory.records(), &is_detection).and_then(|(skill, args)| {
             let field = self.robot.detection_sources(skill).into_iter().next()?.field;
             let label = feasibility.label_of(&crate::robot::feasible::box_of(args, &field)?)?;
@@ -756,6 +766,7 @@ impl<'a> Planner<'a> {
         let blind = !memory.records().iter().any(|r| r.executed);
         let feasible = |skill: &str, label: Option<&str>| {
             looping.as_deref() != Some(skill)
+                && !(looking_round && is_detection(skill))
                 && done_on.as_ref().is_none_or(|(s, l)| s != skill || label.is_none_or(|x| !x.eq_ignore_ascii_case(l)))
                 && !(blind && self.robot.role(skill) == Role::Finish)
                 && (!only || feasibility.allows(skill, label).is_ok())
@@ -797,52 +808,62 @@ fn repeated_call(records: &[StepRecord]) -> Option<String> {
     b.skill().filter(|_| same).map(str::to_string)
 }
 
-/// The detection skill and the queries it was asked twice since the last call that could have
-/// moved something (any other call that ran), with the same labels found: asking again shows
-/// nothing new, so the step grammar offers those queries no more until something moves (any
-/// other query stays offered). Holding the red block with the bowl detected, the 1.5B
-/// alternated detect "bowl" and detect "block" for nine steps (`red-block-in-bowl`,
-/// eval-results/680784b); when a repeat took detection away altogether it had to act, and put
-/// on a block where it meant the plate it never looked for (`blue-on-red-green-on-plate`,
-/// eval-results/745a0c0).
-pub fn looked_in_vain(records: &[StepRecord], is_detection: &dyn Fn(&str) -> bool) -> Option<(String, Vec<String>)> {
-    let labels = |r: &StepRecord| {
-        let mut found: Vec<String> =
-            (r.outcome.result.as_ref().and_then(serde_json::Value::as_array).into_iter().flatten())
-                .filter_map(|d| d.get("label").and_then(serde_json::Value::as_str).map(str::to_string))
-                .collect();
-        found.sort();
-        found
-    };
-    let query = |r: &StepRecord| {
-        crate::schema::OBJECT_ARGUMENTS
-            .iter()
-            .find_map(|f| r.arguments().get(*f))
-            .and_then(|q| q.as_str())
-            .map(str::to_string)
-    };
-    let since_move: Vec<&StepRecord> = records
+/// The successful detections since the last call that could have moved something (any other
+/// call that ran), newest first.
+fn looks_since_move<'r>(records: &'r [StepRecord], is_detection: &dyn Fn(&str) -> bool) -> Vec<&'r StepRecord> {
+    records
         .iter()
         .rev()
         .filter(|r| r.executed)
         .take_while(|r| r.skill().is_some_and(is_detection))
         .filter(|r| r.outcome.is_success())
-        .collect();
-    let mut skill = None;
-    let mut queries: Vec<String> = Vec::new();
-    for (i, later) in since_move.iter().enumerate() {
-        let Some(asked) = query(later) else { continue };
-        let again = since_move[i + 1..].iter().any(|earlier| {
-            earlier.skill() == later.skill()
-                && query(earlier).as_ref() == Some(&asked)
-                && labels(earlier) == labels(later)
-        });
-        if again && !queries.contains(&asked) {
-            skill = later.skill().map(str::to_string);
-            queries.push(asked);
-        }
+        .collect()
+}
+
+/// The query a detection was asked.
+fn query_of(record: &StepRecord) -> Option<&str> {
+    crate::schema::first_object_name(record.arguments())
+}
+
+/// Whether two detections asked the same skill the same query and found the same labels.
+fn same_look(a: &StepRecord, b: &StepRecord) -> bool {
+    fn labels(r: &StepRecord) -> Vec<&str> {
+        let mut found: Vec<&str> =
+            (r.outcome.result.as_ref().and_then(serde_json::Value::as_array).into_iter().flatten())
+                .filter_map(|d| d.get("label").and_then(serde_json::Value::as_str))
+                .collect();
+        found.sort_unstable();
+        found
     }
-    skill.map(|s| (s, queries))
+    a.skill() == b.skill() && query_of(a).is_some() && query_of(a) == query_of(b) && labels(a) == labels(b)
+}
+
+/// The detection skill and the query the last step asked, when it found something: asking
+/// again at once shows the same, so the step grammar refuses that query (and any starting
+/// with it) for the next step; any other stays offered. The 1.5B repeated nearly every
+/// detection it made, at once (eval-results/ab6a09d: 11 of 43 detections on the medium tasks).
+pub fn refused_query(records: &[StepRecord], is_detection: &dyn Fn(&str) -> bool) -> Option<(String, String)> {
+    let last = records.iter().rev().find(|r| r.executed)?;
+    let skill = last.skill().filter(|s| is_detection(s) && last.outcome.is_success())?;
+    Some((skill.to_string(), query_of(last)?.to_string()))
+}
+
+/// Whether the last step's detection repeated one since the last move (same query, same
+/// labels): the model is going round between queries, and the step grammar offers no
+/// detection until another call runs, so it acts on what it has seen. Holding the red block
+/// with the bowl detected, the 1.5B asked "bowl" and "block" by turns for nine steps
+/// (`red-block-in-bowl`, eval-results/680784b) and, with only the repeated queries refused,
+/// a query of its own words ("bowl to get the boxes I need", eval-results/ab6a09d). Two
+/// looks in a row at the same thing are [`refused_query`]'s.
+pub fn looked_again(records: &[StepRecord], is_detection: &dyn Fn(&str) -> bool) -> bool {
+    let looks = looks_since_move(records, is_detection);
+    let last = records.iter().rev().find(|r| r.executed);
+    match looks.split_first() {
+        Some((newest, earlier)) => {
+            last.is_some_and(|l| std::ptr::eq(l, *newest)) && earlier.iter().any(|e| same_look(e, newest))
+        }
+        None => false,
+    }
 }
 
 /// The skill and arguments of the last call that acted on an object without taking it (a
@@ -862,7 +883,8 @@ fn repeated_effect<'r>(
 
 /// The skill the step grammar leaves out for one step because calling it again cannot do
 /// anything new: a third identical call in a row. The planner's loop guard, with
-/// [`looked_in_vain`]; the dataset writer ends an episode whose oracle would need either.
+/// [`refused_query`] and [`looked_again`]; the dataset writer ends an episode whose oracle
+/// would need a call any of them refuses.
 pub fn looping_skill(records: &[StepRecord]) -> Option<String> {
     repeated_call(records)
 }

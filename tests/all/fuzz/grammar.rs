@@ -73,9 +73,9 @@ fn every_reply_the_grammar_accepts_passes_the_validator() {
             // The host's feedback line, forced under bound (quotes and a backslash in the last).
             feedback: [None, Some("pick succeeded."), Some("put failed (the \"odd\" cup\\); I must try another way.")]
                 [set],
-            // Queries looked for in vain, whose words the grammar excludes (class characters
-            // and quotes in the last).
-            looked: [None, Some(("2dDetection", &asked[1][..])), Some(("2dDetection", &asked[2][..]))][set],
+            // Queries refused, which no query may be or start with (class characters and
+            // quotes in the last); queries are names.
+            looked: Some(("2dDetection", &asked[set][..])),
             // What is left of the task, forced with the feedback line (quotes in the last).
             task: [None, Some("Put the red block in the bowl"), Some("Put the \"odd\" cup\\ away")][set],
         };

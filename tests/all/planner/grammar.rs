@@ -430,7 +430,7 @@ impl Model for Grammars {
 #[test]
 fn a_third_identical_detection_in_a_row_is_not_offered() {
     let task = task::Task::load("pick-largest-block").unwrap();
-    // Found twice, or found nothing twice (the scene has no cup): a third asks for nothing new.
+    // Found, or found nothing twice (the scene has no cup): a third asks for nothing new.
     for query in ["block", "cup"] {
         let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
         let detect: &'static str = Box::leak(
@@ -446,7 +446,10 @@ fn a_third_identical_detection_in_a_row_is_not_offered() {
         let opts = RunOptions { constrain: Constrain::Full, ..options(&task, MemoryMode::Compact) };
         Planner::new(&robot, &task, opts, None).run(&mut model, &mut Recorder::default()).unwrap();
         let offers = |lark: &str| grammar_accepts(&regex_lite_lift(lark), detect).unwrap();
-        assert!(offers(&model.seen[0]) && offers(&model.seen[1]), "{query}: one repeat is allowed");
+        assert!(offers(&model.seen[0]));
+        // A detection that found something is not asked again at once; one that found nothing
+        // may be (a noisy detection misses an object now and then).
+        assert_eq!(offers(&model.seen[1]), query == "cup", "{query}: a second time in a row");
         assert!(!offers(&model.seen[2]), "{query}: the third identical detection in a row is left out");
         assert!(grammar_accepts(&regex_lite_lift(&model.seen[2]), finish).unwrap());
     }
@@ -465,12 +468,12 @@ fn bound_step(feedback: &str, task: &str, words: &str, call: &str) -> String {
 }
 
 #[test]
-fn a_query_that_repeats_what_it_found_since_the_last_move_is_not_offered_again() {
+fn a_query_is_not_asked_twice_in_a_row_and_a_look_round_between_queries_ends_looking() {
     let task = task::Task::load("pick-largest-block").unwrap();
     let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
     let call = |query: &str| format!(r#"{{"name": "2dDetection", "arguments": {{"object": "{query}"}}}}"#);
     let finish = r#"{"name": "taskFinish", "arguments": {}}"#;
-    let replies: Vec<&'static str> = ["block", "bowl", "block", "bowl"]
+    let replies: Vec<&'static str> = ["block", "bowl", "block"]
         .iter()
         .map(|q| call(q))
         .chain([finish.to_string()])
@@ -502,14 +505,25 @@ fn a_query_that_repeats_what_it_found_since_the_last_move_is_not_offered_again()
     assert_eq!(labels(&found[0]), labels(&found[2]), "the scene looked the same twice");
     let offers =
         |lark: &str, query: &str| grammar_accepts(&regex_lite_lift(lark), &plain_step("a.", &call(query))).unwrap();
-    // Another query between two of the same does not make the second one new.
-    assert!(offers(&model.seen[1], "bowl") && offers(&model.seen[2], "block"), "the first repeat is allowed");
-    assert!(!offers(&model.seen[3], "block") && !offers(&model.seen[3], "Block"), "nothing moved since: not again");
-    assert!(offers(&model.seen[3], "bowl") && offers(&model.seen[3], "blocks") && offers(&model.seen[3], "bloc"));
-    // Each query asked twice in vain stays refused until something moves: no alternation.
-    assert!(!offers(&model.seen[4], "block") && !offers(&model.seen[4], "bowl"), "both asked in vain");
-    assert!(offers(&model.seen[4], "cup") && offers(&model.seen[4], "plate"), "another query is still offered");
-    assert!(grammar_accepts(&regex_lite_lift(&model.seen[4]), &plain_step("a.", finish)).unwrap());
+    // Right after "block" found something: not "block" again, in any case or more words.
+    let after_block = &model.seen[1];
+    for query in ["block", "Block", "BLOCK", "blocks", "block to get the boxes I need"] {
+        assert!(!offers(after_block, query), "{query}: just asked");
+    }
+    for query in ["bowl", "bloc", "red block", "cup", "drawer handle", "kid's cup", "x-ray 2"] {
+        assert!(offers(after_block, query), "{query}: another query");
+    }
+    // A query is a name: no lists, no JSON.
+    for query in ["bowl, block", "bowl}}", "bowl."] {
+        assert!(!offers(after_block, query), "{query}: not a name");
+    }
+    // Another query between two of the same makes the second one allowed...
+    assert!(offers(&model.seen[2], "block") && !offers(&model.seen[2], "bowl"));
+    // ...but once it found what it found before, looking ends until another call runs.
+    for query in ["block", "bowl", "cup", "plate"] {
+        assert!(!offers(&model.seen[3], query), "{query}: a look round between queries");
+    }
+    assert!(grammar_accepts(&regex_lite_lift(&model.seen[3]), &plain_step("a.", finish)).unwrap());
 }
 
 #[test]
@@ -526,6 +540,7 @@ fn a_press_that_succeeded_is_not_offered_again_on_that_button_while_only_detecti
     let words = |call: &str| match call {
         c if c.contains("pushButton") => "press it.",
         c if c.contains("taskFinish") => "call taskFinish: done.",
+        c if c.contains("\"block\"") => "detect \"block\" now.",
         _ => "detect \"red button\" again.",
     };
     let replies: Vec<&'static str> = [detect, &press, detect, finish]
@@ -544,7 +559,9 @@ fn a_press_that_succeeded_is_not_offered_again_on_that_button_while_only_detecti
     assert!(offers(2, &press), "the first press is offered:\n{}", model.seen[1]);
     assert!(model.feedback[2].starts_with("pushButton succeeded"), "{}", model.feedback[2]);
     assert!(!offers(4, &press), "pressed, then only looked: the same press again is not offered");
-    assert!(offers(4, finish) && offers(4, detect), "finishing and looking stay offered");
+    let elsewhere = r#"{"name": "2dDetection", "arguments": {"object": "block"}}"#;
+    assert!(offers(4, finish) && offers(4, elsewhere), "finishing and looking stay offered");
+    assert!(!offers(4, detect), "but not the query that just found the button");
 }
 
 #[test]
@@ -647,6 +664,54 @@ fn the_bound_grammar_ties_the_call_to_the_step_the_goal_announces() {
 }
 
 #[test]
+fn under_bound_a_put_does_not_name_a_place_of_the_task_memory_holds_no_box_of() {
+    let (_, tools, sources) = packs().into_iter().find(|(name, ..)| name == "tabletop").expect("the tabletop pack");
+    let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
+    let candidates = blocks();
+    let task = "Put the red block on the plate, then put the green block in the bowl";
+    let inputs = StepInputs {
+        tools: &tools,
+        sources: &lookup,
+        candidates: &candidates,
+        bounds: unbounded(),
+        facts: None,
+        feasible: &|skill, label| skill != "pick" || label.is_none(),
+        held: Some("red block"),
+        feedback: Some("pick succeeded."),
+        looked: None,
+        task: Some(task),
+    };
+    let lark = grammar::build(Constrain::Bound, Style::Native { reasoning: true }, &inputs).unwrap();
+    let accepts = |words: &str, parameters: &str, call: &str| {
+        let reply = format!(
+            "Feedback: pick succeeded.\nGoal: {task}; next I {words}\nParameters: {parameters}\n[action]{call}[/action]"
+        );
+        grammar_accepts(&lark, &reply).unwrap_or_else(|e| panic!("{e}\n{lark}"))
+    };
+    let put = |object2: &str, bbox: &str| {
+        format!(r#"{{"name": "put", "arguments": {{"object1": "red block", "object2": "{object2}", "box": {bbox}}}}}"#)
+    };
+    let on_bowl = put("bowl", "[500, 300, 580, 380]");
+    let on_yellow = put("yellow block", "[300, 20, 400, 120]");
+    // The plate was never detected: a put that names it as its place is not offered.
+    for call in [&on_bowl, &on_yellow] {
+        assert!(!accepts("put the red block on the plate.", "its box.", call), "{lark}");
+        assert!(!accepts("put the red block on top of the plate.", "its box.", call));
+        assert!(!accepts("Put the red block onto the big plate", "its box.", call));
+    }
+    // A place memory holds, in the writer's words or the model's own, gets its box.
+    let bowl_line = "the bowl's box is [500, 300, 580, 380].";
+    for placing in ["on or into", "in", "into", "on", "onto"] {
+        assert!(accepts(&format!("put the red block {placing} the bowl."), bowl_line, &on_bowl), "{placing}");
+    }
+    assert!(!accepts("put the red block in the bowl.", bowl_line, &on_yellow), "the bowl named, another box");
+    // A put that names no place leaves the call free; looking for the plate is offered.
+    assert!(accepts("put it down.", "its box.", &on_yellow));
+    let detect = r#"{"name": "2dDetection", "arguments": {"object": "plate"}}"#;
+    assert!(accepts("detect \"plate\" to get the boxes I need.", "the query is \"plate\".", detect));
+}
+
+#[test]
 fn a_put_names_the_object_the_gripper_holds() {
     let holding = |held: Option<&str>| tabletop_step(Constrain::Full, &|_, _| true, held);
     let put = |object1: &str| {
@@ -662,7 +727,7 @@ fn a_put_names_the_object_the_gripper_holds() {
 }
 
 #[test]
-fn under_bound_a_query_asked_in_vain_is_neither_announced_nor_called_again() {
+fn under_bound_a_refused_query_is_neither_announced_nor_called() {
     let (_, tools, sources) = packs().into_iter().find(|(name, ..)| name == "tabletop").expect("the tabletop pack");
     let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
     let candidates = blocks();
@@ -687,8 +752,9 @@ fn under_bound_a_query_asked_in_vain_is_neither_announced_nor_called_again() {
         grammar_accepts(&lark, &reply).unwrap_or_else(|e| panic!("{e}\n{lark}"))
     };
     assert!(accepts("detect \"bowl\" to get the boxes I need.", "bowl"), "{lark}");
-    assert!(!accepts("detect \"block\" to get the boxes I need.", "block"), "the query asked in vain");
+    assert!(!accepts("detect \"block\" to get the boxes I need.", "block"), "the refused query");
     assert!(!accepts("detect \"Block\" to get the boxes I need.", "bowl"), "announced in another case");
     assert!(!accepts("detect \"bowl\" to get the boxes I need.", "block"), "called under another goal");
-    assert!(accepts("detect \"blocks\" to get the boxes I need.", "blocks"), "another query, however close");
+    assert!(!accepts("detect \"block to get the boxes I need\".", "block to get the boxes I need"), "more words");
+    assert!(accepts("detect \"bloc\" to get the boxes I need.", "bloc"), "another query, however close");
 }

@@ -131,7 +131,8 @@ fn a_detection_that_missed_the_target_is_repeated_then_given_up() {
     for _ in 0..MAX_REDETECTIONS {
         let a = act(next_action(&task, &history, &w).unwrap());
         assert_eq!((a.skill.as_str(), a.step, a.redetect), ("2dDetection", 1, true));
-        assert_eq!(a.args, json!({"object": "block"}));
+        // Not "block" again at once (the step grammar refuses it): the target's label.
+        assert_eq!(a.args, json!({"object": "red block"}));
         history.push(detection(&w, "block", |l| l != "red block"));
     }
     let stuck = next_action(&task, &history, &w).unwrap_err();
