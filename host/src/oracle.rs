@@ -217,7 +217,7 @@ pub fn next_action(task: &Task, history: &[StepRecord], truth: &dyn GroundTruth)
     };
     let Some(detection) = latest else { return detect_again(None) };
     // A query that found something is not asked again at once (the step grammar refuses it,
-    // `planner::refused_query`): right after one, ask by the target's label, else its kind.
+    // `planner::refused_queries`): right after one, ask by the target's label, else its kind.
     let redetect = || {
         let asked = query_of(detection);
         let just_found =

@@ -346,23 +346,13 @@ impl Model for Recording<'_> {
         {
             return Err(ModelError::GaveUp(format!("a third {banned} in a row, which the step grammar refuses")));
         }
-        let refused = crate::planner::refused_query(request.history, &is_detection);
+        let refused = crate::planner::refused_queries(request.history, &is_detection);
         if let (Some((skill, refused)), Some(Decision::Act(action))) = (&refused, &decided)
             && *skill == action.skill
-            && crate::schema::first_object_name(&action.args)
-                .is_some_and(|q| q.to_ascii_lowercase().starts_with(&refused.to_ascii_lowercase()))
+            && let Some(query) = crate::schema::first_object_name(&action.args)
+            && crate::planner::is_refused(query, refused)
         {
-            return Err(ModelError::GaveUp(format!(
-                "{skill} \"{refused}\" again at once, which the step grammar refuses"
-            )));
-        }
-        if let Some(Decision::Act(action)) = &decided
-            && is_detection(&action.skill)
-            && crate::planner::looked_again(request.history, &is_detection)
-        {
-            return Err(ModelError::GaveUp(
-                "a detection right after a repeated one, which the step grammar refuses".into(),
-            ));
+            return Err(ModelError::GaveUp(format!("{skill} \"{query}\", which the step grammar refuses")));
         }
         let due = match (self.plan, &decided) {
             (Some(plan), Some(Decision::Act(action))) if self.injected.is_none() && action.step == plan.step => {

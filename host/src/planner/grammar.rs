@@ -261,12 +261,11 @@ fn bound(inputs: &StepInputs<'_>) -> String {
         for (_, queries) in inputs.looked.iter().filter(|(skill, _)| *skill == name) {
             tails.extend(queries.iter().map(|query| format!("(?:{})", announces(query))));
         }
-        // A put does not name a place of the task memory holds no box of: holding the pink
-        // block with only blocks detected, the 1.5B said "put the pink block on the plate"
-        // and put it on the orange block, never having looked for the plate
-        // (eval-results/73ec4d3).
+        // A put names no place of the task memory holds no box of: holding the pink block with
+        // only blocks detected, the 1.5B said "put the pink block on the plate" and put it on
+        // the orange block, never having looked for the plate (eval-results/73ec4d3).
         if puts(name, function, inputs) {
-            for place in unseen_places(inputs) {
+            for place in refused_places(inputs) {
                 let place = regex_escape(&place);
                 tails.push(format!("(?:{lead} the [^\\n]+ {PLACING} the (?:[^\\n]* )?{place}[.,;!]?)"));
             }
@@ -302,12 +301,24 @@ fn puts(name: &str, function: &Value, inputs: &StepInputs<'_>) -> bool {
 const STOPS: &[&str] =
     &["then", "and", "so", "on", "in", "into", "onto", "of", "to", "from", "with", "that", "near", "nearest", "next"];
 
-/// The places the task's words put something on or in ("on the plate", "into the drawer")
-/// whose kind (last word) no box in memory has: the step cannot put there yet.
-fn unseen_places(inputs: &StepInputs<'_>) -> Vec<String> {
+/// The kinds of place (a label's last word) a put's goal line may not name now: those what is
+/// left of the task puts something on or in ("on the plate", "into the drawer") that no box
+/// in memory is of, since the step cannot put there yet.
+fn refused_places(inputs: &StepInputs<'_>) -> Vec<String> {
     let Some(task) = inputs.task else { return Vec::new() };
+    let seen = |kind: &str| {
+        inputs
+            .candidates
+            .iter()
+            .any(|c| c.label.split_whitespace().last().is_some_and(|k| k.eq_ignore_ascii_case(kind)))
+    };
+    task_places(task).into_iter().filter(|place| !seen(place)).collect()
+}
+
+/// The kinds of place a task's words put something on or in: the last word of the phrase
+/// after "on the", "in the", "into the", "onto the", "of the" ("top of the plate").
+fn task_places(task: &str) -> Vec<String> {
     let words: Vec<String> = task.split_whitespace().map(str::to_ascii_lowercase).collect();
-    let seen = |kind: &str| inputs.candidates.iter().any(|c| c.label.split_whitespace().last() == Some(kind));
     let mut places = Vec::new();
     for (i, word) in words.iter().enumerate() {
         if !["on", "in", "into", "onto", "of"].contains(&word.as_str())
@@ -327,7 +338,7 @@ fn unseen_places(inputs: &StepInputs<'_>) -> Vec<String> {
                 break;
             }
         }
-        if let Some(kind) = kind.filter(|k| !k.is_empty() && !seen(k) && !places.contains(k)) {
+        if let Some(kind) = kind.filter(|k| !k.is_empty() && !places.contains(k)) {
             places.push(kind);
         }
     }

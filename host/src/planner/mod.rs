@@ -8,6 +8,7 @@
 
 pub mod dispatch;
 pub mod grammar;
+mod guards;
 pub mod prompt;
 pub mod references;
 pub mod rerun;
@@ -15,6 +16,8 @@ pub mod resume;
 pub mod templates;
 
 pub use dispatch::Approval;
+use guards::repeated_effect;
+pub use guards::{is_refused, looping_skill, refused_queries};
 
 use crate::action::{self, ParsedAction};
 use crate::annotation::Role;
@@ -749,13 +752,11 @@ impl<'a> Planner<'a> {
             let name = t.get("function").unwrap_or(t).get("name")?.as_str()?;
             is_detection(name).then(|| name.to_string())
         });
-        let refused: Vec<String> = refused_query(memory.records(), &is_detection)
+        let refused = refused_queries(memory.records(), &is_detection)
             .filter(|(skill, _)| Some(skill) == detector.as_ref())
-            .map(|(_, query)| query)
-            .into_iter()
-            .collect();
+            .map(|(_, queries)| queries)
+            .unwrap_or_default();
         let looked = detector.map(|skill| (skill, refused));
-        let looking_round = looked_again(memory.records(), &is_detection);
         let done_on = repeated_effect(memory.records(), &is_detection).and_then(|(skill, args)| {
             let field = self.robot.detection_sources(skill).into_iter().next()?.field;
             let label = feasibility.label_of(&crate::robot::feasible::box_of(args, &field)?)?;
@@ -764,11 +765,26 @@ impl<'a> Planner<'a> {
         // Nothing has run yet: the model has seen nothing of the scene, so it cannot know the
         // task is done (the 1.5B finished "Open the drawer" at step 1).
         let blind = !memory.records().iter().any(|r| r.executed);
+        // Nor while a part of the instruction is left that no call of its skill has done yet
+        // (the 1.5B finished "Wipe the stain, then put ..." after three detections); and once
+        // every part is done, finishing is all that is offered (the 1.5B opened the drawer,
+        // then closed it; it put the green block on the plate, the last part, and went on
+        // looking). A part whose skill this robot lacks leaves finishing to the model.
+        let has_tool = |skill: &str| {
+            self.tools
+                .iter()
+                .any(|t| t.get("function").unwrap_or(t).get("name").and_then(|n| n.as_str()) == Some(skill))
+        };
+        let progress = crate::progress::parts(&self.task.spec.instruction)
+            .filter(|parts| parts.iter().all(|p| has_tool(p.skill)))
+            .map(|parts| crate::progress::done(&parts, memory.records()) >= parts.len());
+        let pending = progress == Some(false);
+        let all_done = progress == Some(true);
         let feasible = |skill: &str, label: Option<&str>| {
-            looping.as_deref() != Some(skill)
-                && !(looking_round && is_detection(skill))
+            (!all_done || self.robot.role(skill) == Role::Finish)
+                && looping.as_deref() != Some(skill)
                 && done_on.as_ref().is_none_or(|(s, l)| s != skill || label.is_none_or(|x| !x.eq_ignore_ascii_case(l)))
-                && !(blind && self.robot.role(skill) == Role::Finish)
+                && !((blind || pending) && self.robot.role(skill) == Role::Finish)
                 && (!only || feasibility.allows(skill, label).is_ok())
         };
         // The host's line on the last outcome, unless a plan is kept (its Feedback line is
@@ -791,102 +807,6 @@ impl<'a> Planner<'a> {
         };
         grammar::build(self.options.constrain, style, &inputs)
     }
-}
-
-/// The skill the last two steps called with the same arguments and the same result status: a
-/// third such call in a row cannot do anything new (nothing moved in between), so the step
-/// grammar leaves that skill out for one step. The 1.5B detected "block" 17 times in a row on a
-/// drawer task, asked 13 times in a row for a block nothing showed, wiped one stain 9 times and
-/// pressed one button 7 times. Two in a row stay allowed: a noisy detection may miss an object
-/// once, a grasp may slip.
-fn repeated_call(records: &[StepRecord]) -> Option<String> {
-    let [.., a, b] = records else { return None };
-    let same = a.executed
-        && b.executed
-        && a.outcome.is_success() == b.outcome.is_success()
-        && a.action.as_ref().map(|x| (&x.name, &x.arguments)) == b.action.as_ref().map(|x| (&x.name, &x.arguments));
-    b.skill().filter(|_| same).map(str::to_string)
-}
-
-/// The successful detections since the last call that could have moved something (any other
-/// call that ran), newest first.
-fn looks_since_move<'r>(records: &'r [StepRecord], is_detection: &dyn Fn(&str) -> bool) -> Vec<&'r StepRecord> {
-    records
-        .iter()
-        .rev()
-        .filter(|r| r.executed)
-        .take_while(|r| r.skill().is_some_and(is_detection))
-        .filter(|r| r.outcome.is_success())
-        .collect()
-}
-
-/// The query a detection was asked.
-fn query_of(record: &StepRecord) -> Option<&str> {
-    crate::schema::first_object_name(record.arguments())
-}
-
-/// Whether two detections asked the same skill the same query and found the same labels.
-fn same_look(a: &StepRecord, b: &StepRecord) -> bool {
-    fn labels(r: &StepRecord) -> Vec<&str> {
-        let mut found: Vec<&str> =
-            (r.outcome.result.as_ref().and_then(serde_json::Value::as_array).into_iter().flatten())
-                .filter_map(|d| d.get("label").and_then(serde_json::Value::as_str))
-                .collect();
-        found.sort_unstable();
-        found
-    }
-    a.skill() == b.skill() && query_of(a).is_some() && query_of(a) == query_of(b) && labels(a) == labels(b)
-}
-
-/// The detection skill and the query the last step asked, when it found something: asking
-/// again at once shows the same, so the step grammar refuses that query (and any starting
-/// with it) for the next step; any other stays offered. The 1.5B repeated nearly every
-/// detection it made, at once (eval-results/ab6a09d: 11 of 43 detections on the medium tasks).
-pub fn refused_query(records: &[StepRecord], is_detection: &dyn Fn(&str) -> bool) -> Option<(String, String)> {
-    let last = records.iter().rev().find(|r| r.executed)?;
-    let skill = last.skill().filter(|s| is_detection(s) && last.outcome.is_success())?;
-    Some((skill.to_string(), query_of(last)?.to_string()))
-}
-
-/// Whether the last step's detection repeated one since the last move (same query, same
-/// labels): the model is going round between queries, and the step grammar offers no
-/// detection until another call runs, so it acts on what it has seen. Holding the red block
-/// with the bowl detected, the 1.5B asked "bowl" and "block" by turns for nine steps
-/// (`red-block-in-bowl`, eval-results/680784b) and, with only the repeated queries refused,
-/// a query of its own words ("bowl to get the boxes I need", eval-results/ab6a09d). Two
-/// looks in a row at the same thing are [`refused_query`]'s.
-pub fn looked_again(records: &[StepRecord], is_detection: &dyn Fn(&str) -> bool) -> bool {
-    let looks = looks_since_move(records, is_detection);
-    let last = records.iter().rev().find(|r| r.executed);
-    match looks.split_first() {
-        Some((newest, earlier)) => {
-            last.is_some_and(|l| std::ptr::eq(l, *newest)) && earlier.iter().any(|e| same_look(e, newest))
-        }
-        None => false,
-    }
-}
-
-/// The skill and arguments of the last call that acted on an object without taking it (a
-/// press, a wipe, an open), when it succeeded and only detections ran since: the same call on
-/// the same object cannot do anything new, so the step grammar does not offer that skill on
-/// that object until another call runs. The 1.5B pressed the red button, detected the green
-/// block twice and pressed the button again, four times over (`press-then-green-on-blue`,
-/// eval-results/745a0c0).
-fn repeated_effect<'r>(
-    records: &'r [StepRecord],
-    is_detection: &dyn Fn(&str) -> bool,
-) -> Option<(&'r str, &'r serde_json::Value)> {
-    let last = records.iter().rev().filter(|r| r.executed).find(|r| r.skill().is_some_and(|s| !is_detection(s)))?;
-    let skill = last.skill()?;
-    (last.outcome.is_success() && last.moved.took.is_none()).then(|| (skill, last.arguments()))
-}
-
-/// The skill the step grammar leaves out for one step because calling it again cannot do
-/// anything new: a third identical call in a row. The planner's loop guard, with
-/// [`refused_query`] and [`looked_again`]; the dataset writer ends an episode whose oracle
-/// would need a call any of them refuses.
-pub fn looping_skill(records: &[StepRecord]) -> Option<String> {
-    repeated_call(records)
 }
 
 impl Planner<'_> {

@@ -429,7 +429,9 @@ impl Model for Grammars {
 
 #[test]
 fn a_third_identical_detection_in_a_row_is_not_offered() {
-    let task = task::Task::load("pick-largest-block").unwrap();
+    let mut task = task::Task::load("pick-largest-block").unwrap();
+    // An instruction of no skill's verb, so finishing stays offered throughout.
+    task.spec.instruction = "Look around the table.".into();
     // Found, or found nothing twice (the scene has no cup): a third asks for nothing new.
     for query in ["block", "cup"] {
         let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
@@ -468,12 +470,12 @@ fn bound_step(feedback: &str, task: &str, words: &str, call: &str) -> String {
 }
 
 #[test]
-fn a_query_is_not_asked_twice_in_a_row_and_a_look_round_between_queries_ends_looking() {
+fn since_the_last_move_a_query_that_found_something_and_the_labels_found_are_not_asked_again() {
     let task = task::Task::load("pick-largest-block").unwrap();
     let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
     let call = |query: &str| format!(r#"{{"name": "2dDetection", "arguments": {{"object": "{query}"}}}}"#);
     let finish = r#"{"name": "taskFinish", "arguments": {}}"#;
-    let replies: Vec<&'static str> = ["block", "bowl", "block"]
+    let replies: Vec<&'static str> = ["block", "bowl"]
         .iter()
         .map(|q| call(q))
         .chain([finish.to_string()])
@@ -487,49 +489,67 @@ fn a_query_is_not_asked_twice_in_a_row_and_a_look_round_between_queries_ends_loo
         .events
         .iter()
         .filter_map(|e| match e {
-            Event::Outcome { outcome, .. } => Some(outcome.result.clone().unwrap_or_default().to_string()),
+            Event::Outcome { outcome, .. } => outcome.result.clone(),
             _ => None,
         })
+        .take(1)
+        .flat_map(|r| r.as_array().cloned().unwrap_or_default())
+        .filter_map(|d| d["label"].as_str().map(str::to_string))
         .collect();
-    let labels = |text: &str| {
-        let mut l: Vec<String> = serde_json::from_str::<Value>(text)
-            .unwrap()
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|d| d["label"].to_string())
-            .collect();
-        l.sort();
-        l
-    };
-    assert_eq!(labels(&found[0]), labels(&found[2]), "the scene looked the same twice");
+    assert!(found.iter().any(|l| l.ends_with("block")), "the blocks were found: {found:?}");
     let offers =
         |lark: &str, query: &str| grammar_accepts(&regex_lite_lift(lark), &plain_step("a.", &call(query))).unwrap();
-    // Right after "block" found something: not "block" again, in any case or more words.
-    let after_block = &model.seen[1];
-    for query in ["block", "Block", "BLOCK", "blocks", "block to get the boxes I need"] {
-        assert!(!offers(after_block, query), "{query}: just asked");
+    // After "block" found the blocks: not "block" again, in any case or more words, nor a block found.
+    for lark in &model.seen[1..3] {
+        for query in ["block", "Block", "BLOCK", "blocks", "block to get the boxes I need"] {
+            assert!(!offers(lark, query), "{query}: asked since the last move");
+        }
+        for label in &found {
+            assert!(!offers(lark, label) && !offers(lark, &label.to_uppercase()), "{label}: found since the last move");
+        }
+        for query in ["bloc", "cup", "drawer handle", "kid's cup", "x-ray 2"] {
+            assert!(offers(lark, query), "{query}: another query");
+        }
+        // A query is a name: no lists, no JSON.
+        for query in ["cup, plate", "cup}}", "cup."] {
+            assert!(!offers(lark, query), "{query}: not a name");
+        }
     }
-    for query in ["bowl", "bloc", "red block", "cup", "drawer handle", "kid's cup", "x-ray 2"] {
-        assert!(offers(after_block, query), "{query}: another query");
-    }
-    // A query is a name: no lists, no JSON.
-    for query in ["bowl, block", "bowl}}", "bowl."] {
-        assert!(!offers(after_block, query), "{query}: not a name");
-    }
-    // Another query between two of the same makes the second one allowed...
-    assert!(offers(&model.seen[2], "block") && !offers(&model.seen[2], "bowl"));
-    // ...but once it found what it found before, looking ends until another call runs.
-    for query in ["block", "bowl", "cup", "plate"] {
-        assert!(!offers(&model.seen[3], query), "{query}: a look round between queries");
-    }
-    assert!(grammar_accepts(&regex_lite_lift(&model.seen[3]), &plain_step("a.", finish)).unwrap());
+    assert!(offers(&model.seen[1], "bowl"), "not asked yet");
+    assert!(!offers(&model.seen[2], "bowl") && !offers(&model.seen[2], "bowl to get the boxes I need"));
+}
+
+#[test]
+fn finishing_waits_for_the_instructions_parts_and_is_then_all_that_is_offered() {
+    let task = task::Task::load("pick-largest-block").unwrap();
+    let look = serde_json::json!({"object": "block"});
+    let seen = task.sim_robot("ur3-tabletop", 0).unwrap().call("2dDetection", &look).unwrap().result.unwrap();
+    let first = &seen.as_array().unwrap()[0];
+    let bbox = first["box"].to_string().replace(',', ", ");
+    let detect = r#"{"name": "2dDetection", "arguments": {"object": "block"}}"#;
+    let pick = format!(r#"{{"name": "pick", "arguments": {{"object": {}, "box": {bbox}}}}}"#, first["label"]);
+    let finish = r#"{"name": "taskFinish", "arguments": {}}"#;
+    let replies: Vec<&'static str> =
+        [detect, &pick, finish].iter().map(|r| &*Box::leak(plain_step("a.", r).into_boxed_str())).collect();
+    let mut model = Grammars { replies, seen: vec![], feedback: vec![] };
+    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
+    let opts = RunOptions { constrain: Constrain::Full, ..options(&task, MemoryMode::Compact) };
+    Planner::new(&robot, &task, opts, None).run(&mut model, &mut Recorder::default()).unwrap();
+    let offers = |step: usize, call: &str| {
+        grammar_accepts(&regex_lite_lift(&model.seen[step - 1]), &plain_step("a.", call)).unwrap()
+    };
+    assert!(offers(2, &pick) && !offers(2, finish), "looked, nothing picked: the pick is offered, finishing is not");
+    assert!(model.feedback[2].starts_with("pick succeeded"), "{}", model.feedback[2]);
+    let elsewhere = r#"{"name": "2dDetection", "arguments": {"object": "bowl"}}"#;
+    assert!(offers(3, finish) && !offers(3, elsewhere), "picked, as the task asks: finishing is all that is left");
 }
 
 #[test]
 fn a_press_that_succeeded_is_not_offered_again_on_that_button_while_only_detections_ran() {
     let path = repo_root().join("tasks/lightplan-sim/press-red-button.json");
-    let task = task::Task::load(path.to_str().unwrap()).unwrap();
+    let mut task = task::Task::load(path.to_str().unwrap()).unwrap();
+    // An instruction that does not read as parts: a press does not leave finishing alone.
+    task.spec.instruction = "Press the red button and look at it.".into();
     let look = serde_json::json!({"object": "red button"});
     let seen = task.sim_robot("ur3-tabletop", 0).unwrap().call("2dDetection", &look).unwrap().result.unwrap();
     let button = seen.as_array().unwrap().iter().find(|d| d["label"] == "red button").expect("a red button");
@@ -545,7 +565,7 @@ fn a_press_that_succeeded_is_not_offered_again_on_that_button_while_only_detecti
     };
     let replies: Vec<&'static str> = [detect, &press, detect, finish]
         .iter()
-        .map(|r| &*Box::leak(bound_step("a.", "Press the red button", words(r), r).into_boxed_str()))
+        .map(|r| &*Box::leak(bound_step("a.", "Press the red button and look at it", words(r), r).into_boxed_str()))
         .collect();
     let mut model = Grammars { replies, seen: vec![], feedback: vec![] };
     let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
@@ -553,7 +573,7 @@ fn a_press_that_succeeded_is_not_offered_again_on_that_button_while_only_detecti
         .run(&mut model, &mut Recorder::default())
         .unwrap();
     let offers = |step: usize, call: &str| {
-        let reply = bound_step(&model.feedback[step - 1], "Press the red button", words(call), call);
+        let reply = bound_step(&model.feedback[step - 1], "Press the red button and look at it", words(call), call);
         grammar_accepts(&regex_lite_lift(&model.seen[step - 1]), &reply).unwrap()
     };
     assert!(offers(2, &press), "the first press is offered:\n{}", model.seen[1]);
@@ -562,15 +582,18 @@ fn a_press_that_succeeded_is_not_offered_again_on_that_button_while_only_detecti
     let elsewhere = r#"{"name": "2dDetection", "arguments": {"object": "block"}}"#;
     assert!(offers(4, finish) && offers(4, elsewhere), "finishing and looking stay offered");
     assert!(!offers(4, detect), "but not the query that just found the button");
+    assert!(offers(3, detect), "the press moved something: the same query is offered again after it");
 }
 
 #[test]
 fn the_bound_grammar_forces_the_hosts_feedback_line() {
-    let task = task::Task::load("pick-largest-block").unwrap();
+    let mut task = task::Task::load("pick-largest-block").unwrap();
+    // An instruction of no skill's verb: finishing after a look is the model's choice.
+    task.spec.instruction = "Look at the largest block.".into();
     let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
     let detect = r#"{"name": "2dDetection", "arguments": {"object": "block"}}"#;
     let finish = r#"{"name": "taskFinish", "arguments": {}}"#;
-    let goal = "Pick up the largest block";
+    let goal = "Look at the largest block";
     let words = |call: &str| if call == detect { "detect \"block\" first." } else { "call taskFinish: done." };
     let replies = vec![
         &*Box::leak(bound_step("a.", goal, words(detect), detect).into_boxed_str()),
@@ -589,7 +612,7 @@ fn the_bound_grammar_forces_the_hosts_feedback_line() {
         assert!(accepts(&bound_step(feedback, goal, words(call), call)), "{feedback}\n{lark}");
         assert!(!accepts(&bound_step("pick succeeded.", goal, words(call), call)), "another feedback line");
         // What is left of the task is the host's too.
-        assert!(!accepts(&bound_step(feedback, "Pick up the smallest block", words(call), call)), "another task");
+        assert!(!accepts(&bound_step(feedback, "Look at the smallest block", words(call), call)), "another task");
         assert!(!accepts(&plain_step(feedback, call)), "a goal of the model's own words");
     }
     let first = regex_lite_lift(&model.seen[0]);
@@ -664,7 +687,7 @@ fn the_bound_grammar_ties_the_call_to_the_step_the_goal_announces() {
 }
 
 #[test]
-fn under_bound_a_put_does_not_name_a_place_of_the_task_memory_holds_no_box_of() {
+fn under_bound_a_put_names_no_place_of_the_task_memory_holds_no_box_of() {
     let (_, tools, sources) = packs().into_iter().find(|(name, ..)| name == "tabletop").expect("the tabletop pack");
     let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
     let candidates = blocks();
@@ -705,6 +728,9 @@ fn under_bound_a_put_does_not_name_a_place_of_the_task_memory_holds_no_box_of() 
         assert!(accepts(&format!("put the red block {placing} the bowl."), bowl_line, &on_bowl), "{placing}");
     }
     assert!(!accepts("put the red block in the bowl.", bowl_line, &on_yellow), "the bowl named, another box");
+    // Another place memory holds is the model's choice.
+    let yellow_line = "the yellow block's box is [300, 20, 400, 120].";
+    assert!(accepts("put the red block on the yellow block.", yellow_line, &on_yellow));
     // A put that names no place leaves the call free; looking for the plate is offered.
     assert!(accepts("put it down.", "its box.", &on_yellow));
     let detect = r#"{"name": "2dDetection", "arguments": {"object": "plate"}}"#;
