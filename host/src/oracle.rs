@@ -15,6 +15,7 @@ use crate::capability::sim::SimBackend;
 use crate::goal::{self, GoalReport};
 use crate::memory::{StepRecord, executed};
 use crate::robot::{LoadError, Robot, UnknownSkill, WorldError};
+use crate::schema::is_refused;
 use crate::task::{PUT, Task, call_sees};
 use lightplanner_sim::{Category, ObjectState, Shape, World};
 use serde::{Deserialize, Serialize};
@@ -222,9 +223,10 @@ pub fn next_action(task: &Task, history: &[StepRecord], truth: &dyn GroundTruth)
         let asked = query_of(detection);
         let just_found =
             executed(history).next_back().is_some_and(|l| std::ptr::eq(l, detection)) && detection.outcome.is_success();
-        let kind = label.split_whitespace().last().unwrap_or(&label);
-        let refused = |q: &str| asked.is_some_and(|a| q.to_ascii_lowercase().starts_with(&a.to_ascii_lowercase()));
-        let query = if just_found { [label.as_str(), kind].into_iter().find(|q| !refused(q)) } else { asked };
+        let kind = crate::reasoning::class_of(&label);
+        let refused: Vec<String> = asked.into_iter().map(str::to_string).collect();
+        let query =
+            if just_found { [label.as_str(), kind].into_iter().find(|q| !is_refused(q, &refused)) } else { asked };
         detect_again(query.or(asked))
     };
     // After a failed call the world may have changed (a nudged object, a half-open drawer):

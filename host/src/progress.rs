@@ -70,6 +70,25 @@ pub fn done(parts: &[Part], history: &[StepRecord]) -> usize {
     done
 }
 
+/// The skills that may not run yet, `done` of `parts` being done: those that complete a later
+/// part and not the next one, and a pick while a later part puts and the next one neither
+/// puts nor picks. Told "Press the button, then put the smaller block on the larger block",
+/// the 1.5B picked the block first and never pressed (eval-results/996a95e). Any other skill
+/// (a detection, an open the next part needs) stays the model's choice.
+pub fn out_of_turn(parts: &[Part], done: usize) -> Vec<&'static str> {
+    let Some(next) = parts.get(done) else { return Vec::new() };
+    let mut out: Vec<&'static str> = Vec::new();
+    for later in &parts[done + 1..] {
+        if later.skill != next.skill && !out.contains(&later.skill) {
+            out.push(later.skill);
+        }
+    }
+    if out.contains(&"put") && !["put", "pick"].contains(&next.skill) {
+        out.push("pick");
+    }
+    out
+}
+
 /// What the goal line names as the task: the instruction from its first part not yet done (the
 /// last part once all are), without the final stop and with a capital first letter; the whole
 /// instruction when it is one part.
@@ -142,5 +161,17 @@ mod tests {
             "Open the drawer and put the blue block in it"
         );
         assert!(parts("Sort the blocks, then wave.").is_none());
+    }
+
+    #[test]
+    fn a_later_parts_skill_waits_for_the_parts_before_it() {
+        let press = parts("Press the button, then put the smaller block on the larger block.").unwrap();
+        assert_eq!(out_of_turn(&press, 0), ["put", "pick"], "a pick before the press is out of turn");
+        assert!(out_of_turn(&press, 1).is_empty(), "pressed: the put and its pick are next");
+        assert!(out_of_turn(&press, 2).is_empty(), "all done");
+        let puts = parts("Put the red block in the bowl, then press the button.").unwrap();
+        assert_eq!(out_of_turn(&puts, 0), ["pushButton"], "the put's own pick stays offered");
+        let two = parts("Put the red block in the bowl, then put the blue block on the plate.").unwrap();
+        assert!(out_of_turn(&two, 0).is_empty(), "one skill for both parts");
     }
 }

@@ -149,8 +149,9 @@ impl Criterion {
 }
 
 /// The kind of object a label names, its last word ("block" of "red block"): comparisons are
-/// made among the candidates of one kind.
-fn class_of(label: &str) -> &str {
+/// made among the candidates of one kind, and a task's place is refused while no box of its
+/// kind is remembered.
+pub fn class_of(label: &str) -> &str {
     label.split_whitespace().last().unwrap_or("object")
 }
 

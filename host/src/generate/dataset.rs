@@ -350,7 +350,7 @@ impl Model for Recording<'_> {
         if let (Some((skill, refused)), Some(Decision::Act(action))) = (&refused, &decided)
             && *skill == action.skill
             && let Some(query) = crate::schema::first_object_name(&action.args)
-            && crate::planner::is_refused(query, refused)
+            && crate::schema::is_refused(query, refused)
         {
             return Err(ModelError::GaveUp(format!("{skill} \"{query}\", which the step grammar refuses")));
         }

@@ -20,7 +20,7 @@
 //! `<think>...</think>` instead of our headers.
 
 use crate::memory::{Candidate, names_for};
-use crate::reasoning::{GoalPick, NEXT, PLACING, goal_pattern, goal_picks, goal_tail, regex_escape, verb};
+use crate::reasoning::{GoalPick, NEXT, PLACING, class_of, goal_pattern, goal_picks, goal_tail, regex_escape, verb};
 use crate::schema::{DetectionSource, HELD_ARGUMENT};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -206,9 +206,10 @@ fn grounded(inputs: &StepInputs<'_>) -> String {
 /// the words of one feasible skill ("pick", "detect", "call taskFinish"): then the call is of
 /// that skill, and a goal that names an object of memory by its label or a property
 /// gets the writer's parameter line and that object's box, as under `grounded`. What follows
-/// "; next I " without a skill's words ("need to think") leaves the call free; the words of a
-/// skill the robot cannot call now are not offered. The feedback line is forced when the
-/// host gives one ([`StepInputs::feedback`]).
+/// "; next I " is always a feasible skill's words ("need to think" is not offered), and a put's
+/// names the held object ("put the red block ..."); the words of a skill the robot cannot call
+/// now are not offered. The feedback line is forced when the host gives one
+/// ([`StepInputs::feedback`]).
 fn bound(inputs: &StepInputs<'_>) -> String {
     let Bounds { line, parameters, .. } = inputs.bounds;
     let next = regex_escape(NEXT);
@@ -246,6 +247,13 @@ fn bound(inputs: &StepInputs<'_>) -> String {
         if call_branches(&only).is_empty() {
             continue;
         }
+        // A put names the object the gripper holds first: holding the pink block, the 1.5B
+        // said "next I put the black block on the orange block" and put the pink one there
+        // (eval-results/24dfdcc+queries).
+        let opening = match inputs.held.filter(|_| puts(name, function, inputs)) {
+            Some(held) => format!("{lead} the {}(?:[ ,.;:][^\\n]*)?", held.chars().map(any_case).collect::<String>()),
+            None => format!("{lead}{AFTER_WORDS}"),
+        };
         let mut tails = Vec::new();
         for (at, (_, pick, _)) in picks.iter().enumerate().filter(|(_, (.., t))| std::ptr::eq(*t, tool)) {
             let tail = goal_tail(name, &pick.phrase);
@@ -253,7 +261,7 @@ fn bound(inputs: &StepInputs<'_>) -> String {
             let chosen = StepInputs { candidates: std::slice::from_ref(&pick.chosen), facts: None, ..only };
             thens.push(format!("named{at} {forced} on{at} \"[/action]\""));
             rules.push(format!("named{at}[max_tokens={line}]: NAMED{at}"));
-            rules.push(format!("NAMED{at}: /{tail}/"));
+            rules.push(format!("NAMED{at}: /{tail}/ & /{opening}/"));
             rules.push(format!("on{at}: %json {}", calls_schema(&chosen)));
             tails.push(format!("(?:{tail})"));
         }
@@ -270,20 +278,23 @@ fn bound(inputs: &StepInputs<'_>) -> String {
                 tails.push(format!("(?:{lead} the [^\\n]+ {PLACING} the (?:[^\\n]* )?{place}[.,;!]?)"));
             }
         }
-        let said = if tails.is_empty() {
-            format!("/{lead}{AFTER_WORDS}/")
-        } else {
-            format!("/{lead}{AFTER_WORDS}/ & ~/{}/", tails.join("|"))
-        };
+        let said =
+            if tails.is_empty() { format!("/{opening}/") } else { format!("/{opening}/ & ~/{}/", tails.join("|")) };
         thens.push(format!("said{index} {free} skill{index} \"[/action]\""));
         rules.push(format!("said{index}[max_tokens={line}]: SAID{index}"));
         rules.push(format!("SAID{index}: {said}"));
         rules.push(format!("skill{index}: %json {}", calls_schema(&only)));
     }
-    let leads: Vec<String> = leads.iter().map(|l| format!("(?:{l})")).collect();
-    thens.push(format!("other {free} call \"[/action]\""));
-    rules.push(format!("other[max_tokens={line}]: OTHER"));
-    rules.push(format!("OTHER: /[^\\n]+/ & ~/(?:{}){AFTER_WORDS}/", leads.join("|")));
+    // What follows "; next I " is the words of a skill feasible now: a goal in other words
+    // ("try to detect", "must detect") left the call free, and the 1.5B then put a block or
+    // finished where its goal line had said it would look, five times out of five
+    // (eval-results/24dfdcc). Only with no such skill is the call left free.
+    if thens.is_empty() {
+        let leads: Vec<String> = leads.iter().map(|l| format!("(?:{l})")).collect();
+        thens.push(format!("other {free} call \"[/action]\""));
+        rules.push(format!("other[max_tokens={line}]: OTHER"));
+        rules.push(format!("OTHER: /[^\\n]+/ & ~/(?:{}){AFTER_WORDS}/", leads.join("|")));
+    }
     if !forced_task {
         rules.push(format!("step: {}", steps.join("\n    | ")));
     }
@@ -306,12 +317,7 @@ const STOPS: &[&str] =
 /// in memory is of, since the step cannot put there yet.
 fn refused_places(inputs: &StepInputs<'_>) -> Vec<String> {
     let Some(task) = inputs.task else { return Vec::new() };
-    let seen = |kind: &str| {
-        inputs
-            .candidates
-            .iter()
-            .any(|c| c.label.split_whitespace().last().is_some_and(|k| k.eq_ignore_ascii_case(kind)))
-    };
+    let seen = |kind: &str| inputs.candidates.iter().any(|c| class_of(&c.label).eq_ignore_ascii_case(kind));
     task_places(task).into_iter().filter(|place| !seen(place)).collect()
 }
 
@@ -445,17 +451,15 @@ fn call_branches(inputs: &StepInputs<'_>) -> Vec<Value> {
 const NAME_CHARS: &str = "A-Za-z0-9 '\\-";
 
 /// A regular expression of every name ([`NAME_CHARS`]) that neither is nor starts with one of
-/// `words`, in any letter case: down the tree of their letters, a text that turns off at some
-/// letter or stops short of every word's end. A query that starts with a refused one ("bowl
-/// to get the boxes I need") looks for the same thing in more words. JSON Schema has no "none
+/// `words`, nor is the first words of one, in any letter case: down the tree of their letters,
+/// a text that turns off at some letter or stops short of every word's end, but not at a space
+/// inside one. A query that starts with a refused one ("bowl to get the boxes I need") looks
+/// for the same thing in more words; one of its first words ("red" once the red button was
+/// found, "green" once the green block was) looks for less, and the 1.5B asked such queries
+/// three times on one task (`press-then-green-on-blue`, eval-results/996a95e). JSON Schema has no "none
 /// of these strings" the decoder honours; a pattern it does (an empty text is left to
 /// `minLength`).
 fn other_than(words: &[String]) -> String {
-    fn letters(c: char) -> Vec<char> {
-        let mut both = vec![c.to_ascii_lowercase(), c.to_ascii_uppercase()];
-        both.dedup();
-        both
-    }
     fn escaped(c: char) -> String {
         if "\\]^-[".contains(c) { format!("\\{c}") } else { c.to_string() }
     }
@@ -470,6 +474,9 @@ fn other_than(words: &[String]) -> String {
         if words.iter().any(|w| w.len() == depth) {
             return None;
         }
+        // The text so far is a refused word's first words ("red" of "red button"): it may not
+        // end here.
+        let inside = words.iter().any(|w| w.get(depth) == Some(&' '));
         let mut next: Vec<char> = words.iter().filter_map(|w| w.get(depth).copied()).collect();
         next.sort_unstable();
         next.dedup();
@@ -477,29 +484,42 @@ fn other_than(words: &[String]) -> String {
         for c in &next {
             let on: Vec<Vec<char>> = words.iter().filter(|w| w.get(depth) == Some(c)).cloned().collect();
             if let Some(after) = rest(&on, depth + 1) {
-                ways.push(format!("[{}]{after}", letters(*c).into_iter().map(escaped).collect::<String>()));
+                ways.push(format!("{}{after}", any_case(*c)));
             }
         }
-        Some(format!("(?:{})?", ways.join("|")))
+        Some(format!("(?:{}){}", ways.join("|"), if inside { "" } else { "?" }))
     }
     let words: Vec<Vec<char>> = words.iter().map(|w| w.to_ascii_lowercase().chars().collect()).collect();
     rest(&words, 0).unwrap_or_default()
 }
 
-/// The goal-line words that announce a detection of `query` or of a query starting with it
-/// ("detect \"block\"", "detect \"block to get\""), any case, as a regular expression.
+/// Both letter cases of `c` (just `c` when it has none).
+fn letters(c: char) -> Vec<char> {
+    let mut both = vec![c.to_ascii_lowercase(), c.to_ascii_uppercase()];
+    both.dedup();
+    both
+}
+
+/// `c` in either letter case, as a regular expression (a class for a letter, `c` escaped
+/// otherwise).
+fn any_case(c: char) -> String {
+    if c.is_ascii_alphabetic() {
+        format!("[{}]", letters(c).into_iter().collect::<String>())
+    } else {
+        regex_escape(&c.to_string())
+    }
+}
+
+/// The goal-line words that announce a detection of `query`, of a query starting with it
+/// ("detect \"block\"", "detect \"block to get\"") or of its first words ("detect \"red\""
+/// for "red button"), any case, as a regular expression.
 fn announces(query: &str) -> String {
-    let letters: String = query
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphabetic() {
-                format!("[{}{}]", c.to_ascii_lowercase(), c.to_ascii_uppercase())
-            } else {
-                regex_escape(&c.to_string())
-            }
-        })
-        .collect();
-    format!("[^\\n]*\"{letters}[^\\n]*")
+    let quoted = |text: &str| text.chars().map(any_case).collect::<String>();
+    let mut ways = vec![format!("[^\\n]*\"{}[^\\n]*", quoted(query))];
+    for (at, _) in query.match_indices(' ') {
+        ways.push(format!("[^\\n]*\"{}\"[^\\n]*", quoted(&query[..at])));
+    }
+    ways.join("|")
 }
 
 /// The call object of skill `name` with `arguments` as its arguments' schema.

@@ -20,15 +20,19 @@ fn repeated_call(records: &[StepRecord]) -> Option<String> {
     b.skill().filter(|_| same).map(str::to_string)
 }
 
-/// The successful detections since the last call that could have moved something (any other
-/// call that ran), newest first.
+/// The successful detections since the last call that could have moved something seen (any
+/// other call that ran, but a pick that took what it picked: that moves only the object now
+/// held, whose box memory drops), newest first. Holding the pink block with the plate's box in
+/// memory, the 1.5B looked for "plate" again, then for "block", five steps in all before the
+/// put (`pink-on-plate-black-on-orange`, eval-results/24dfdcc+queries).
 fn looks_since_move<'r>(records: &'r [StepRecord], is_detection: &dyn Fn(&str) -> bool) -> Vec<&'r StepRecord> {
+    let looks = |r: &&StepRecord| r.skill().is_some_and(is_detection);
     records
         .iter()
         .rev()
         .filter(|r| r.executed)
-        .take_while(|r| r.skill().is_some_and(is_detection))
-        .filter(|r| r.outcome.is_success())
+        .take_while(|r| looks(r) || (r.outcome.is_success() && r.moved.took.is_some()))
+        .filter(|r| looks(r) && r.outcome.is_success())
         .collect()
 }
 
@@ -37,7 +41,8 @@ fn query_of(record: &StepRecord) -> Option<&str> {
     crate::schema::first_object_name(record.arguments())
 }
 
-/// The detection skill and the queries the step grammar refuses now: since the last move,
+/// The detection skill and the queries the step grammar refuses now: since the last move
+/// (a pick that took something is none, [`looks_since_move`]),
 /// every query that found something and every label found (asking for them again shows
 /// the same), and in the grammar any query starting with one of them; any other stays
 /// offered. On seven medium tasks the 1.5B asked 64 detections, 13 of them the one it had
@@ -56,13 +61,6 @@ pub fn refused_queries(records: &[StepRecord], is_detection: &dyn Fn(&str) -> bo
         }
     }
     Some((skill, refused))
-}
-
-/// Whether `query` is or starts with one of `refused`, in any letter case: what the step
-/// grammar's query pattern refuses.
-pub fn is_refused(query: &str, refused: &[String]) -> bool {
-    let query = query.to_ascii_lowercase();
-    refused.iter().any(|r| query.starts_with(&r.to_ascii_lowercase()))
 }
 
 /// The skill and arguments of the last call that acted on an object without taking it (a

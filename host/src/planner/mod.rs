@@ -17,7 +17,7 @@ pub mod templates;
 
 pub use dispatch::Approval;
 use guards::repeated_effect;
-pub use guards::{is_refused, looping_skill, refused_queries};
+pub use guards::{looping_skill, refused_queries};
 
 use crate::action::{self, ParsedAction};
 use crate::annotation::Role;
@@ -775,13 +775,17 @@ impl<'a> Planner<'a> {
                 .iter()
                 .any(|t| t.get("function").unwrap_or(t).get("name").and_then(|n| n.as_str()) == Some(skill))
         };
-        let progress = crate::progress::parts(&self.task.spec.instruction)
-            .filter(|parts| parts.iter().all(|p| has_tool(p.skill)))
-            .map(|parts| crate::progress::done(&parts, memory.records()) >= parts.len());
+        // The parts also come in their order: a later part's skill waits for the ones before.
+        let parts =
+            crate::progress::parts(&self.task.spec.instruction).filter(|parts| parts.iter().all(|p| has_tool(p.skill)));
+        let done = parts.as_ref().map(|parts| crate::progress::done(parts, memory.records()));
+        let out_of_turn = parts.as_ref().zip(done).map(|(p, d)| crate::progress::out_of_turn(p, d)).unwrap_or_default();
+        let progress = parts.as_ref().zip(done).map(|(parts, done)| done >= parts.len());
         let pending = progress == Some(false);
         let all_done = progress == Some(true);
         let feasible = |skill: &str, label: Option<&str>| {
             (!all_done || self.robot.role(skill) == Role::Finish)
+                && !out_of_turn.contains(&skill)
                 && looping.as_deref() != Some(skill)
                 && done_on.as_ref().is_none_or(|(s, l)| s != skill || label.is_none_or(|x| !x.eq_ignore_ascii_case(l)))
                 && !((blind || pending) && self.robot.role(skill) == Role::Finish)

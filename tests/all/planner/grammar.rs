@@ -506,6 +506,10 @@ fn since_the_last_move_a_query_that_found_something_and_the_labels_found_are_not
         }
         for label in &found {
             assert!(!offers(lark, label) && !offers(lark, &label.to_uppercase()), "{label}: found since the last move");
+            // Nor its first words, which look for less of it; other words after them may.
+            let (first, _) = label.split_once(' ').expect("a colour and a kind");
+            assert!(!offers(lark, first) && !offers(lark, &first.to_uppercase()), "{first}: the start of {label}");
+            assert!(offers(lark, &format!("{first} cube")), "{first} cube: another query");
         }
         for query in ["bloc", "cup", "drawer handle", "kid's cup", "x-ray 2"] {
             assert!(offers(lark, query), "{query}: another query");
@@ -517,6 +521,88 @@ fn since_the_last_move_a_query_that_found_something_and_the_labels_found_are_not
     }
     assert!(offers(&model.seen[1], "bowl"), "not asked yet");
     assert!(!offers(&model.seen[2], "bowl") && !offers(&model.seen[2], "bowl to get the boxes I need"));
+}
+
+#[test]
+fn a_pick_moves_only_what_it_took_so_what_was_found_before_it_stays_refused_until_a_put() {
+    let mut task = task::Task::load("pick-largest-block").unwrap();
+    // Two parts: after the first put, looking on is offered.
+    task.spec.instruction = "Put the largest block in the bowl, then put the smallest block in the bowl.".into();
+    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
+    let found = |query: &str| {
+        let seen = robot.call("2dDetection", &serde_json::json!({ "object": query })).unwrap().result.unwrap();
+        seen.as_array()
+            .unwrap()
+            .iter()
+            .map(|d| (d["label"].as_str().unwrap().to_string(), d["box"].clone()))
+            .collect::<Vec<_>>()
+    };
+    let blocks = found("block");
+    let (label, bbox) = blocks.first().expect("blocks on the table").clone();
+    let (_, bowl) = found("bowl").into_iter().next().expect("a bowl");
+    let boxed = |b: &serde_json::Value| b.to_string().replace(',', ", ");
+    let call = |query: &str| format!(r#"{{"name": "2dDetection", "arguments": {{"object": "{query}"}}}}"#);
+    let pick = format!(r#"{{"name": "pick", "arguments": {{"object": "{label}", "box": {}}}}}"#, boxed(&bbox));
+    let put = format!(
+        r#"{{"name": "put", "arguments": {{"object1": "{label}", "object2": "bowl", "box": {}}}}}"#,
+        boxed(&bowl)
+    );
+    let finish = r#"{"name": "taskFinish", "arguments": {}}"#.to_string();
+    let replies: Vec<&'static str> = [call("block"), pick, call("bowl"), put, finish]
+        .iter()
+        .map(|r| &*Box::leak(plain_step("a.", r).into_boxed_str()))
+        .collect();
+    let mut model = Grammars { replies, seen: vec![], feedback: vec![] };
+    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
+    let opts = RunOptions { constrain: Constrain::Full, ..options(&task, MemoryMode::Compact) };
+    Planner::new(&robot, &task, opts, None).run(&mut model, &mut Recorder::default()).unwrap();
+    assert!(model.feedback[2].starts_with("pick succeeded"), "{}", model.feedback[2]);
+    let offers = |step: usize, query: &str| {
+        grammar_accepts(&regex_lite_lift(&model.seen[step - 1]), &plain_step("a.", &call(query))).unwrap()
+    };
+    // Holding the block: the blocks' boxes other than its own are where they were.
+    assert!(!offers(3, "block"), "found before the pick, which moved only the block it took");
+    for (other, _) in &blocks {
+        assert!(!offers(3, other), "{other}: found before the pick");
+    }
+    assert!(offers(3, "bowl"), "not asked yet");
+    // The put moved a block where no box shows it: looking again is offered.
+    assert!(model.feedback[4].starts_with("put succeeded"), "{}", model.feedback[4]);
+    assert!(offers(5, "block") && offers(5, "bowl"), "after the put");
+}
+
+#[test]
+fn a_later_parts_skill_is_not_offered_before_the_parts_before_it_are_done() {
+    let path = repo_root().join("tasks/lightplan-sim/press-then-green-on-blue.json");
+    let task = task::Task::load(path.to_str().unwrap()).unwrap();
+    assert!(task.spec.instruction.starts_with("Press"), "{}", task.spec.instruction);
+    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
+    let look = |query: &str| {
+        let seen = robot.call("2dDetection", &serde_json::json!({ "object": query })).unwrap().result.unwrap();
+        let first = seen.as_array().unwrap()[0].clone();
+        (first["label"].as_str().unwrap().to_string(), first["box"].to_string().replace(',', ", "))
+    };
+    let (button, button_box) = look("button");
+    let (block, block_box) = look("block");
+    let call = |query: &str| format!(r#"{{"name": "2dDetection", "arguments": {{"object": "{query}"}}}}"#);
+    let press = format!(r#"{{"name": "pushButton", "arguments": {{"object": "{button}", "box": {button_box}}}}}"#);
+    let pick = format!(r#"{{"name": "pick", "arguments": {{"object": "{block}", "box": {block_box}}}}}"#);
+    let finish = r#"{"name": "taskFinish", "arguments": {}}"#.to_string();
+    let replies: Vec<&'static str> = [call("button"), call("block"), press.clone(), call("plate"), finish]
+        .iter()
+        .map(|r| &*Box::leak(plain_step("a.", r).into_boxed_str()))
+        .collect();
+    let mut model = Grammars { replies, seen: vec![], feedback: vec![] };
+    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
+    let opts = RunOptions { constrain: Constrain::Full, ..options(&task, MemoryMode::Compact) };
+    Planner::new(&robot, &task, opts, None).run(&mut model, &mut Recorder::default()).unwrap();
+    let offers = |step: usize, call: &str| {
+        grammar_accepts(&regex_lite_lift(&model.seen[step - 1]), &plain_step("a.", call)).unwrap()
+    };
+    assert!(offers(3, &press), "the press is the first part");
+    assert!(!offers(3, &pick), "the put's pick waits for the press:\n{}", model.seen[2]);
+    assert!(model.feedback[3].starts_with("pushButton succeeded"), "{}", model.feedback[3]);
+    assert!(offers(4, &pick), "pressed: the pick is offered");
 }
 
 #[test]
@@ -622,9 +708,28 @@ fn the_bound_grammar_forces_the_hosts_feedback_line() {
     );
 }
 
+/// What the planner tells a step beyond the boxes: the last feedback, the queries refused
+/// since the last move, the task.
+#[derive(Clone, Copy, Default)]
+struct Told<'a> {
+    feedback: Option<&'a str>,
+    looked: Option<(&'a str, &'a [String])>,
+    task: Option<&'a str>,
+}
+
 /// The tabletop pack's step grammar over [`blocks`], with the feasibility check and the held
 /// object given.
 fn tabletop_step(constrain: Constrain, feasible: &dyn Fn(&str, Option<&str>) -> bool, held: Option<&str>) -> String {
+    tabletop_grammar(constrain, feasible, held, Told::default())
+}
+
+/// [`tabletop_step`] with what the planner told the step.
+fn tabletop_grammar(
+    constrain: Constrain,
+    feasible: &dyn Fn(&str, Option<&str>) -> bool,
+    held: Option<&str>,
+    told: Told<'_>,
+) -> String {
     let (_, tools, sources) = packs().into_iter().find(|(name, ..)| name == "tabletop").expect("the tabletop pack");
     let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
     let candidates = blocks();
@@ -636,9 +741,9 @@ fn tabletop_step(constrain: Constrain, feasible: &dyn Fn(&str, Option<&str>) -> 
         facts: None,
         feasible,
         held,
-        feedback: None,
-        looked: None,
-        task: None,
+        feedback: told.feedback,
+        looked: told.looked,
+        task: told.task,
     };
     grammar::build(constrain, Style::Native { reasoning: true }, &inputs).expect("a grammar unless off")
 }
@@ -680,31 +785,22 @@ fn the_bound_grammar_ties_the_call_to_the_step_the_goal_announces() {
     let loosely = format!("{task}; next I pick up the red block and put it away.");
     assert!(accepts(&loosely, "its box.", red));
     assert!(!accepts(&loosely, "the query is \"drawer\".", detect), "a detection after a goal that picks");
-    // Goals in other words leave the call free.
+    // A goal line without the writer's "; next I " leaves the call free; after it, the words
+    // are a feasible skill's (the 1.5B wrote "try to detect" and put, "must detect" and finished).
     assert!(accepts("I need the drawer first.", "the query is \"drawer\".", detect));
-    assert!(accepts(&format!("{task}; next I need to look."), "the query is \"drawer\".", detect));
-    assert!(accepts(&format!("{task}; next I need to look."), "its box.", red));
+    for other in ["need to look.", "try to detect \"drawer\".", "must detect \"drawer\"."] {
+        let goal = format!("{task}; next I {other}");
+        assert!(!accepts(&goal, "the query is \"drawer\".", detect), "{other}");
+        assert!(!accepts(&goal, "its box.", red), "{other}");
+    }
 }
 
 #[test]
 fn under_bound_a_put_names_no_place_of_the_task_memory_holds_no_box_of() {
-    let (_, tools, sources) = packs().into_iter().find(|(name, ..)| name == "tabletop").expect("the tabletop pack");
-    let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
-    let candidates = blocks();
     let task = "Put the red block on the plate, then put the green block in the bowl";
-    let inputs = StepInputs {
-        tools: &tools,
-        sources: &lookup,
-        candidates: &candidates,
-        bounds: unbounded(),
-        facts: None,
-        feasible: &|skill, label| skill != "pick" || label.is_none(),
-        held: Some("red block"),
-        feedback: Some("pick succeeded."),
-        looked: None,
-        task: Some(task),
-    };
-    let lark = grammar::build(Constrain::Bound, Style::Native { reasoning: true }, &inputs).unwrap();
+    let told = Told { feedback: Some("pick succeeded."), task: Some(task), ..Told::default() };
+    let feasible = |skill: &str, label: Option<&str>| skill != "pick" || label.is_none();
+    let lark = tabletop_grammar(Constrain::Bound, &feasible, Some("red block"), told);
     let accepts = |words: &str, parameters: &str, call: &str| {
         let reply = format!(
             "Feedback: pick succeeded.\nGoal: {task}; next I {words}\nParameters: {parameters}\n[action]{call}[/action]"
@@ -732,7 +828,13 @@ fn under_bound_a_put_names_no_place_of_the_task_memory_holds_no_box_of() {
     let yellow_line = "the yellow block's box is [300, 20, 400, 120].";
     assert!(accepts("put the red block on the yellow block.", yellow_line, &on_yellow));
     // A put that names no place leaves the call free; looking for the plate is offered.
-    assert!(accepts("put it down.", "its box.", &on_yellow));
+    assert!(accepts("put the red block down.", "its box.", &on_yellow));
+    // It names the block the gripper holds, and no other (the 1.5B, holding the pink block,
+    // said it put the black one and put the pink one there).
+    assert!(!accepts("put it down.", "its box.", &on_yellow), "the held block unnamed");
+    assert!(!accepts("put the green block on the yellow block.", yellow_line, &on_yellow), "another block");
+    assert!(accepts("put the Red Block on the yellow block.", yellow_line, &on_yellow), "any letter case");
+    assert!(!accepts("put the red blocks on the yellow block.", yellow_line, &on_yellow), "more letters");
     let detect = r#"{"name": "2dDetection", "arguments": {"object": "plate"}}"#;
     assert!(accepts("detect \"plate\" to get the boxes I need.", "the query is \"plate\".", detect));
 }
@@ -754,27 +856,14 @@ fn a_put_names_the_object_the_gripper_holds() {
 
 #[test]
 fn under_bound_a_refused_query_is_neither_announced_nor_called() {
-    let (_, tools, sources) = packs().into_iter().find(|(name, ..)| name == "tabletop").expect("the tabletop pack");
-    let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
-    let candidates = blocks();
-    let asked = vec!["block".to_string()];
+    let asked = vec!["block".to_string(), "red block".to_string()];
     let task = "Put the red block in the bowl";
-    let inputs = StepInputs {
-        tools: &tools,
-        sources: &lookup,
-        candidates: &candidates,
-        bounds: unbounded(),
-        facts: None,
-        feasible: &|_, _| true,
-        held: None,
-        feedback: Some("the detection succeeded and found 2: red block, blue block."),
-        looked: Some(("2dDetection", &asked)),
-        task: Some(task),
-    };
-    let lark = grammar::build(Constrain::Bound, Style::Native { reasoning: true }, &inputs).unwrap();
+    let feedback = "the detection succeeded and found 2: red block, blue block.";
+    let told = Told { feedback: Some(feedback), looked: Some(("2dDetection", &asked)), task: Some(task) };
+    let lark = tabletop_grammar(Constrain::Bound, &|_, _| true, None, told);
     let accepts = |words: &str, query: &str| {
         let call = format!(r#"{{"name": "2dDetection", "arguments": {{"object": "{query}"}}}}"#);
-        let reply = bound_step(inputs.feedback.unwrap(), task, words, &call);
+        let reply = bound_step(feedback, task, words, &call);
         grammar_accepts(&lark, &reply).unwrap_or_else(|e| panic!("{e}\n{lark}"))
     };
     assert!(accepts("detect \"bowl\" to get the boxes I need.", "bowl"), "{lark}");
@@ -783,4 +872,8 @@ fn under_bound_a_refused_query_is_neither_announced_nor_called() {
     assert!(!accepts("detect \"bowl\" to get the boxes I need.", "block"), "called under another goal");
     assert!(!accepts("detect \"block to get the boxes I need\".", "block to get the boxes I need"), "more words");
     assert!(accepts("detect \"bloc\" to get the boxes I need.", "bloc"), "another query, however close");
+    // The first words of a refused label look for less of it.
+    assert!(!accepts("detect \"red\" to get the boxes I need.", "bowl"), "announced: the start of \"red block\"");
+    assert!(!accepts("detect \"bowl\" to get the boxes I need.", "Red"), "called: the start of \"red block\"");
+    assert!(accepts("detect \"red cube\" to get the boxes I need.", "red cube"), "other words after it");
 }
