@@ -31,6 +31,7 @@ pub mod pack;
 pub mod plan;
 pub mod planner;
 pub mod progress;
+pub mod queries;
 pub mod reasoning;
 pub mod robot;
 pub mod runtime;

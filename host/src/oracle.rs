@@ -14,8 +14,8 @@ use crate::annotation::Role;
 use crate::capability::sim::SimBackend;
 use crate::goal::{self, GoalReport};
 use crate::memory::{StepRecord, executed};
+use crate::queries::{is_refused, query_words};
 use crate::robot::{LoadError, Robot, UnknownSkill, WorldError};
-use crate::schema::is_refused;
 use crate::task::{PUT, Task, call_sees};
 use lightplanner_sim::{Category, ObjectState, Shape, World};
 use serde::{Deserialize, Serialize};
@@ -218,15 +218,19 @@ pub fn next_action(task: &Task, history: &[StepRecord], truth: &dyn GroundTruth)
     };
     let Some(detection) = latest else { return detect_again(None) };
     // A query that found something is not asked again at once (the step grammar refuses it,
-    // `planner::refused_queries`): right after one, ask by the target's label, else its kind.
+    // `planner::refused_queries`): right after one, ask by the target's label, else its kind,
+    // where that is a name the step grammar offers (`queries::query_words`).
     let redetect = || {
         let asked = query_of(detection);
         let just_found =
             executed(history).next_back().is_some_and(|l| std::ptr::eq(l, detection)) && detection.outcome.is_success();
         let kind = crate::reasoning::class_of(&label);
         let refused: Vec<String> = asked.into_iter().map(str::to_string).collect();
-        let query =
-            if just_found { [label.as_str(), kind].into_iter().find(|q| !is_refused(q, &refused)) } else { asked };
+        // By a name a model could ask too: the target's label once a detection showed it.
+        let is_detection = |skill: &str| task.skills.role(skill) == Role::Detection;
+        let names = query_words(&task.spec.instruction, history, &is_detection);
+        let offered = |q: &&str| !is_refused(q, &refused) && names.iter().any(|n| n == q);
+        let query = if just_found { [label.as_str(), kind].into_iter().find(offered) } else { asked };
         detect_again(query.or(asked))
     };
     // After a failed call the world may have changed (a nudged object, a half-open drawer):

@@ -21,6 +21,12 @@ fn completing_skill(verb: &str) -> Option<&'static str> {
     }
 }
 
+/// Whether `word` (lower case) is a verb a part of an instruction may begin with: a skill's,
+/// no object's name.
+pub fn is_skill_verb(word: &str) -> bool {
+    completing_skill(word).is_some()
+}
+
 /// One part of an instruction: its words (without the final stop) and the skill whose success
 /// completes it.
 #[derive(Debug, Clone, PartialEq, Eq)]

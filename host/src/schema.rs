@@ -44,19 +44,6 @@ pub fn first_object_name(arguments: &Value) -> Option<&str> {
     OBJECT_ARGUMENTS.iter().find_map(|f| arguments.get(*f)).and_then(Value::as_str)
 }
 
-/// Whether detection query `query` is or starts with one of `refused`, or is its first words
-/// ("red" of "red button"), in any letter case: a query that starts with a refused one ("bowl
-/// to get the boxes I need") looks for the same thing in more words, one of its first words
-/// for less of it. What the step grammar's query pattern refuses, and what the oracle and the
-/// dataset writer keep clear of, so the three agree.
-pub fn is_refused(query: &str, refused: &[String]) -> bool {
-    let query = query.to_ascii_lowercase();
-    refused
-        .iter()
-        .map(|r| r.to_ascii_lowercase())
-        .any(|r| query.starts_with(&r) || r.strip_prefix(query.as_str()).is_some_and(|after| after.starts_with(' ')))
-}
-
 /// An argument JSON Schema cannot fully describe: its value must be a box that a detection of
 /// this run returned (`"x-lightplanner-source": "detection"`). The step grammar offers only
 /// remembered boxes there, and the planner re-checks every call (`planner::references`).

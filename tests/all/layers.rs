@@ -24,6 +24,7 @@ const LAYERS: &[&[&str]] = &[
     &["memory"],
     &["progress"],
     &["reasoning", "plan"],
+    &["queries"],
     &["capability"],
     &["runtime"],
     &["pack"],

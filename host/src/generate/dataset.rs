@@ -350,9 +350,23 @@ impl Model for Recording<'_> {
         if let (Some((skill, refused)), Some(Decision::Act(action))) = (&refused, &decided)
             && *skill == action.skill
             && let Some(query) = crate::schema::first_object_name(&action.args)
-            && crate::schema::is_refused(query, refused)
+            && crate::queries::is_refused(query, refused)
         {
             return Err(ModelError::GaveUp(format!("{skill} \"{query}\", which the step grammar refuses")));
+        }
+        // Nor a query no word of the instruction or of a detection so far names (the oracle
+        // knows the hidden block is the gold one; a model cannot).
+        if let Some(Decision::Act(action)) = &decided
+            && is_detection(&action.skill)
+            && let Some(query) = crate::schema::first_object_name(&action.args)
+            && !crate::queries::query_words(&self.task.spec.instruction, request.history, &is_detection)
+                .iter()
+                .any(|name| name == query)
+        {
+            return Err(ModelError::GaveUp(format!(
+                "{} \"{query}\", a name the step grammar does not offer",
+                action.skill
+            )));
         }
         let due = match (self.plan, &decided) {
             (Some(plan), Some(Decision::Act(action))) if self.injected.is_none() && action.step == plan.step => {

@@ -120,16 +120,29 @@ pub struct StepInputs<'a> {
     /// The host's feedback line on the last outcome (the reasoning writer's, as the worked
     /// examples have it), forced under [`Constrain::Bound`]; `None`: the model writes its own.
     pub feedback: Option<&'a str>,
-    /// The detection skill and the queries it may not be asked now (`crate::planner::refused_queries`):
-    /// its query is a name ([`NAME_CHARS`]) that neither is nor starts with one of them, in the
-    /// call and in the goal line; any other query is offered, so a model that looked in vain
-    /// can look for something else instead of being pushed to act. `None`: queries as the
-    /// skill's schema allows.
-    pub looked: Option<(&'a str, &'a [String])>,
+    /// What the detection skill may be asked now ([`Queries`]); `None`: queries as the skill's
+    /// schema allows.
+    pub looked: Option<Queries<'a>>,
     /// What is left of the task, as the goal line names it before [`NEXT`]
     /// ([`crate::progress::remaining`]), forced under [`Constrain::Bound`] with the feedback
     /// line; `None`: the model writes its own goal.
     pub task: Option<&'a str>,
+}
+
+/// What a detection may be asked now.
+#[derive(Debug, Clone, Copy)]
+pub struct Queries<'a> {
+    /// The detection skill.
+    pub skill: &'a str,
+    /// The queries it may not be asked (`crate::planner::refused_queries`): no query is one
+    /// of them, starts with one or is one's first words ([`crate::queries::is_refused`]), in
+    /// the call and in the goal line, so a model that looked in vain can look for something
+    /// else instead of being pushed to act.
+    pub refused: &'a [String],
+    /// The queries it may be asked, refused ones left out (`crate::queries::query_words`: the
+    /// names the instruction and the detections so far give); `None`: any name
+    /// ([`NAME_CHARS`]). None left: the skill is not offered.
+    pub allowed: Option<&'a [String]>,
 }
 
 /// The Lark grammar of the next reply; `None` with [`Constrain::Off`].
@@ -266,8 +279,8 @@ fn bound(inputs: &StepInputs<'_>) -> String {
             tails.push(format!("(?:{tail})"));
         }
         // A refused query is not announced either.
-        for (_, queries) in inputs.looked.iter().filter(|(skill, _)| *skill == name) {
-            tails.extend(queries.iter().map(|query| format!("(?:{})", announces(query))));
+        for looked in inputs.looked.iter().filter(|q| q.skill == name) {
+            tails.extend(looked.refused.iter().map(|query| format!("(?:{})", announces(query))));
         }
         // A put names no place of the task memory holds no box of: holding the pink block with
         // only blocks detected, the 1.5B said "put the pink block on the plate" and put it on
@@ -429,11 +442,23 @@ fn call_branches(inputs: &StepInputs<'_>) -> Vec<Value> {
         }
         let asked =
             crate::schema::OBJECT_ARGUMENTS.iter().find(|f| parameters.pointer(&format!("/properties/{f}")).is_some());
-        if let Some((_, queries)) = inputs.looked.filter(|(skill, _)| *skill == name)
+        if let Some(looked) = inputs.looked.filter(|q| q.skill == name)
             && let Some(field) =
                 asked.and_then(|f| parameters.pointer_mut(&format!("/properties/{f}"))).and_then(Value::as_object_mut)
         {
-            field.insert("pattern".into(), Value::from(format!("^{}$", other_than(queries))));
+            match looked.allowed {
+                Some(allowed) => {
+                    let offered: Vec<&String> =
+                        allowed.iter().filter(|q| !crate::queries::is_refused(q, looked.refused)).collect();
+                    if offered.is_empty() {
+                        continue;
+                    }
+                    field.insert("enum".into(), json!(offered));
+                }
+                None => {
+                    field.insert("pattern".into(), Value::from(format!("^{}$", other_than(looked.refused))));
+                }
+            }
         }
         let present = |field: &str| parameters.pointer(&format!("/properties/{field}")).is_some();
         let sources: Vec<DetectionSource> = (inputs.sources)(name).into_iter().filter(|s| present(&s.field)).collect();

@@ -756,7 +756,7 @@ impl<'a> Planner<'a> {
             .filter(|(skill, _)| Some(skill) == detector.as_ref())
             .map(|(_, queries)| queries)
             .unwrap_or_default();
-        let looked = detector.map(|skill| (skill, refused));
+        let allowed = crate::queries::query_words(&self.task.spec.instruction, memory.records(), &is_detection);
         let done_on = repeated_effect(memory.records(), &is_detection).and_then(|(skill, args)| {
             let field = self.robot.detection_sources(skill).into_iter().next()?.field;
             let label = feasibility.label_of(&crate::robot::feasible::box_of(args, &field)?)?;
@@ -806,7 +806,11 @@ impl<'a> Planner<'a> {
             feasible: &feasible,
             held: if feasibility.holding == Some(false) { None } else { feasibility.tracked.held_label.as_deref() },
             feedback: feedback.as_deref(),
-            looked: looked.as_ref().map(|(skill, queries)| (skill.as_str(), queries.as_slice())),
+            looked: detector.as_deref().map(|skill| grammar::Queries {
+                skill,
+                refused: &refused,
+                allowed: (self.options.constrain == grammar::Constrain::Bound).then_some(allowed.as_slice()),
+            }),
             task: task.as_deref(),
         };
         grammar::build(self.options.constrain, style, &inputs)

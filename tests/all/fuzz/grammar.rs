@@ -8,7 +8,7 @@ use lightplanner::Robot;
 use lightplanner::llm::constrain::grammar_walk;
 use lightplanner::memory::Candidate;
 use lightplanner::planner::dispatch;
-use lightplanner::planner::grammar::{self, Bounds, Constrain, StepInputs, Style};
+use lightplanner::planner::grammar::{self, Bounds, Constrain, Queries, StepInputs, Style};
 use lightplanner::task::Task;
 use proptest::prelude::*;
 use rand::rngs::ChaCha8Rng;
@@ -61,6 +61,11 @@ fn every_reply_the_grammar_accepts_passes_the_validator() {
             vec!["block".into(), "bowl".into()],
             vec!["a-b]^[c".into(), "the \"odd\" cup\\".into(), "b".into()],
         ];
+        let allowed: [Option<Vec<String>>; 3] = [
+            None,
+            Some(vec!["block".into(), "red block".into(), "bowl".into(), "plate".into()]),
+            Some(vec!["a-b]^[c d".into(), "the \"odd\" cup\\".into(), "cup".into()]),
+        ];
         let inputs = StepInputs {
             tools: &tools,
             sources: &sources,
@@ -75,7 +80,9 @@ fn every_reply_the_grammar_accepts_passes_the_validator() {
                 [set],
             // Queries refused, which no query may be or start with (class characters and
             // quotes in the last); queries are names.
-            looked: Some(("2dDetection", &asked[set][..])),
+            // and, in the last two sets, the names a query may be (quotes and class
+            // characters in the last).
+            looked: Some(Queries { skill: "2dDetection", refused: &asked[set][..], allowed: allowed[set].as_deref() }),
             // What is left of the task, forced with the feedback line (quotes in the last).
             task: [None, Some("Put the red block in the bowl"), Some("Put the \"odd\" cup\\ away")][set],
         };

@@ -9,7 +9,7 @@ use lightplanner::memory::Candidate;
 use lightplanner::model::scripted::ScriptedModel;
 use lightplanner::oracle::SimTruth;
 use lightplanner::pack::manifest::PackManifest;
-use lightplanner::planner::grammar::{self, Bounds, Constrain, StepInputs, Style};
+use lightplanner::planner::grammar::{self, Bounds, Constrain, Queries, StepInputs, Style};
 use lightplanner::schema::{DetectionSource, SkillSchema};
 use lightplanner::task;
 use serde_json::Value;
@@ -572,6 +572,35 @@ fn a_pick_moves_only_what_it_took_so_what_was_found_before_it_stays_refused_unti
 }
 
 #[test]
+fn the_queries_offered_are_the_names_of_the_instruction_and_of_what_was_found() {
+    let instruction = "Put the smallest block on the largest block, then press the red button only.";
+    let is_detection = |skill: &str| skill == "2dDetection";
+    let names = lightplanner::queries::query_words(instruction, &[], &is_detection);
+    for name in ["block", "smallest block", "red button", "button", "red"] {
+        assert!(names.iter().any(|n| n == name), "{name}: {names:?}");
+    }
+    for word in ["put", "press", "the", "on", "then", "only", "block on", "put the", ""] {
+        assert!(!names.iter().any(|n| n == word), "{word:?}: {names:?}");
+    }
+    let found =
+        serde_json::json!([{"label": "Green Cube", "box": [1, 2, 3, 4]}, {"label": "drawer", "box": [5, 6, 7, 8]}]);
+    let outcome = lightplanner::Outcome {
+        skill: "2dDetection".into(),
+        status: lightplanner::outcome::Status::Success,
+        result: Some(found),
+        feedback: None,
+        cause: None,
+        violations: vec![],
+    };
+    let look =
+        lightplanner::memory::StepRecord::call(1, "2dDetection", serde_json::json!({"object": "block"}), outcome);
+    let names = lightplanner::queries::query_words(instruction, &[look], &is_detection);
+    for name in ["green cube", "cube", "drawer", "drawer handle", "handle"] {
+        assert!(names.iter().any(|n| n == name), "{name}: {names:?}");
+    }
+}
+
+#[test]
 fn a_later_parts_skill_is_not_offered_before_the_parts_before_it_are_done() {
     let path = repo_root().join("tasks/lightplan-sim/press-then-green-on-blue.json");
     let task = task::Task::load(path.to_str().unwrap()).unwrap();
@@ -646,7 +675,7 @@ fn a_press_that_succeeded_is_not_offered_again_on_that_button_while_only_detecti
     let words = |call: &str| match call {
         c if c.contains("pushButton") => "press it.",
         c if c.contains("taskFinish") => "call taskFinish: done.",
-        c if c.contains("\"block\"") => "detect \"block\" now.",
+        c if c.contains("\"button\"") => "detect \"button\" now.",
         _ => "detect \"red button\" again.",
     };
     let replies: Vec<&'static str> = [detect, &press, detect, finish]
@@ -665,7 +694,7 @@ fn a_press_that_succeeded_is_not_offered_again_on_that_button_while_only_detecti
     assert!(offers(2, &press), "the first press is offered:\n{}", model.seen[1]);
     assert!(model.feedback[2].starts_with("pushButton succeeded"), "{}", model.feedback[2]);
     assert!(!offers(4, &press), "pressed, then only looked: the same press again is not offered");
-    let elsewhere = r#"{"name": "2dDetection", "arguments": {"object": "block"}}"#;
+    let elsewhere = r#"{"name": "2dDetection", "arguments": {"object": "button"}}"#;
     assert!(offers(4, finish) && offers(4, elsewhere), "finishing and looking stay offered");
     assert!(!offers(4, detect), "but not the query that just found the button");
     assert!(offers(3, detect), "the press moved something: the same query is offered again after it");
@@ -713,7 +742,7 @@ fn the_bound_grammar_forces_the_hosts_feedback_line() {
 #[derive(Clone, Copy, Default)]
 struct Told<'a> {
     feedback: Option<&'a str>,
-    looked: Option<(&'a str, &'a [String])>,
+    looked: Option<Queries<'a>>,
     task: Option<&'a str>,
 }
 
@@ -859,7 +888,8 @@ fn under_bound_a_refused_query_is_neither_announced_nor_called() {
     let asked = vec!["block".to_string(), "red block".to_string()];
     let task = "Put the red block in the bowl";
     let feedback = "the detection succeeded and found 2: red block, blue block.";
-    let told = Told { feedback: Some(feedback), looked: Some(("2dDetection", &asked)), task: Some(task) };
+    let looked = Queries { skill: "2dDetection", refused: &asked, allowed: None };
+    let told = Told { feedback: Some(feedback), looked: Some(looked), task: Some(task) };
     let lark = tabletop_grammar(Constrain::Bound, &|_, _| true, None, told);
     let accepts = |words: &str, query: &str| {
         let call = format!(r#"{{"name": "2dDetection", "arguments": {{"object": "{query}"}}}}"#);
@@ -872,6 +902,17 @@ fn under_bound_a_refused_query_is_neither_announced_nor_called() {
     assert!(!accepts("detect \"bowl\" to get the boxes I need.", "block"), "called under another goal");
     assert!(!accepts("detect \"block to get the boxes I need\".", "block to get the boxes I need"), "more words");
     assert!(accepts("detect \"bloc\" to get the boxes I need.", "bloc"), "another query, however close");
+    // Under bound a query is one of the names the instruction and the detections give.
+    let allowed: Vec<String> = ["block", "red block", "bowl", "red cube"].map(String::from).to_vec();
+    let looked = Queries { skill: "2dDetection", refused: &asked, allowed: Some(&allowed) };
+    let named = tabletop_grammar(Constrain::Bound, &|_, _| true, None, Told { looked: Some(looked), ..told });
+    let names = |query: &str| {
+        let call = format!(r#"{{"name": "2dDetection", "arguments": {{"object": "{query}"}}}}"#);
+        grammar_accepts(&named, &bound_step(feedback, task, "detect \"it\" now.", &call)).unwrap()
+    };
+    assert!(names("bowl") && names("red cube"), "{named}");
+    assert!(!names("bottle") && !names("bloc"), "no name the task or a detection gives");
+    assert!(!names("block") && !names("red block"), "a name given, but refused");
     // The first words of a refused label look for less of it.
     assert!(!accepts("detect \"red\" to get the boxes I need.", "bowl"), "announced: the start of \"red block\"");
     assert!(!accepts("detect \"bowl\" to get the boxes I need.", "Red"), "called: the start of \"red block\"");
