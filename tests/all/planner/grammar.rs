@@ -523,6 +523,17 @@ fn since_the_last_move_a_query_that_found_something_and_the_labels_found_are_not
     assert!(!offers(&model.seen[2], "bowl") && !offers(&model.seen[2], "bowl to get the boxes I need"));
 }
 
+/// `task` run at seed 0 under `--constrain full` on these calls, one per step with a plain
+/// reasoning line: the model that saw each step's grammar and feedback.
+fn scripted_full(task: &task::Task, calls: &[String]) -> Grammars {
+    let replies = calls.iter().map(|r| &*Box::leak(plain_step("a.", r).into_boxed_str())).collect();
+    let mut model = Grammars { replies, seen: vec![], feedback: vec![] };
+    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
+    let opts = RunOptions { constrain: Constrain::Full, ..options(task, MemoryMode::Compact) };
+    Planner::new(&robot, task, opts, None).run(&mut model, &mut Recorder::default()).unwrap();
+    model
+}
+
 #[test]
 fn a_pick_moves_only_what_it_took_so_what_was_found_before_it_stays_refused_until_a_put() {
     let mut task = task::Task::load("pick-largest-block").unwrap();
@@ -548,14 +559,7 @@ fn a_pick_moves_only_what_it_took_so_what_was_found_before_it_stays_refused_unti
         boxed(&bowl)
     );
     let finish = r#"{"name": "taskFinish", "arguments": {}}"#.to_string();
-    let replies: Vec<&'static str> = [call("block"), pick, call("bowl"), put, finish]
-        .iter()
-        .map(|r| &*Box::leak(plain_step("a.", r).into_boxed_str()))
-        .collect();
-    let mut model = Grammars { replies, seen: vec![], feedback: vec![] };
-    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
-    let opts = RunOptions { constrain: Constrain::Full, ..options(&task, MemoryMode::Compact) };
-    Planner::new(&robot, &task, opts, None).run(&mut model, &mut Recorder::default()).unwrap();
+    let model = scripted_full(&task, &[call("block"), pick, call("bowl"), put, finish]);
     assert!(model.feedback[2].starts_with("pick succeeded"), "{}", model.feedback[2]);
     let offers = |step: usize, query: &str| {
         grammar_accepts(&regex_lite_lift(&model.seen[step - 1]), &plain_step("a.", &call(query))).unwrap()
@@ -617,14 +621,7 @@ fn a_later_parts_skill_is_not_offered_before_the_parts_before_it_are_done() {
     let press = format!(r#"{{"name": "pushButton", "arguments": {{"object": "{button}", "box": {button_box}}}}}"#);
     let pick = format!(r#"{{"name": "pick", "arguments": {{"object": "{block}", "box": {block_box}}}}}"#);
     let finish = r#"{"name": "taskFinish", "arguments": {}}"#.to_string();
-    let replies: Vec<&'static str> = [call("button"), call("block"), press.clone(), call("plate"), finish]
-        .iter()
-        .map(|r| &*Box::leak(plain_step("a.", r).into_boxed_str()))
-        .collect();
-    let mut model = Grammars { replies, seen: vec![], feedback: vec![] };
-    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
-    let opts = RunOptions { constrain: Constrain::Full, ..options(&task, MemoryMode::Compact) };
-    Planner::new(&robot, &task, opts, None).run(&mut model, &mut Recorder::default()).unwrap();
+    let model = scripted_full(&task, &[call("button"), call("block"), press.clone(), call("plate"), finish]);
     let offers = |step: usize, call: &str| {
         grammar_accepts(&regex_lite_lift(&model.seen[step - 1]), &plain_step("a.", call)).unwrap()
     };
