@@ -69,6 +69,10 @@ pub struct Moved {
     /// eval-results/745a0c0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub drawer: Option<String>,
+    /// The box of an object the gripper put something on (a block, not a plate or a bowl): a
+    /// pick there now takes what lies on top.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub covered: Option<[f64; 4]>,
 }
 
 impl StepRecord {
@@ -141,10 +145,11 @@ impl Memory {
     /// gripper took the object at its box, or it is (the handle of) a drawer that slid.
     fn moved_since(&self, step: usize, seen: &Seen) -> bool {
         let drawer = crate::annotation::drawer_of(&seen.label);
-        self.records
-            .iter()
-            .filter(|r| r.step > step)
-            .any(|r| r.moved.took.as_ref() == Some(&seen.bbox) || r.moved.drawer.as_ref() == Some(&drawer))
+        self.records.iter().filter(|r| r.step > step).any(|r| {
+            r.moved.took.as_ref() == Some(&seen.bbox)
+                || r.moved.covered.as_ref() == Some(&seen.bbox)
+                || r.moved.drawer.as_ref() == Some(&drawer)
+        })
     }
 
     /// The compact memory text for the user turn (`Memories: ...`). What changes least comes
@@ -175,13 +180,15 @@ impl Memory {
             if self.derived && seen.len() > 1 {
                 let _ = write!(out, "{}", orders(&seen));
             }
+            let by = |moved: &Moved| [moved.took, moved.covered];
             let (taken, slid): (Vec<Seen>, Vec<Seen>) =
-                moved.into_iter().partition(|s| self.records.iter().any(|r| r.moved.took.as_ref() == Some(&s.bbox)));
+                moved.into_iter().partition(|s| self.records.iter().any(|r| by(&r.moved).contains(&Some(s.bbox))));
             // A drawer's line does not ask for a fresh look: after "Open the drawer" that is the
             // end of the task, and told to detect again the 1.5B looked, and then closed it.
-            for (moved, how) in
-                [(taken, "taken by the gripper (detect again to act on it)"), (slid, "a drawer opened or closed")]
-            {
+            for (moved, how) in [
+                (taken, "taken by the gripper or put upon (detect again to act on it)"),
+                (slid, "a drawer opened or closed"),
+            ] {
                 if !moved.is_empty() {
                     let names: Vec<String> = moved.iter().map(|s| prompt_text(&s.label)).collect();
                     let _ = writeln!(out, "Moved since, {how}: {}.", names.join(", "));
@@ -570,17 +577,29 @@ mod tests {
             cause: None,
             violations: vec![],
         };
-        let mut pick =
-            StepRecord::call(2, "pick", serde_json::json!({"object": "green block", "box": [10, 10, 20, 20]}), ok);
+        let mut pick = StepRecord::call(
+            2,
+            "pick",
+            serde_json::json!({"object": "green block", "box": [10, 10, 20, 20]}),
+            ok.clone(),
+        );
         pick.moved.took = Some([10.0, 10.0, 20.0, 20.0]);
         memory.record(pick);
         let labels: Vec<String> = memory.candidates().into_iter().map(|c| c.label).collect();
         assert_eq!(labels, ["blue block"]);
         let text = memory.compact_text(10, Some("green block"));
         assert!(!text.contains("- green block"), "{text}");
-        assert!(text.contains("Moved since, taken by the gripper (detect again to act on it): green block."), "{text}");
-        // A detection after the take gives the object a box again.
-        memory.record(detection(3));
+        let taken = "Moved since, taken by the gripper or put upon (detect again to act on it)";
+        assert!(text.contains(&format!("{taken}: green block.")), "{text}");
+        // A put on the blue block covers it: a pick at its box would take the green one.
+        let on_blue = serde_json::json!({"object1": "green block", "object2": "blue block", "box": [30, 30, 50, 50]});
+        let mut put = StepRecord::call(3, "put", on_blue, Outcome { skill: "put".into(), ..ok.clone() });
+        put.moved.covered = Some([30.0, 30.0, 50.0, 50.0]);
+        memory.record(put);
+        assert!(memory.candidates().is_empty());
+        assert!(memory.compact_text(10, None).contains(&format!("{taken}: green block, blue block.")));
+        // A detection after the take gives the objects a box again.
+        memory.record(detection(4));
         assert_eq!(memory.candidates().len(), 2);
     }
 

@@ -37,24 +37,29 @@ pub struct Part {
     pub skill: &'static str,
 }
 
-/// The parts of `instruction`, split at its commas ("then" after one is dropped); a part
+/// The parts of `instruction`, split at its commas ("then" after one is dropped) and at an
+/// "and" before a new clause ([`clauses`]); a part
 /// without a verb of its own takes the verb of the part before ("Put the black block on the pink
 /// block, the white block on the orange block, then the purple block on the plate"). `None`
 /// when the instruction does not read as a list of single calls: a part that names no skill
 /// ("Find the bowl and the plate first"), or one that needs the others to be read ("put the
-/// green block in it") or asks for two ("in the box and the yellow block on the plate").
+/// blocks in it", "it" with no object before).
 pub fn parts(instruction: &str) -> Option<Vec<Part>> {
     let text = instruction.trim().trim_end_matches('.');
     let mut out: Vec<Part> = Vec::new();
-    for piece in text.split(", ").map(str::trim) {
+    for piece in clauses(text) {
         let piece = ["and then ", "then "].iter().find_map(|p| piece.strip_prefix(p)).unwrap_or(piece);
+        let piece = match out.last() {
+            Some(before) => referred(piece, before)?,
+            None => piece.to_string(),
+        };
         let words: Vec<String> = piece.split_whitespace().map(|w| w.to_ascii_lowercase()).collect();
         if words.iter().any(|w| ["it", "them", "and"].contains(&w.as_str())) {
             return None;
         }
         let first = words.first()?;
         match (completing_skill(first), out.last()) {
-            (Some(skill), _) => out.push(Part { text: piece.to_string(), skill }),
+            (Some(skill), _) => out.push(Part { text: piece.clone(), skill }),
             (None, Some(before)) if ["the", "a", "an"].contains(&first.as_str()) => {
                 let verb = before.text.split_whitespace().next().unwrap_or_default().to_ascii_lowercase();
                 out.push(Part { text: format!("{verb} {piece}"), skill: before.skill });
@@ -63,6 +68,98 @@ pub fn parts(instruction: &str) -> Option<Vec<Part>> {
         }
     }
     (!out.is_empty()).then_some(out)
+}
+
+/// The clauses of an instruction: its pieces between commas, each split again at an " and "
+/// that a verb or an article follows ("Put the largest block in the bowl and the smallest
+/// block on the plate": the 1.5B put the largest block on the plate, one goal line for both
+/// having named the plate). An " and " inside a name ("the red and blue blocks") stays.
+fn clauses(text: &str) -> Vec<&str> {
+    let mut out = Vec::new();
+    for piece in text.split(", ").map(str::trim) {
+        let mut start = 0;
+        for (at, _) in piece.match_indices(" and ") {
+            let next = piece[at + 5..].split_whitespace().next().unwrap_or_default().to_ascii_lowercase();
+            if next != "then" && (is_skill_verb(&next) || ["the", "a", "an"].contains(&next.as_str())) {
+                out.push(piece[start..at].trim());
+                start = at + 5;
+            }
+        }
+        out.push(piece[start..].trim());
+    }
+    out
+}
+
+/// `piece` with an "it" that ends it or comes before a preposition read as the object of the
+/// part `before` ("put the green block in it" after "Open the drawer": "put the green block in
+/// the drawer"), so the goal line of what is left still says where; `piece` unchanged without
+/// one, `None` when `before` names no object.
+fn referred(piece: &str, before: &Part) -> Option<String> {
+    let words: Vec<&str> = piece.split_whitespace().collect();
+    if !words.iter().any(|w| w.eq_ignore_ascii_case("it")) {
+        return Some(piece.to_string());
+    }
+    // The object of `before`: its words after the verb (and "up"), up to a preposition.
+    let object: Vec<&str> = before
+        .text
+        .split_whitespace()
+        .skip(1)
+        .skip_while(|w| w.eq_ignore_ascii_case("up"))
+        .take_while(|w| !["in", "into", "on", "onto", "off", "from", "to", "with", "near"].contains(w))
+        .collect();
+    if object.first().is_none_or(|w| !["the", "a", "an"].contains(&w.to_ascii_lowercase().as_str())) {
+        return None;
+    }
+    let object = format!("the {}", object[1..].join(" "));
+    Some(
+        words
+            .iter()
+            .map(|w| if w.eq_ignore_ascii_case("it") { object.as_str() } else { w })
+            .collect::<Vec<_>>()
+            .join(" "),
+    )
+}
+
+/// Words that end the phrase naming a place: "in the drawer into the bowl".
+pub const STOPS: &[&str] =
+    &["then", "and", "so", "on", "in", "into", "onto", "of", "to", "from", "with", "that", "near", "nearest", "next"];
+
+/// The kinds of place a task's words put something on or in: the last word of the phrase
+/// after "on the", "in the", "into the", "onto the", "of the" ("top of the plate").
+pub fn places(task: &str) -> Vec<String> {
+    let words: Vec<String> = task.split_whitespace().map(str::to_ascii_lowercase).collect();
+    let mut places = Vec::new();
+    for (i, word) in words.iter().enumerate() {
+        if !["on", "in", "into", "onto", "of"].contains(&word.as_str())
+            || words.get(i + 1).map(String::as_str) != Some("the")
+        {
+            continue;
+        }
+        // The phrase after "the", up to a punctuation mark or a word that starts a new clause.
+        let mut kind = None;
+        for next in words.iter().skip(i + 2).take(3) {
+            let bare = next.trim_end_matches(|c: char| !c.is_alphanumeric());
+            if STOPS.contains(&bare) {
+                break;
+            }
+            kind = Some(bare.to_string());
+            if bare.len() != next.len() {
+                break;
+            }
+        }
+        if let Some(kind) = kind.filter(|k| !k.is_empty() && !places.contains(k)) {
+            places.push(kind);
+        }
+    }
+    places
+}
+
+/// The kinds of place the next part puts on or in (`done` of `parts` being done), when it puts
+/// and names one: a put elsewhere does not do that part. Moving the top block onto the plate,
+/// then told to "put the leftmost block on the largest block", the 1.5B put it on the plate
+/// (`unstack-then-two-stacks`, eval-results/f7df28e+put-places/q15-long-bound).
+pub fn next_places(parts: &[Part], done: usize) -> Vec<String> {
+    parts.get(done).filter(|p| p.skill == "put").map(|p| places(&p.text)).unwrap_or_default()
 }
 
 /// How many of `parts` the calls in `history` have done, in order.
@@ -76,11 +173,13 @@ pub fn done(parts: &[Part], history: &[StepRecord]) -> usize {
     done
 }
 
-/// The skills that may not run yet, `done` of `parts` being done: those that complete a later
-/// part and not the next one, and a pick while a later part puts and the next one neither
-/// puts nor picks. Told "Press the button, then put the smaller block on the larger block",
-/// the 1.5B picked the block first and never pressed (eval-results/996a95e). Any other skill
-/// (a detection, an open the next part needs) stays the model's choice.
+/// The skills that may not run now, `done` of `parts` being done: those that complete a later
+/// part and not the next one, those of the parts done that no part left needs, and a pick while
+/// the next part neither puts nor picks. Told "Press the button, then put the smaller block on
+/// the larger block", the 1.5B picked the block first and never pressed (eval-results/996a95e);
+/// with the green block in the drawer and "then close the drawer" left, it took the block out
+/// and put it back until the step limit (eval-results/f7df28e+put-places/q15-long-bound). Any
+/// other skill (a detection, an open the next part needs) stays the model's choice.
 pub fn out_of_turn(parts: &[Part], done: usize) -> Vec<&'static str> {
     let Some(next) = parts.get(done) else { return Vec::new() };
     let mut out: Vec<&'static str> = Vec::new();
@@ -89,7 +188,15 @@ pub fn out_of_turn(parts: &[Part], done: usize) -> Vec<&'static str> {
             out.push(later.skill);
         }
     }
-    if out.contains(&"put") && !["put", "pick"].contains(&next.skill) {
+    // Nor one whose parts are all done: with the stain wiped and "press the red button, then
+    // put ..." left, the 1.5B wiped it again (`wipe-press-green-on-blue`,
+    // eval-results/f7df28e+put-places/q15-long-bound).
+    for before in &parts[..done] {
+        if parts[done..].iter().all(|p| p.skill != before.skill) && !out.contains(&before.skill) {
+            out.push(before.skill);
+        }
+    }
+    if !["put", "pick"].contains(&next.skill) {
         out.push("pick");
     }
     out
@@ -148,12 +255,25 @@ mod tests {
             remaining(three, &history),
             "Put the white block on the orange block, then put the purple block on the plate"
         );
-        // Parts that lean on each other stay one goal.
-        assert!(parts("Open the drawer, put the green block in it, then close the drawer.").is_none());
-        assert!(
-            parts("Put the green block in the box and the yellow block on the plate, then pick up the blue block.")
-                .is_none()
+        // "it" is the object of the part before.
+        let drawer = "Open the drawer, put the green block in it, then close the drawer.";
+        assert_eq!(parts(drawer).unwrap()[1].text, "put the green block in the drawer");
+        assert_eq!(
+            remaining(drawer, &[ran(1, "open", true)]),
+            "Put the green block in the drawer, then close the drawer"
         );
+        let held = parts("Pick up the red block, then put it on the plate.").unwrap();
+        assert_eq!(held[1].text, "put the red block on the plate");
+        // Parts that lean on each other otherwise stay one goal.
+        assert!(parts("Put the blocks in the bowl, then close it, and wave.").is_none());
+        let two =
+            parts("Put the green block in the box and the yellow block on the plate, then pick up the blue block.");
+        let two: Vec<String> = two.unwrap().into_iter().map(|p| p.text).collect();
+        assert_eq!(
+            two,
+            ["Put the green block in the box", "put the yellow block on the plate", "pick up the blue block"]
+        );
+        assert!(parts("Put the red and blue blocks in the bowl, then wave.").is_none(), "no clause after the and");
         assert_eq!(
             remaining(
                 "Press the red button, then put the green block on the blue block.",
@@ -161,10 +281,14 @@ mod tests {
             ),
             "Put the green block on the blue block"
         );
-        // One part, or a part no skill names: the whole instruction, always.
         assert_eq!(
             remaining("Open the drawer and put the blue block in it.", &[ran(1, "open", true)]),
-            "Open the drawer and put the blue block in it"
+            "Put the blue block in the drawer"
+        );
+        // One part, or a part no skill names: the whole instruction, always.
+        assert_eq!(
+            remaining("Put the blue block in the bowl.", &[ran(1, "put", true)]),
+            "Put the blue block in the bowl"
         );
         assert!(parts("Sort the blocks, then wave.").is_none());
     }
@@ -173,10 +297,21 @@ mod tests {
     fn a_later_parts_skill_waits_for_the_parts_before_it() {
         let press = parts("Press the button, then put the smaller block on the larger block.").unwrap();
         assert_eq!(out_of_turn(&press, 0), ["put", "pick"], "a pick before the press is out of turn");
-        assert!(out_of_turn(&press, 1).is_empty(), "pressed: the put and its pick are next");
+        assert_eq!(out_of_turn(&press, 1), ["pushButton"], "pressed: the put and its pick are next, not a press");
         assert!(out_of_turn(&press, 2).is_empty(), "all done");
         let puts = parts("Put the red block in the bowl, then press the button.").unwrap();
         assert_eq!(out_of_turn(&puts, 0), ["pushButton"], "the put's own pick stays offered");
+        assert_eq!(out_of_turn(&puts, 1), ["put", "pick"], "put: no put nor pick before the press");
+        let wipe = parts("Wipe the coffee stain, press the red button, then put the green block on the blue block.");
+        let wipe = wipe.unwrap();
+        assert_eq!(out_of_turn(&wipe, 1), ["put", "wipe", "pick"], "wiped: not again");
+        assert_eq!(out_of_turn(&wipe, 2), ["wipe", "pushButton"], "pressed: the put and its pick are next");
+        let three =
+            parts("Move the top block onto the plate, put the red block on the largest block, then wipe the stain.");
+        let three = three.unwrap();
+        assert_eq!(next_places(&three, 0), ["plate"]);
+        assert_eq!(next_places(&three, 1), ["block"]);
+        assert!(next_places(&three, 2).is_empty(), "a wipe puts nowhere");
         let two = parts("Put the red block in the bowl, then put the blue block on the plate.").unwrap();
         assert!(out_of_turn(&two, 0).is_empty(), "one skill for both parts");
     }

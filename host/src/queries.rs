@@ -25,9 +25,34 @@ const NOT_NAMES: &[&str] = &[
     "all", "each", "every",
 ];
 
+/// Words that say where or how an object lies, not what it is (with the comparisons of
+/// `reasoning::is_comparison`): no detection label carries them,
+/// so a query with them finds nothing. Asked "smallest block" and "largest block" twice each,
+/// the 1.5B's detector returned nothing four times in one episode (eval-results/f7df28e,
+/// `smallest-on-largest-leftmost-in-bowl`); the box that answers is found by the object's kind
+/// ("block") and chosen by the comparison in the Parameters line.
+const STATES: &[&str] = &[
+    "left",
+    "right",
+    "first",
+    "hidden",
+    "other",
+    "another",
+    "otherwise",
+    "where",
+    "was",
+    "sits",
+    "goes",
+    "go",
+    "off",
+    "down",
+    "again",
+];
+
 /// The detection queries the step grammar offers under `bound`: the names the instruction's
 /// words make (each run of its words between verbs, articles and prepositions, and every run
-/// of one to three words within it: "red button", "coffee stain", "block", "drawer"), every
+/// of one to three words within it: "red button", "coffee stain", "block", "drawer", never a
+/// comparison such as "smallest"), every
 /// label a detection has returned so far and its kind, and a found drawer's handle. The 1.5B asked for a "bottle" four
 /// times on a task of blocks and a bowl, and for "object", "small" and "streak"
 /// (eval-results/996a95e): no object of the task is called so. The shipped tasks' reference
@@ -44,7 +69,11 @@ pub fn query_words(instruction: &str, records: &[StepRecord], is_detection: &dyn
         let mut run: Vec<&str> = Vec::new();
         let words = clause.split_whitespace().chain(std::iter::once("."));
         for word in words {
-            let named = word != "." && !NOT_NAMES.contains(&word) && !crate::progress::is_skill_verb(word);
+            let named = word != "."
+                && !NOT_NAMES.contains(&word)
+                && !STATES.contains(&word)
+                && !crate::reasoning::is_comparison(word)
+                && !crate::progress::is_skill_verb(word);
             if named {
                 run.push(word);
                 continue;

@@ -44,6 +44,28 @@ enum Criterion {
     SecondRight,
 }
 
+/// Whether `word` picks one object among others by comparing them ("smallest", "leftmost"):
+/// a word of no detection label, and one the task gives to the object a criterion chooses.
+pub fn is_comparison(word: &str) -> bool {
+    const WORDS: &[&str] = &[
+        "largest",
+        "biggest",
+        "larger",
+        "bigger",
+        "smallest",
+        "smaller",
+        "tiniest",
+        "leftmost",
+        "rightmost",
+        "second",
+        "nearest",
+        "closest",
+        "furthest",
+        "farthest",
+    ];
+    WORDS.contains(&word.to_ascii_lowercase().as_str())
+}
+
 impl Criterion {
     /// Every criterion, in the order a grounded grammar offers them.
     const ALL: [Criterion; 6] = [
@@ -77,6 +99,15 @@ impl Criterion {
         found.sort_by_key(|(at, _)| *at);
         found.dedup_by_key(|(_, c)| *c);
         found.into_iter().map(|(_, c)| c).collect()
+    }
+
+    /// The other words instructions pick by this criterion with ("larger", "biggest").
+    fn synonyms(self) -> &'static [&'static str] {
+        match self {
+            Criterion::Largest => &["larger", "biggest", "bigger"],
+            Criterion::Smallest => &["smaller", "tiniest"],
+            Criterion::Leftmost | Criterion::Rightmost | Criterion::SecondLeft | Criterion::SecondRight => &[],
+        }
     }
 
     /// How the goal line names the object this criterion picks, of kind `class` ("largest block").
@@ -174,7 +205,8 @@ pub struct GoalPick {
 
 /// Every object a goal line can name among the candidates: each label held by one candidate
 /// alone, then each criterion over each kind with at least two candidates (one alone is named,
-/// not compared), ranked as the writer ranks them, and the top of the kind's one stack.
+/// not compared), ranked as the writer ranks them, the top of the kind's one stack, and the one
+/// nearest to, and the one lying within, each object of another kind.
 pub fn goal_picks(candidates: &[Candidate]) -> Vec<GoalPick> {
     let mut picks: Vec<GoalPick> = candidates
         .iter()
@@ -195,14 +227,47 @@ pub fn goal_picks(candidates: &[Candidate]) -> Vec<GoalPick> {
         }
         for criterion in Criterion::ALL {
             let ranked = criterion.rank(&peers);
-            picks.push(GoalPick {
-                phrase: criterion.phrase(class),
-                parameters: criterion.comparison(&ranked),
-                chosen: ranked[0].0.clone(),
-            });
+            let parameters = criterion.comparison(&ranked);
+            // And by the instruction's own word ("the larger block"): the 1.5B said "next I pick
+            // up the larger block" and took the smaller (`larger-block-in-drawer-press`).
+            for word in criterion.synonyms() {
+                let phrase = format!("{word} {class}");
+                picks.push(GoalPick { phrase, parameters: parameters.clone(), chosen: ranked[0].0.clone() });
+            }
+            picks.push(GoalPick { phrase: criterion.phrase(class), parameters, chosen: ranked[0].0.clone() });
         }
         if let Some((top, parameters)) = on_top(&peers) {
             picks.push(GoalPick { phrase: on_top_phrase(class), parameters, chosen: top.clone() });
+        }
+        // Nearest to each object of another kind memory holds one box of: told "Put the block
+        // nearest to the plate in the box", the 1.5B said "next I pick the block nearest to the
+        // plate" and then listed blocks no detection had found (`nearest-plate-in-box-largest-
+        // in-bowl`, eval-results/f7df28e+put-places/q15-long-bound).
+        let anchors = candidates
+            .iter()
+            .filter(|a| class_of(&a.label) != class && candidates.iter().filter(|c| c.label == a.label).count() == 1);
+        for anchor in anchors {
+            if let Some((nearest, parameters)) = nearest_to(anchor, &peers) {
+                let phrase = format!("{class} nearest to the {}", anchor.label);
+                picks.push(GoalPick { phrase, parameters, chosen: nearest.clone() });
+            }
+            // The one peer lying within it: "the block hidden in the drawer" once the open
+            // drawer shows it (the 1.5B took the block beside the drawer instead,
+            // `hidden-block-on-red-close-drawer`, eval-results/f7df28e+put-places/q15-long-bound).
+            let inside: Vec<&&Candidate> =
+                peers.iter().filter(|c| crate::stacked::lies_within(&c.bbox, &anchor.bbox)).collect();
+            if let [inside] = inside[..] {
+                let parameters = format!(
+                    "the {}'s box lies within the {}'s: box {}.",
+                    inside.label,
+                    anchor.label,
+                    box_text(&inside.bbox)
+                );
+                for how in ["hidden in", "in", "from"] {
+                    let phrase = format!("{class} {how} the {}", anchor.label);
+                    picks.push(GoalPick { phrase, parameters: parameters.clone(), chosen: (*inside).clone() });
+                }
+            }
         }
     }
     picks
@@ -288,6 +353,14 @@ fn nearest(
         .iter()
         .filter(|c| c.label != chosen.label)
         .find(|c| after.trim_start().starts_with(&c.label.to_lowercase()))?;
+    let (nearest, line) = nearest_to(anchor, peers)?;
+    (nearest == chosen).then(|| (line, anchor.label.clone()))
+}
+
+/// The peer nearest to `anchor`'s centre, with the writer's parameter line ("distance from the
+/// plate's centre (134, 374): green block 90 < red block 120, so the nearest is the green block:
+/// box [...]."); `None` with fewer than two peers.
+fn nearest_to<'a>(anchor: &Candidate, peers: &[&'a Candidate]) -> Option<(&'a Candidate, String)> {
     let centre = |b: &[f64; 4]| ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
     let (ax, ay) = centre(&anchor.bbox);
     let mut by_distance: Vec<(&Candidate, f64)> = peers
@@ -301,9 +374,7 @@ fn nearest(
         return None;
     }
     by_distance.sort_by(|a, b| a.1.total_cmp(&b.1));
-    if by_distance[0].0 != chosen {
-        return None;
-    }
+    let chosen = by_distance[0].0;
     let listed: Vec<String> = by_distance.iter().map(|(c, d)| format!("{} {}", c.label, *d as i64)).collect();
     let line = format!(
         "distance from the {}'s centre ({}, {}): {}, so the nearest is the {}: box {}.",
@@ -314,7 +385,7 @@ fn nearest(
         chosen.label,
         box_text(&chosen.bbox)
     );
-    Some((line, anchor.label.clone()))
+    Some((chosen, line))
 }
 
 /// "a black block was detected, so it is the one to move", or "no black block was detected, so

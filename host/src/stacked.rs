@@ -21,6 +21,12 @@ fn share_within(a: &[f64; 4], b: &[f64; 4]) -> f64 {
     if own <= 0.0 { 0.0 } else { w * h / own }
 }
 
+/// Whether at least half of box `a` lies within box `b`: seen from above, an object in a
+/// drawer, a bowl or a box (or on a block) lies so.
+pub fn lies_within(a: &[f64; 4], b: &[f64; 4]) -> bool {
+    share_within(a, b) >= WITHIN
+}
+
 /// The kind a label names, its last word ("block" of "red block"): only objects of one kind
 /// are said to stack (a block in a bowl lies within the bowl's box too, and is in it, not on).
 fn kind(label: &str) -> &str {

@@ -142,14 +142,22 @@ pub fn dispatch(
 }
 
 /// What a successful call moved: the object its box showed when the gripper was empty before
-/// and holds something now, the drawer its box showed when the skill opens or closes one.
+/// and holds something now, the drawer its box showed when the skill opens or closes one, the
+/// object a release put something on.
 fn moved_by(robot: &Robot, action: &ParsedAction, held_before: Option<bool>) -> Moved {
     let source = robot.detection_sources(&action.name).into_iter().next();
     let Some(bbox) = source.and_then(|s| crate::robot::feasible::box_of(&action.arguments, &s.field)) else {
         return Moved::default();
     };
-    let took = (held_before == Some(false) && robot.gripper_holding() == Some(true)).then_some(bbox);
+    let holding = robot.gripper_holding();
+    let took = (held_before == Some(false) && holding == Some(true)).then_some(bbox);
     let slides = robot.annotated().of(&action.name).is_some_and(|a| !a.effects.is_empty());
-    let drawer = slides.then(|| robot.feasibility().label_of(&bbox).map(crate::robot::feasible::drawer_of)).flatten();
-    Moved { took, drawer }
+    let feasibility = robot.feasibility();
+    let drawer = slides.then(|| feasibility.label_of(&bbox).map(crate::robot::feasible::drawer_of)).flatten();
+    // Released onto something a pick may take: what lies there now is what was put.
+    let released = held_before == Some(true) && holding == Some(false);
+    let graspable = crate::annotation::Kind::Graspable;
+    let pickable = |label: &str| feasibility.kinds.kinds_of(label).is_some_and(|kinds| kinds.contains(&graspable));
+    let covered = (released && feasibility.label_of(&bbox).is_some_and(pickable)).then_some(bbox);
+    Moved { took, drawer, covered }
 }

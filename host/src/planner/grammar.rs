@@ -268,7 +268,9 @@ fn bound(inputs: &StepInputs<'_>) -> String {
             None => format!("{lead}{AFTER_WORDS}"),
         };
         let mut tails = Vec::new();
-        for (at, (_, pick, _)) in picks.iter().enumerate().filter(|(_, (.., t))| std::ptr::eq(*t, tool)) {
+        let moved = if puts(name, function, inputs) { inputs.task.map(moved_only).unwrap_or_default() } else { vec![] };
+        let tool_picks = picks.iter().enumerate().filter(|(_, (.., t))| std::ptr::eq(*t, tool));
+        for (at, (_, pick, _)) in tool_picks.filter(|(_, (_, pick, _))| !moved.contains(&pick.phrase)) {
             let tail = goal_tail(name, &pick.phrase);
             let forced = Value::from(format!("\nParameters: {}\n[action]", pick.parameters));
             let chosen = StepInputs { candidates: std::slice::from_ref(&pick.chosen), facts: None, ..only };
@@ -289,6 +291,14 @@ fn bound(inputs: &StepInputs<'_>) -> String {
             for place in refused_places(inputs) {
                 let place = regex_escape(&place);
                 tails.push(format!("(?:{lead} the [^\\n]+ {PLACING} the (?:[^\\n]* )?{place}[.,;!]?)"));
+            }
+            // Nor a place by the words the task gives the object it moves: holding the smallest
+            // block of "Put the smallest block on the largest block", the 1.5B said "put the red
+            // block on or into the smallest block" and put it on the smallest one left
+            // (eval-results/f7df28e, `smallest-on-largest-leftmost-in-bowl`).
+            for phrase in &moved {
+                let phrase: String = phrase.chars().map(any_case).collect();
+                tails.push(format!("(?:{lead} the [^\\n]+ {PLACING} the {phrase}[^\\n]*)"));
             }
         }
         let said =
@@ -321,9 +331,47 @@ fn puts(name: &str, function: &Value, inputs: &StepInputs<'_>) -> bool {
     function.pointer(&format!("/parameters/properties/{HELD_ARGUMENT}")).is_some() && !(inputs.sources)(name).is_empty()
 }
 
-/// Words that end the phrase naming a place: "in the drawer into the bowl".
-const STOPS: &[&str] =
-    &["then", "and", "so", "on", "in", "into", "onto", "of", "to", "from", "with", "that", "near", "nearest", "next"];
+/// The phrases the task's words name a moved object by and no place by, where they say which
+/// object by a comparison: "smallest block" of "Put the smallest block on the largest block".
+/// None where a place is "it" or "there" ("put the largest block on it" may name the smallest
+/// block the task put before).
+fn moved_only(task: &str) -> Vec<String> {
+    let words: Vec<String> = task.split_whitespace().map(str::to_ascii_lowercase).collect();
+    let bare = |word: &String| word.trim_end_matches(|c: char| !c.is_alphanumeric()).to_string();
+    // The phrase after "the" at `from`, up to a punctuation mark or a word that starts a new
+    // clause or a place.
+    let phrase_at = |from: usize| {
+        let mut phrase = Vec::new();
+        for word in words.iter().skip(from).take(4) {
+            let word_bare = bare(word);
+            if crate::progress::STOPS.contains(&word_bare.as_str()) || word_bare.is_empty() {
+                break;
+            }
+            phrase.push(word_bare.clone());
+            if word_bare.len() != word.len() {
+                break;
+            }
+        }
+        phrase.join(" ")
+    };
+    let (mut moved, mut places) = (Vec::new(), Vec::new());
+    for (i, word) in words.iter().enumerate() {
+        let the_next = words.get(i + 1).map(String::as_str) == Some("the");
+        if ["put", "place", "move", "set", "stack", "drop", "bring"].contains(&word.as_str()) && the_next {
+            moved.push(phrase_at(i + 2));
+        } else if ["on", "in", "into", "onto"].contains(&word.as_str()) {
+            if words.get(i + 1).is_some_and(|w| ["it", "there", "them"].contains(&bare(w).as_str())) {
+                return Vec::new();
+            }
+            if the_next {
+                places.push(phrase_at(i + 2));
+            }
+        }
+    }
+    let compares = |phrase: &String| phrase.split(' ').any(crate::reasoning::is_comparison);
+    moved.retain(|phrase| !phrase.is_empty() && compares(phrase) && !places.contains(phrase));
+    moved
+}
 
 /// The kinds of place (a label's last word) a put's goal line may not name now: those what is
 /// left of the task puts something on or in ("on the plate", "into the drawer") that no box
@@ -331,37 +379,7 @@ const STOPS: &[&str] =
 fn refused_places(inputs: &StepInputs<'_>) -> Vec<String> {
     let Some(task) = inputs.task else { return Vec::new() };
     let seen = |kind: &str| inputs.candidates.iter().any(|c| class_of(&c.label).eq_ignore_ascii_case(kind));
-    task_places(task).into_iter().filter(|place| !seen(place)).collect()
-}
-
-/// The kinds of place a task's words put something on or in: the last word of the phrase
-/// after "on the", "in the", "into the", "onto the", "of the" ("top of the plate").
-fn task_places(task: &str) -> Vec<String> {
-    let words: Vec<String> = task.split_whitespace().map(str::to_ascii_lowercase).collect();
-    let mut places = Vec::new();
-    for (i, word) in words.iter().enumerate() {
-        if !["on", "in", "into", "onto", "of"].contains(&word.as_str())
-            || words.get(i + 1).map(String::as_str) != Some("the")
-        {
-            continue;
-        }
-        // The phrase after "the", up to a punctuation mark or a word that starts a new clause.
-        let mut kind = None;
-        for next in words.iter().skip(i + 2).take(3) {
-            let bare = next.trim_end_matches(|c: char| !c.is_alphanumeric());
-            if STOPS.contains(&bare) {
-                break;
-            }
-            kind = Some(bare.to_string());
-            if bare.len() != next.len() {
-                break;
-            }
-        }
-        if let Some(kind) = kind.filter(|k| !k.is_empty() && !places.contains(k)) {
-            places.push(kind);
-        }
-    }
-    places
+    crate::progress::places(task).into_iter().filter(|place| !seen(place)).collect()
 }
 
 /// What the writer's goal line says after [`NEXT`] before a call of the skill, as a regular

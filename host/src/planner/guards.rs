@@ -41,16 +41,20 @@ fn query_of(record: &StepRecord) -> Option<&str> {
     crate::schema::first_object_name(record.arguments())
 }
 
-/// The detection skill and the queries the step grammar refuses now: since the last move
-/// (a pick that took something is none, [`looks_since_move`]),
+/// The detection skill and the queries the step grammar refuses now: the object the gripper
+/// holds, and since the last move (a pick that took something is none, [`looks_since_move`]),
 /// every query that found something and every label found (asking for them again shows
 /// the same), and in the grammar any query starting with one of them; any other stays
 /// offered. On seven medium tasks the 1.5B asked 64 detections, 13 of them the one it had
 /// just asked and 20 for what a look since the last move had found (eval-results/ab6a09d).
 pub fn refused_queries(records: &[StepRecord], is_detection: &dyn Fn(&str) -> bool) -> Option<(String, Vec<String>)> {
     let looks = looks_since_move(records, is_detection);
-    let skill = looks.first()?.skill()?.to_string();
-    let mut refused: Vec<String> = Vec::new();
+    let any_look = || records.iter().rev().filter(|r| r.executed).find(|r| r.skill().is_some_and(is_detection));
+    let skill = looks.first().copied().or_else(any_look)?.skill()?.to_string();
+    // The object in the gripper: no look shows it where it lies (holding the blue block, the
+    // 1.5B asked for "blue block" twice and found nothing, `green-in-box-blue-in-bowl`,
+    // eval-results/f7df28e+put-places/q15-long-bound).
+    let mut refused: Vec<String> = held(records).map(str::to_string).into_iter().collect();
     for look in looks.iter().rev().filter(|l| l.skill() == Some(skill.as_str())) {
         let found = look.outcome.result.as_ref().and_then(serde_json::Value::as_array).into_iter().flatten();
         let labels = found.filter_map(|d| d.get("label").and_then(serde_json::Value::as_str));
@@ -61,6 +65,22 @@ pub fn refused_queries(records: &[StepRecord], is_detection: &dyn Fn(&str) -> bo
         }
     }
     Some((skill, refused))
+}
+
+/// The name of the object the gripper holds, as the call that took it named it: the last call
+/// that took something ([`crate::memory::Moved::took`]) with no call naming a held object
+/// ([`crate::schema::HELD_ARGUMENT`], a put, even one that failed: it may have dropped it) after
+/// it.
+fn held(records: &[StepRecord]) -> Option<&str> {
+    let mut held = None;
+    for record in records.iter().filter(|r| r.executed) {
+        if record.outcome.is_success() && record.moved.took.is_some() {
+            held = crate::schema::first_object_name(record.arguments());
+        } else if record.arguments().get(crate::schema::HELD_ARGUMENT).is_some() {
+            held = None;
+        }
+    }
+    held
 }
 
 /// The skill and arguments of the last call that acted on an object without taking it (a

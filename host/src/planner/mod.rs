@@ -780,12 +780,34 @@ impl<'a> Planner<'a> {
             crate::progress::parts(&self.task.spec.instruction).filter(|parts| parts.iter().all(|p| has_tool(p.skill)));
         let done = parts.as_ref().map(|parts| crate::progress::done(parts, memory.records()));
         let out_of_turn = parts.as_ref().zip(done).map(|(p, d)| crate::progress::out_of_turn(p, d)).unwrap_or_default();
+        // A put goes where the next part says, once memory holds a box of that kind.
+        let places: Vec<String> = parts
+            .as_ref()
+            .zip(done)
+            .map(|(p, d)| crate::progress::next_places(p, d))
+            .unwrap_or_default()
+            .into_iter()
+            .filter(|kind| candidates.iter().any(|c| crate::reasoning::class_of(&c.label).eq_ignore_ascii_case(kind)))
+            .collect();
+        let puts = |skill: &str| {
+            self.tools.iter().any(|t| {
+                let function = t.get("function").unwrap_or(t);
+                function.get("name").and_then(|n| n.as_str()) == Some(skill)
+                    && function.pointer(&format!("/parameters/properties/{}", crate::schema::HELD_ARGUMENT)).is_some()
+            })
+        };
+        let elsewhere = |skill: &str, label: Option<&str>| {
+            !places.is_empty()
+                && puts(skill)
+                && label.is_some_and(|l| !places.iter().any(|k| crate::reasoning::class_of(l).eq_ignore_ascii_case(k)))
+        };
         let progress = parts.as_ref().zip(done).map(|(parts, done)| done >= parts.len());
         let pending = progress == Some(false);
         let all_done = progress == Some(true);
         let feasible = |skill: &str, label: Option<&str>| {
             (!all_done || self.robot.role(skill) == Role::Finish)
                 && !out_of_turn.contains(&skill)
+                && !elsewhere(skill, label)
                 && looping.as_deref() != Some(skill)
                 && done_on.as_ref().is_none_or(|(s, l)| s != skill || label.is_none_or(|x| !x.eq_ignore_ascii_case(l)))
                 && !((blind || pending) && self.robot.role(skill) == Role::Finish)

@@ -200,6 +200,26 @@ fn the_grounded_grammar_follows_a_goal_that_names_its_object_with_the_writers_li
     let second = "from left to right (red block, green block, yellow block) the green block is the second from \
                   the left (centre x 160): box [150, 20, 170, 40].";
     assert!(accepts(&step("Pick it; next I pick the second block from the left.", second, green)));
+    // Nearest to an object of another kind: the distances from its centre.
+    let near = "Pick the block nearest to the bowl; next I pick the block nearest to the bowl.";
+    let distances = "distance from the bowl's centre (540, 340): yellow block 330 < green block 490 < red block 598, \
+                     so the nearest is the yellow block: box [300, 20, 400, 120].";
+    assert!(accepts(&step(near, distances, yellow)));
+    assert!(!accepts(&step(near, distances, red)), "another block's box after the distances");
+    assert!(!accepts(&step(near, "red block 10 < yellow block 330, so the red block.", red)), "invented distances");
+    // By the instruction's own comparison word.
+    assert!(accepts(&step("Pick the larger block; next I pick the larger block.", comparison, yellow)));
+    assert!(!accepts(&step("Pick the larger block; next I pick the larger block.", comparison, red)));
+    // The one block lying within another kind's box: in the bowl, or in an open drawer.
+    let mut in_bowl = blocks();
+    in_bowl.push(Candidate { label: "blue block".into(), bbox: [510.0, 310.0, 550.0, 350.0], step: 2, latest: true });
+    let inside = lark(&tools, &sources, &in_bowl, Constrain::Grounded);
+    let blue = r#"{"name": "pick", "arguments": {"object": "blue block", "box": [510, 310, 550, 350]}}"#;
+    let within = "the blue block's box lies within the bowl's: box [510, 310, 550, 350].";
+    for goal in ["Pick it; next I pick the block in the bowl.", "Pick it; next I pick the block hidden in the bowl."] {
+        assert!(grammar_accepts(&inside, &step(goal, within, blue)).unwrap(), "{goal}");
+        assert!(!grammar_accepts(&inside, &step(goal, within, red)).unwrap(), "{goal}: another block");
+    }
     // A goal that names its object by its label gets that label's box.
     let named = "Pick the red block; next I pick the red block.";
     assert!(accepts(&step(named, "the red block's box is [10, 20, 40, 50].", red)));
@@ -576,14 +596,48 @@ fn a_pick_moves_only_what_it_took_so_what_was_found_before_it_stays_refused_unti
 }
 
 #[test]
+fn the_object_in_the_gripper_is_not_looked_for() {
+    let ok = |skill: &str, result: Option<Value>| lightplanner::Outcome {
+        skill: skill.into(),
+        status: lightplanner::outcome::Status::Success,
+        result,
+        feedback: None,
+        cause: None,
+        violations: vec![],
+    };
+    let call = |step: usize, skill: &str, args: Value, result: Option<Value>| {
+        lightplanner::memory::StepRecord::call(step, skill, args, ok(skill, result))
+    };
+    let found = serde_json::json!([{"label": "red block", "box": [1, 2, 3, 4]}]);
+    let button = serde_json::json!({"object": "button", "box": [5, 6, 7, 8]});
+    let mut records = vec![
+        call(1, "2dDetection", serde_json::json!({"object": "block"}), Some(found)),
+        call(2, "pushButton", button, None),
+        call(3, "pick", serde_json::json!({"object": "red block", "box": [1, 2, 3, 4]}), None),
+    ];
+    records[2].moved.took = Some([1.0, 2.0, 3.0, 4.0]);
+    let is_detection = |skill: &str| skill == "2dDetection";
+    let refused = |records: &[lightplanner::memory::StepRecord]| {
+        lightplanner::planner::refused_queries(records, &is_detection).map(|(_, q)| q).unwrap_or_default()
+    };
+    // The press moved something since the look, so what it found may be asked again, but not
+    // the block the gripper holds.
+    assert_eq!(refused(&records), ["red block"]);
+    let put = serde_json::json!({"object1": "red block", "object2": "bowl", "box": [9, 9, 20, 20]});
+    records.push(call(4, "put", put, None));
+    assert!(refused(&records).is_empty(), "put down: it may be looked for again");
+}
+
+#[test]
 fn the_queries_offered_are_the_names_of_the_instruction_and_of_what_was_found() {
     let instruction = "Put the smallest block on the largest block, then press the red button only.";
     let is_detection = |skill: &str| skill == "2dDetection";
     let names = lightplanner::queries::query_words(instruction, &[], &is_detection);
-    for name in ["block", "smallest block", "red button", "button", "red"] {
+    for name in ["block", "red button", "button", "red"] {
         assert!(names.iter().any(|n| n == name), "{name}: {names:?}");
     }
-    for word in ["put", "press", "the", "on", "then", "only", "block on", "put the", ""] {
+    // A comparison is no label's word: the detector finds nothing by it.
+    for word in ["put", "press", "the", "on", "then", "only", "block on", "put the", "", "smallest block", "largest"] {
         assert!(!names.iter().any(|n| n == word), "{word:?}: {names:?}");
     }
     let found =
@@ -863,6 +917,42 @@ fn under_bound_a_put_names_no_place_of_the_task_memory_holds_no_box_of() {
     assert!(!accepts("put the red blocks on the yellow block.", yellow_line, &on_yellow), "more letters");
     let detect = r#"{"name": "2dDetection", "arguments": {"object": "plate"}}"#;
     assert!(accepts("detect \"plate\" to get the boxes I need.", "the query is \"plate\".", detect));
+}
+
+#[test]
+fn a_put_names_no_place_by_the_words_the_task_gives_the_object_it_moves() {
+    let feasible = |skill: &str, label: Option<&str>| skill != "pick" || label.is_none();
+    let accepts = |task: &str, held: &str, words: &str, parameters: &str, call: &str| {
+        let told = Told { feedback: Some("pick succeeded."), task: Some(task), ..Told::default() };
+        let lark = tabletop_grammar(Constrain::Bound, &feasible, Some(held), told);
+        let reply = format!(
+            "Feedback: pick succeeded.\nGoal: {task}; next I {words}\nParameters: {parameters}\n[action]{call}[/action]"
+        );
+        grammar_accepts(&lark, &reply).unwrap_or_else(|e| panic!("{e}\n{lark}"))
+    };
+    let put = |held: &str, object2: &str, bbox: &str| {
+        format!(r#"{{"name": "put", "arguments": {{"object1": "{held}", "object2": "{object2}", "box": {bbox}}}}}"#)
+    };
+    // Holding the smallest block, the 1.5B said it put it "on or into the smallest block" and
+    // put it on the smallest one left.
+    let task = "Put the smallest block on the largest block, then put the leftmost block in the bowl";
+    let on_yellow = put("green block", "yellow block", "[300, 20, 400, 120]");
+    let on_red = put("green block", "red block", "[10, 20, 40, 50]");
+    for call in [&on_yellow, &on_red] {
+        for words in ["put the green block on or into the smallest block.", "put the green block on the Smallest block"]
+        {
+            assert!(!accepts(task, "green block", words, "its box.", call), "{words}");
+        }
+    }
+    let largest = "put the green block on or into the largest block.";
+    let comparison = "by area the yellow block is the largest (area 10000): box [300, 20, 400, 120].";
+    assert!(accepts(task, "green block", largest, comparison, &on_yellow));
+    assert!(!accepts(task, "green block", largest, comparison, &on_red), "the largest is the yellow block");
+    // A place named "it" may be the object an earlier part moved, by its words.
+    let task = "Put the smallest block in the bowl, then put the largest block on it";
+    let on_green = put("yellow block", "green block", "[150, 20, 170, 40]");
+    let smallest = "by area the green block is the smallest (area 400): box [150, 20, 170, 40].";
+    assert!(accepts(task, "yellow block", "put the yellow block on the smallest block.", smallest, &on_green));
 }
 
 #[test]
