@@ -9,7 +9,7 @@ use crate::memory::StepRecord;
 
 /// The skill that completes a part of an instruction beginning with `verb`; `None` for a verb
 /// the tabletop skills do not name.
-fn completing_skill(verb: &str) -> Option<&'static str> {
+pub fn completing_skill(verb: &str) -> Option<&'static str> {
     match verb {
         "put" | "place" | "move" | "stack" | "set" | "drop" => Some("put"),
         "press" | "push" | "release" => Some("pushButton"),

@@ -33,6 +33,12 @@ pub const LABEL_KEY: &str = "x-lightplanner-label";
 /// `--choose score` fills it.
 pub const HELD_ARGUMENT: &str = "object1";
 
+/// Whether the tool's `function` names the held object ([`HELD_ARGUMENT`]): a skill that puts
+/// down what the gripper holds.
+pub fn takes_held(function: &Value) -> bool {
+    function.pointer(&format!("/parameters/properties/{HELD_ARGUMENT}")).is_some()
+}
+
 /// The arguments that name an object, the one a call acts on or holds first (`pick`'s
 /// `object`, `put`'s `object1` then `object2`): what the reasoning writer quotes, what the
 /// goal grammar takes as a skill that names an object, what the host names a held object by.

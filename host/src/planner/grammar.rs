@@ -328,7 +328,7 @@ fn bound(inputs: &StepInputs<'_>) -> String {
 /// Whether the skill puts the held object on a detected place: it names the held object
 /// ([`HELD_ARGUMENT`]) and takes a detected box.
 fn puts(name: &str, function: &Value, inputs: &StepInputs<'_>) -> bool {
-    function.pointer(&format!("/parameters/properties/{HELD_ARGUMENT}")).is_some() && !(inputs.sources)(name).is_empty()
+    crate::schema::takes_held(function) && !(inputs.sources)(name).is_empty()
 }
 
 /// The phrases the task's words name a moved object by and no place by, where they say which
@@ -357,7 +357,7 @@ fn moved_only(task: &str) -> Vec<String> {
     let (mut moved, mut places) = (Vec::new(), Vec::new());
     for (i, word) in words.iter().enumerate() {
         let the_next = words.get(i + 1).map(String::as_str) == Some("the");
-        if ["put", "place", "move", "set", "stack", "drop", "bring"].contains(&word.as_str()) && the_next {
+        if crate::progress::completing_skill(word) == Some("put") && the_next {
             moved.push(phrase_at(i + 2));
         } else if ["on", "in", "into", "onto"].contains(&word.as_str()) {
             if words.get(i + 1).is_some_and(|w| ["it", "there", "them"].contains(&bare(w).as_str())) {

@@ -792,8 +792,7 @@ impl<'a> Planner<'a> {
         let puts = |skill: &str| {
             self.tools.iter().any(|t| {
                 let function = t.get("function").unwrap_or(t);
-                function.get("name").and_then(|n| n.as_str()) == Some(skill)
-                    && function.pointer(&format!("/parameters/properties/{}", crate::schema::HELD_ARGUMENT)).is_some()
+                function.get("name").and_then(|n| n.as_str()) == Some(skill) && crate::schema::takes_held(function)
             })
         };
         let elsewhere = |skill: &str, label: Option<&str>| {
