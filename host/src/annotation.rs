@@ -170,6 +170,18 @@ pub struct Annotations {
     pub effects: Vec<Effect>,
 }
 
+impl Annotations {
+    /// Whether a successful call leaves every object where it was: a motion that acts only on
+    /// buttons and stains (a press, a wipe), which stay put, and changes no drawer. The boxes
+    /// seen before it still hold, so the planner does not offer the same looks again.
+    pub fn leaves_boxes(&self) -> bool {
+        self.role == Role::Motion
+            && self.effects.is_empty()
+            && !self.acts_on.is_empty()
+            && self.acts_on.iter().all(|kind| matches!(kind, Kind::Button | Kind::Stain))
+    }
+}
+
 /// The annotations of a robot's skills by name: what the planner, the oracle, the judge and
 /// task validation ask instead of testing names.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]

@@ -73,6 +73,11 @@ pub struct Moved {
     /// pick there now takes what lies on top.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub covered: Option<[f64; 4]>,
+    /// The call acted only on objects that stay where they are (a button pressed, a stain
+    /// wiped): every box seen before it still shows its object, so a look since is not asked
+    /// again ([`crate::planner::refused_queries`]).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub still: bool,
 }
 
 impl StepRecord {

@@ -310,13 +310,16 @@ pub fn goal_pattern(skill: &str, phrase: &str) -> String {
 }
 
 /// What the goal line says after [`NEXT`] before calling `skill` on the object `phrase` names,
-/// as a regular expression: "pick the largest block.", "put the red block on or into the
-/// bowl." (or "on", "in", "into", "onto", "on top of": the 1.5B says where it puts in its own
-/// words).
+/// as a regular expression: "pick the largest block." (or "pick up the largest block."),
+/// "put the red block on or into the bowl." (or "on", "in", "into", "onto", "on top of": the
+/// 1.5B says where it puts in its own words).
 pub fn goal_tail(skill: &str, phrase: &str) -> String {
     let phrase = regex_escape(phrase);
     match skill {
         "put" => format!("put the [^\\n]+ {PLACING} the {phrase}\\."),
+        // "next I pick up the larger block" matched no pick, left the call free, and the 1.5B
+        // took the smaller block (`larger-block-in-drawer-press`, eval-results/19f8608).
+        "pick" => format!("pick(?: up)? the {phrase}\\."),
         other => format!("{} the {phrase}\\.", regex_escape(verb(other))),
     }
 }

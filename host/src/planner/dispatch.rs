@@ -143,7 +143,7 @@ pub fn dispatch(
 
 /// What a successful call moved: the object its box showed when the gripper was empty before
 /// and holds something now, the drawer its box showed when the skill opens or closes one, the
-/// object a release put something on.
+/// object a release put something on; or nothing, for a press or a wipe with an empty gripper.
 fn moved_by(robot: &Robot, action: &ParsedAction, held_before: Option<bool>) -> Moved {
     let source = robot.detection_sources(&action.name).into_iter().next();
     let Some(bbox) = source.and_then(|s| crate::robot::feasible::box_of(&action.arguments, &s.field)) else {
@@ -159,5 +159,8 @@ fn moved_by(robot: &Robot, action: &ParsedAction, held_before: Option<bool>) -> 
     let graspable = crate::annotation::Kind::Graspable;
     let pickable = |label: &str| feasibility.kinds.kinds_of(label).is_some_and(|kinds| kinds.contains(&graspable));
     let covered = (released && feasibility.label_of(&bbox).is_some_and(pickable)).then_some(bbox);
-    Moved { took, drawer, covered }
+    let still = robot.annotated().of(&action.name).is_some_and(crate::annotation::Annotations::leaves_boxes)
+        && held_before != Some(true)
+        && took.is_none();
+    Moved { took, drawer, covered, still }
 }

@@ -280,6 +280,27 @@ fn bound(inputs: &StepInputs<'_>) -> String {
             rules.push(format!("on{at}: %json {}", calls_schema(&chosen)));
             tails.push(format!("(?:{tail})"));
         }
+        // A quoted query is one the skill may be asked now, and the call asks it, after the
+        // writer's parameter line: the 1.5B announced "larger block", "coffee streak" and
+        // "pink, orange" (no such names) and its calls then asked for the button, the stain
+        // and the plate, seven such steps on one task (`wipe-press-green-on-blue`,
+        // eval-results/19f8608/q15-long-bound).
+        if let Some(looked) = inputs.looked.filter(|q| q.skill == name)
+            && let Some(allowed) = looked.allowed
+        {
+            let offered = allowed.iter().filter(|q| !crate::queries::is_refused(q, looked.refused));
+            for (at, query) in offered.enumerate() {
+                let asked = Queries { allowed: Some(std::slice::from_ref(query)), ..looked };
+                let asking = StepInputs { looked: Some(asked), facts: None, ..only };
+                let forced = Value::from(format!("\nParameters: the query is \"{query}\".\n[action]"));
+                let quoted: String = query.chars().map(any_case).collect();
+                thens.push(format!("asked{index}x{at} {forced} ask{index}x{at} \"[/action]\""));
+                rules.push(format!("asked{index}x{at}[max_tokens={line}]: ASKED{index}X{at}"));
+                rules.push(format!("ASKED{index}X{at}: /{lead} \"{quoted}\"[^\\n]*/"));
+                rules.push(format!("ask{index}x{at}: %json {}", calls_schema(&asking)));
+            }
+            tails.push(format!("(?:{lead} \"[^\\n]*)"));
+        }
         // A refused query is not announced either.
         for looked in inputs.looked.iter().filter(|q| q.skill == name) {
             tails.extend(looked.refused.iter().map(|query| format!("(?:{})", announces(query))));

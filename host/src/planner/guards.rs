@@ -22,7 +22,10 @@ fn repeated_call(records: &[StepRecord]) -> Option<String> {
 
 /// The successful detections since the last call that could have moved something seen (any
 /// other call that ran, but a pick that took what it picked: that moves only the object now
-/// held, whose box memory drops), newest first. Holding the pink block with the plate's box in
+/// held, whose box memory drops; and a press or a wipe, which moves nothing,
+/// [`crate::memory::Moved::still`]), newest first. After a wipe the 1.5B looked again for the
+/// button, the stain and the green block it had just found, seven looks before its press
+/// (`wipe-press-green-on-blue`, eval-results/19f8608/q15-long-bound). Holding the pink block with the plate's box in
 /// memory, the 1.5B looked for "plate" again, then for "block", five steps in all before the
 /// put (`pink-on-plate-black-on-orange`, eval-results/24dfdcc+queries).
 fn looks_since_move<'r>(records: &'r [StepRecord], is_detection: &dyn Fn(&str) -> bool) -> Vec<&'r StepRecord> {
@@ -31,7 +34,7 @@ fn looks_since_move<'r>(records: &'r [StepRecord], is_detection: &dyn Fn(&str) -
         .iter()
         .rev()
         .filter(|r| r.executed)
-        .take_while(|r| looks(r) || (r.outcome.is_success() && r.moved.took.is_some()))
+        .take_while(|r| looks(r) || (r.outcome.is_success() && (r.moved.took.is_some() || r.moved.still)))
         .filter(|r| looks(r) && r.outcome.is_success())
         .collect()
 }

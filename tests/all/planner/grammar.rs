@@ -210,6 +210,10 @@ fn the_grounded_grammar_follows_a_goal_that_names_its_object_with_the_writers_li
     // By the instruction's own comparison word.
     assert!(accepts(&step("Pick the larger block; next I pick the larger block.", comparison, yellow)));
     assert!(!accepts(&step("Pick the larger block; next I pick the larger block.", comparison, red)));
+    // "pick up the X" names it as "pick the X" does.
+    assert!(accepts(&step("Pick the larger block; next I pick up the larger block.", comparison, yellow)));
+    assert!(!accepts(&step("Pick the larger block; next I pick up the larger block.", comparison, red)));
+    assert!(!accepts(&step("Pick the larger block; next I pick up the larger block.", "its box.", yellow)));
     // The one block lying within another kind's box: in the bowl, or in an open drawer.
     let mut in_bowl = blocks();
     in_bowl.push(Candidate { label: "blue block".into(), bbox: [510.0, 310.0, 550.0, 350.0], step: 2, latest: true });
@@ -486,7 +490,12 @@ fn plain_step(feedback: &str, call: &str) -> String {
 /// The reply of a step under the default (`bound`) grammar: the host's feedback line and what
 /// is left of the task, the words after "; next I " and the call.
 fn bound_step(feedback: &str, task: &str, words: &str, call: &str) -> String {
-    format!("Feedback: {feedback}\nGoal: {task}; next I {words}\nParameters: c.\n[action]{call}[/action]")
+    // After a quoted query the grammar forces the writer's parameter line.
+    let parameters = match words.strip_prefix("detect \"").and_then(|rest| rest.split_once('"')) {
+        Some((query, _)) => format!("the query is \"{query}\"."),
+        None => "c.".to_string(),
+    };
+    format!("Feedback: {feedback}\nGoal: {task}; next I {words}\nParameters: {parameters}\n[action]{call}[/action]")
 }
 
 #[test]
@@ -748,7 +757,9 @@ fn a_press_that_succeeded_is_not_offered_again_on_that_button_while_only_detecti
     let elsewhere = r#"{"name": "2dDetection", "arguments": {"object": "button"}}"#;
     assert!(offers(4, finish) && offers(4, elsewhere), "finishing and looking stay offered");
     assert!(!offers(4, detect), "but not the query that just found the button");
-    assert!(offers(3, detect), "the press moved something: the same query is offered again after it");
+    // A press moves nothing seen: what a look found before it is still where it was.
+    assert!(!offers(3, detect), "pressed: the query that found the button is not offered again after it");
+    assert!(offers(3, elsewhere), "another query is");
 }
 
 #[test]
@@ -995,9 +1006,27 @@ fn under_bound_a_refused_query_is_neither_announced_nor_called() {
     let named = tabletop_grammar(Constrain::Bound, &|_, _| true, None, Told { looked: Some(looked), ..told });
     let names = |query: &str| {
         let call = format!(r#"{{"name": "2dDetection", "arguments": {{"object": "{query}"}}}}"#);
-        grammar_accepts(&named, &bound_step(feedback, task, "detect \"it\" now.", &call)).unwrap()
+        grammar_accepts(&named, &bound_step(feedback, task, "detect it now.", &call)).unwrap()
     };
     assert!(names("bowl") && names("red cube"), "{named}");
+    // A quoted query is one of them, and the call asks it after the writer's parameter line.
+    let quoted = |words: &str, parameters: &str, query: &str| {
+        let call = format!(r#"{{"name": "2dDetection", "arguments": {{"object": "{query}"}}}}"#);
+        let reply = format!(
+            "Feedback: {feedback}\nGoal: {task}; next I {words}\nParameters: {parameters}\n[action]{call}[/action]"
+        );
+        grammar_accepts(&named, &reply).unwrap()
+    };
+    let bowl = "the query is \"bowl\".";
+    assert!(quoted("detect \"bowl\" to get the boxes I need.", bowl, "bowl"), "{named}");
+    assert!(quoted("Detect \"Bowl\".", bowl, "bowl"), "any letter case in the goal line");
+    assert!(!quoted("detect \"bowl\" to get the boxes I need.", bowl, "red cube"), "another query called");
+    assert!(!quoted("detect \"bowl\" to get the boxes I need.", "its box.", "bowl"), "a parameter line of its own");
+    assert!(
+        !quoted("detect \"coffee streak\" to get the boxes I need.", "the query is \"coffee streak\".", "bowl"),
+        "no name given"
+    );
+    assert!(!quoted("detect \"bowl, cube\".", "the query is \"bowl, cube\".", "bowl"), "no list");
     assert!(!names("bottle") && !names("bloc"), "no name the task or a detection gives");
     assert!(!names("block") && !names("red block"), "a name given, but refused");
     // The first words of a refused label look for less of it.
