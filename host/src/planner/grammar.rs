@@ -293,7 +293,11 @@ fn bound(inputs: &StepInputs<'_>) -> String {
                 let asked = Queries { allowed: Some(std::slice::from_ref(query)), ..looked };
                 let asking = StepInputs { looked: Some(asked), facts: None, ..only };
                 let forced = Value::from(format!("\nParameters: the query is \"{query}\".\n[action]"));
-                let quoted: String = query.chars().map(any_case).collect();
+                // As offered, but for the first letter's case ("blocK" and "bOx" were written
+                // under any case).
+                let mut letters = query.chars();
+                let first = letters.next().map(any_case).unwrap_or_default();
+                let quoted = format!("{first}{}", regex_escape(letters.as_str()));
                 thens.push(format!("asked{index}x{at} {forced} ask{index}x{at} \"[/action]\""));
                 rules.push(format!("asked{index}x{at}[max_tokens={line}]: ASKED{index}X{at}"));
                 rules.push(format!("ASKED{index}X{at}: /{lead} \"{quoted}\"[^\\n]*/"));
@@ -309,7 +313,13 @@ fn bound(inputs: &StepInputs<'_>) -> String {
         // only blocks detected, the 1.5B said "put the pink block on the plate" and put it on
         // the orange block, never having looked for the plate (eval-results/73ec4d3).
         if puts(name, function, inputs) {
-            for place in refused_places(inputs) {
+            let mut places = refused_places(inputs);
+            for kind in unfit_places(name, inputs) {
+                if !places.contains(&kind) {
+                    places.push(kind);
+                }
+            }
+            for place in places {
                 let place = regex_escape(&place);
                 tails.push(format!("(?:{lead} the [^\\n]+ {PLACING} the (?:[^\\n]* )?{place}[.,;!]?)"));
             }
@@ -401,6 +411,25 @@ fn refused_places(inputs: &StepInputs<'_>) -> Vec<String> {
     let Some(task) = inputs.task else { return Vec::new() };
     let seen = |kind: &str| inputs.candidates.iter().any(|c| class_of(&c.label).eq_ignore_ascii_case(kind));
     crate::progress::places(task).into_iter().filter(|place| !seen(place)).collect()
+}
+
+/// The kinds of place (a label's last word) memory holds boxes of and the put skill `name` may
+/// put on none of now: the next part names another kind ([`crate::progress::next_places`]), or
+/// the robot refuses them. Told "put the leftmost block on the largest block" with the plate in
+/// memory, the 1.5B said "put the black block on the plate" and its call, bound to a block,
+/// took the wrong one (`unstack-then-two-stacks`, eval-results/19f8608/q15-long-bound).
+fn unfit_places(name: &str, inputs: &StepInputs<'_>) -> Vec<String> {
+    let mut kinds: Vec<String> = Vec::new();
+    for candidate in inputs.candidates {
+        let kind = class_of(&candidate.label).to_ascii_lowercase();
+        let of_kind = |c: &&Candidate| class_of(&c.label).eq_ignore_ascii_case(&kind);
+        if !kinds.contains(&kind)
+            && !inputs.candidates.iter().filter(of_kind).any(|c| (inputs.feasible)(name, Some(&c.label)))
+        {
+            kinds.push(kind);
+        }
+    }
+    kinds
 }
 
 /// What the writer's goal line says after [`NEXT`] before a call of the skill, as a regular

@@ -20,23 +20,61 @@ fn repeated_call(records: &[StepRecord]) -> Option<String> {
     b.skill().filter(|_| same).map(str::to_string)
 }
 
-/// The successful detections since the last call that could have moved something seen (any
-/// other call that ran, but a pick that took what it picked: that moves only the object now
-/// held, whose box memory drops; and a press or a wipe, which moves nothing,
-/// [`crate::memory::Moved::still`]), newest first. After a wipe the 1.5B looked again for the
-/// button, the stain and the green block it had just found, seven looks before its press
-/// (`wipe-press-green-on-blue`, eval-results/19f8608/q15-long-bound). Holding the pink block with the plate's box in
-/// memory, the 1.5B looked for "plate" again, then for "block", five steps in all before the
-/// put (`pink-on-plate-black-on-orange`, eval-results/24dfdcc+queries).
+/// The successful detections whose every box still holds, newest first: those since the last
+/// call that could have moved anything seen, but a look that found what a put since moved.
+/// A pick that took what it picked moves only the object now held, whose box memory drops; a
+/// press or a wipe moves nothing ([`crate::memory::Moved::still`]); a put moves the object it
+/// put down and the block it put it on, nothing else. After a wipe the 1.5B looked again for
+/// the button, the stain and the green block it had just found, seven looks before its press
+/// (`wipe-press-green-on-blue`); after putting a block in the box it looked for the bowl, the
+/// box and the plate again (`nearest-plate-in-box-largest-in-bowl`, eval-results/19f8608).
 fn looks_since_move<'r>(records: &'r [StepRecord], is_detection: &dyn Fn(&str) -> bool) -> Vec<&'r StepRecord> {
-    let looks = |r: &&StepRecord| r.skill().is_some_and(is_detection);
-    records
+    let mut fresh = Vec::new();
+    // The names of what the puts after the look at hand moved.
+    let mut moved: Vec<&str> = Vec::new();
+    for record in records.iter().rev().filter(|r| r.executed) {
+        let succeeded = record.outcome.is_success();
+        if record.skill().is_some_and(is_detection) {
+            if succeeded && !shows_any(record, &moved) {
+                fresh.push(record);
+            }
+        } else if succeeded && (record.moved.took.is_some() || record.moved.still) {
+            continue;
+        } else if let Some(held) =
+            record.arguments().get(crate::schema::HELD_ARGUMENT).and_then(serde_json::Value::as_str)
+            && succeeded
+            && record.moved.drawer.is_none()
+        {
+            moved.push(held);
+            if record.moved.covered.is_some() {
+                moved.extend(place_of(record));
+            }
+        } else {
+            break;
+        }
+    }
+    fresh
+}
+
+/// The name of the place a put named (its object argument other than the held one).
+fn place_of(record: &StepRecord) -> Option<&str> {
+    let arguments = record.arguments();
+    crate::schema::OBJECT_ARGUMENTS
         .iter()
-        .rev()
-        .filter(|r| r.executed)
-        .take_while(|r| looks(r) || (r.outcome.is_success() && (r.moved.took.is_some() || r.moved.still)))
-        .filter(|r| looks(r) && r.outcome.is_success())
-        .collect()
+        .filter(|field| **field != crate::schema::HELD_ARGUMENT)
+        .find_map(|field| arguments.get(*field))
+        .and_then(serde_json::Value::as_str)
+}
+
+/// Whether a look asked for or found one of the `moved` objects: by its name, or by its kind
+/// when a call named it by its kind alone ("block").
+fn shows_any(look: &StepRecord, moved: &[&str]) -> bool {
+    let found = look.outcome.result.as_ref().and_then(serde_json::Value::as_array).into_iter().flatten();
+    let labels = found.filter_map(|d| d.get("label").and_then(serde_json::Value::as_str));
+    let names = |label: &str, name: &str| {
+        label.eq_ignore_ascii_case(name) || crate::reasoning::class_of(label).eq_ignore_ascii_case(name)
+    };
+    query_of(look).into_iter().chain(labels).any(|label| moved.iter().any(|name| names(label, name)))
 }
 
 /// The query a detection was asked.
@@ -45,8 +83,8 @@ fn query_of(record: &StepRecord) -> Option<&str> {
 }
 
 /// The detection skill and the queries the step grammar refuses now: the object the gripper
-/// holds, and since the last move (a pick that took something is none, [`looks_since_move`]),
-/// every query that found something and every label found (asking for them again shows
+/// holds, and for each look whose boxes still hold ([`looks_since_move`]) its query, if it
+/// found something, and every label found (asking for them again shows
 /// the same), and in the grammar any query starting with one of them; any other stays
 /// offered. On seven medium tasks the 1.5B asked 64 detections, 13 of them the one it had
 /// just asked and 20 for what a look since the last move had found (eval-results/ab6a09d).

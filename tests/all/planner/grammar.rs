@@ -599,9 +599,11 @@ fn a_pick_moves_only_what_it_took_so_what_was_found_before_it_stays_refused_unti
         assert!(!offers(3, other), "{other}: found before the pick");
     }
     assert!(offers(3, "bowl"), "not asked yet");
-    // The put moved a block where no box shows it: looking again is offered.
+    // The put moved a block where no box shows it: looking for blocks again is offered; the
+    // bowl it went into is where it was.
     assert!(model.feedback[4].starts_with("put succeeded"), "{}", model.feedback[4]);
-    assert!(offers(5, "block") && offers(5, "bowl"), "after the put");
+    assert!(offers(5, "block"), "after the put");
+    assert!(!offers(5, "bowl"), "the bowl did not move");
 }
 
 #[test]
@@ -931,6 +933,34 @@ fn under_bound_a_put_names_no_place_of_the_task_memory_holds_no_box_of() {
 }
 
 #[test]
+fn under_bound_a_put_names_no_kind_of_place_it_may_not_put_on_now() {
+    // The next part puts on a block: the bowl, in memory, is no place for this put.
+    let task = "Put the red block on the largest block, then put the green block in the bowl";
+    let told = Told { feedback: Some("pick succeeded."), task: Some(task), ..Told::default() };
+    let feasible = |skill: &str, label: Option<&str>| match (skill, label) {
+        ("pick", Some(_)) => false,
+        ("put", Some(label)) => label.ends_with("block"),
+        _ => true,
+    };
+    let lark = tabletop_grammar(Constrain::Bound, &feasible, Some("red block"), told);
+    let accepts = |words: &str, parameters: &str, call: &str| {
+        let reply = format!(
+            "Feedback: pick succeeded.\nGoal: {task}; next I {words}\nParameters: {parameters}\n[action]{call}[/action]"
+        );
+        grammar_accepts(&lark, &reply).unwrap_or_else(|e| panic!("{e}\n{lark}"))
+    };
+    let on_yellow = r#"{"name": "put", "arguments": {"object1": "red block", "object2": "yellow block", "box": [300, 20, 400, 120]}}"#;
+    assert!(!accepts("put the red block in the bowl.", "its box.", on_yellow), "{lark}");
+    assert!(!accepts("put the red block on top of the big bowl", "its box.", on_yellow));
+    let yellow_line = "the yellow block's box is [300, 20, 400, 120].";
+    assert!(accepts("put the red block on the yellow block.", yellow_line, on_yellow), "{lark}");
+    assert!(
+        accepts("put the red block down.", "its box.", on_yellow),
+        "no place named: the call is bound by the robot"
+    );
+}
+
+#[test]
 fn a_put_names_no_place_by_the_words_the_task_gives_the_object_it_moves() {
     let feasible = |skill: &str, label: Option<&str>| skill != "pick" || label.is_none();
     let accepts = |task: &str, held: &str, words: &str, parameters: &str, call: &str| {
@@ -1019,7 +1049,8 @@ fn under_bound_a_refused_query_is_neither_announced_nor_called() {
     };
     let bowl = "the query is \"bowl\".";
     assert!(quoted("detect \"bowl\" to get the boxes I need.", bowl, "bowl"), "{named}");
-    assert!(quoted("Detect \"Bowl\".", bowl, "bowl"), "any letter case in the goal line");
+    assert!(quoted("Detect \"Bowl\".", bowl, "bowl"), "either case of the first letter");
+    assert!(!quoted("detect \"bOwl\".", bowl, "bowl"), "the rest as offered");
     assert!(!quoted("detect \"bowl\" to get the boxes I need.", bowl, "red cube"), "another query called");
     assert!(!quoted("detect \"bowl\" to get the boxes I need.", "its box.", "bowl"), "a parameter line of its own");
     assert!(
