@@ -152,7 +152,22 @@ fn query_of(turn: &StepRecord) -> Option<&str> {
 fn progress<'h>(task: &Task, history: &'h [StepRecord]) -> Progress<'h> {
     let plan = &task.spec.plan;
     let mut p = Progress { cursor: 0, tries: 0, failed: None, failures: 0 };
-    for turn in executed(history) {
+    // A plan's detection whose query the step grammar refuses when it is due is passed over:
+    // memory holds the boxes it would return (nothing moved them since,
+    // `planner::refused_queries`), and no constrained model could ask it.
+    let is_detection = |skill: &str| task.skills.role(skill) == Role::Detection;
+    let pass_refused = |p: &mut Progress<'h>, seen: &[StepRecord]| {
+        while p.tries == 0
+            && let Some(step) = plan.get(p.cursor)
+            && step.is_detection()
+            && let Some((_, refused)) = crate::planner::refused_queries(seen, &is_detection)
+            && step.object.as_deref().is_some_and(|query| is_refused(query, &refused))
+        {
+            p.cursor += 1;
+        }
+    };
+    for (at, turn) in history.iter().enumerate().filter(|(_, t)| t.executed) {
+        pass_refused(&mut p, &history[..at]);
         let Some(step) = plan.get(p.cursor) else { break };
         p.tries += 1;
         let own = turn.skill() == Some(step.skill.as_str())
@@ -164,6 +179,7 @@ fn progress<'h>(task: &Task, history: &'h [StepRecord]) -> Progress<'h> {
             p.failures += 1;
         }
     }
+    pass_refused(&mut p, history);
     p
 }
 

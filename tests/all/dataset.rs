@@ -90,7 +90,9 @@ fn a_slipped_handle_fails_the_open_and_the_oracle_recovers() {
     let fault = FaultChoice::At { step, fault: Injected::Backend(Fault::HandleSlip) };
     let episode = run_episode(g, "ur3-tabletop", 4, fault, 0).unwrap();
     assert_eq!(episode.fault, Some(Injected::Backend(Fault::HandleSlip)), "{}", g.task.name());
-    assert!(episode.success, "{}: the oracle detects again and opens once more", g.task.name());
+    let replies: Vec<&str> =
+        episode.samples.iter().map(|s| s.sample.messages.last().unwrap().content.as_str()).collect();
+    assert!(episode.success, "{}: the oracle detects again and opens once more: {replies:#?}", g.task.name());
     let after = episode.samples.iter().find(|s| s.after.is_some()).expect("a sample after the slip");
     let reply = &after.sample.messages.last().unwrap().content;
     assert!(reply.starts_with("Feedback: open failed") && reply.contains("slip"), "{reply}");
