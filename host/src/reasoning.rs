@@ -310,8 +310,8 @@ pub fn goal_pattern(skill: &str, phrase: &str) -> String {
 }
 
 /// What the goal line says after [`NEXT`] before calling `skill` on the object `phrase` names,
-/// as a regular expression: "pick the largest block." (or "pick up the largest block."),
-/// "put the red block on or into the bowl." (or "on", "in", "into", "onto", "on top of": the
+/// as a regular expression: "pick the largest block." (or "pick up the largest block", with
+/// more words after it), "put the red block on or into the bowl." (or "on", "in", "into", "onto", "on top of": the
 /// 1.5B says where it puts in its own words).
 pub fn goal_tail(skill: &str, phrase: &str) -> String {
     let phrase = regex_escape(phrase);
@@ -319,10 +319,16 @@ pub fn goal_tail(skill: &str, phrase: &str) -> String {
         "put" => format!("put the [^\\n]+ {PLACING} the {phrase}\\."),
         // "next I pick up the larger block" matched no pick, left the call free, and the 1.5B
         // took the smaller block (`larger-block-in-drawer-press`, eval-results/19f8608).
-        "pick" => format!("pick(?: up)? the {phrase}\\."),
-        other => format!("{} the {phrase}\\.", regex_escape(verb(other))),
+        "pick" => format!("pick(?: up)? the {phrase}{MORE}"),
+        other => format!("{} the {phrase}{MORE}", regex_escape(verb(other))),
     }
 }
+
+/// What a goal line may say about the object after naming it, up to its full stop: "pick up
+/// the block from the drawer handle." names the "block from the drawer" (the 1.5B wrote that
+/// and its free call took the block beside the drawer, `hidden-block-on-red-close-drawer`,
+/// eval-results/19f8608).
+const MORE: &str = "(?:[ ,][^\\n]*)?\\.";
 
 /// The words before the place a put's goal line names, as a regular expression.
 pub const PLACING: &str = "(?:on or into|on top of|onto|into|on|in)";

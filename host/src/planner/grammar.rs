@@ -274,9 +274,21 @@ fn bound(inputs: &StepInputs<'_>) -> String {
             let tail = goal_tail(name, &pick.phrase);
             let forced = Value::from(format!("\nParameters: {}\n[action]", pick.parameters));
             let chosen = StepInputs { candidates: std::slice::from_ref(&pick.chosen), facts: None, ..only };
+            // Not a longer phrase that starts with this one: "the block nearest to the drawer
+            // handle" is not the block nearest to the drawer with a word more.
+            let longer: Vec<String> = picks
+                .iter()
+                .map(|(_, other, _)| other.phrase.as_str())
+                .filter(|other| other.strip_prefix(pick.phrase.as_str()).is_some_and(|rest| rest.starts_with(' ')))
+                .map(|other| format!("(?:{})", goal_tail(name, other)))
+                .collect();
+            let named = match longer.is_empty() {
+                true => format!("/{tail}/"),
+                false => format!("/{tail}/ & ~/{}/", longer.join("|")),
+            };
             thens.push(format!("named{at} {forced} on{at} \"[/action]\""));
             rules.push(format!("named{at}[max_tokens={line}]: NAMED{at}"));
-            rules.push(format!("NAMED{at}: /{tail}/ & /{opening}/"));
+            rules.push(format!("NAMED{at}: {named} & /{opening}/"));
             rules.push(format!("on{at}: %json {}", calls_schema(&chosen)));
             tails.push(format!("(?:{tail})"));
         }

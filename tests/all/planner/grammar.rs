@@ -220,7 +220,11 @@ fn the_grounded_grammar_follows_a_goal_that_names_its_object_with_the_writers_li
     let inside = lark(&tools, &sources, &in_bowl, Constrain::Grounded);
     let blue = r#"{"name": "pick", "arguments": {"object": "blue block", "box": [510, 310, 550, 350]}}"#;
     let within = "the blue block's box lies within the bowl's: box [510, 310, 550, 350].";
-    for goal in ["Pick it; next I pick the block in the bowl.", "Pick it; next I pick the block hidden in the bowl."] {
+    for goal in [
+        "Pick it; next I pick the block in the bowl.",
+        "Pick it; next I pick the block hidden in the bowl.",
+        "Pick it; next I pick up the block from the bowl handle.",
+    ] {
         assert!(grammar_accepts(&inside, &step(goal, within, blue)).unwrap(), "{goal}");
         assert!(!grammar_accepts(&inside, &step(goal, within, red)).unwrap(), "{goal}: another block");
     }
@@ -875,8 +879,10 @@ fn the_bound_grammar_ties_the_call_to_the_step_the_goal_announces() {
     let picking = format!("{task}; next I pick the red block.");
     assert!(accepts(&picking, "the red block's box is [10, 20, 40, 50].", red));
     assert!(!accepts(&picking, "the red block's box is [10, 20, 40, 50].", detect));
+    // More words after the object still name it.
     let loosely = format!("{task}; next I pick up the red block and put it away.");
-    assert!(accepts(&loosely, "its box.", red));
+    assert!(accepts(&loosely, "the red block's box is [10, 20, 40, 50].", red));
+    assert!(!accepts(&loosely, "its box.", red), "a parameter line of its own");
     assert!(!accepts(&loosely, "the query is \"drawer\".", detect), "a detection after a goal that picks");
     // A goal line without the writer's "; next I " leaves the call free; after it, the words
     // are a feasible skill's (the 1.5B wrote "try to detect" and put, "must detect" and finished).
@@ -1064,4 +1070,47 @@ fn under_bound_a_refused_query_is_neither_announced_nor_called() {
     assert!(!accepts("detect \"red\" to get the boxes I need.", "bowl"), "announced: the start of \"red block\"");
     assert!(!accepts("detect \"bowl\" to get the boxes I need.", "Red"), "called: the start of \"red block\"");
     assert!(accepts("detect \"red cube\" to get the boxes I need.", "red cube"), "other words after it");
+}
+
+#[test]
+fn under_bound_more_words_after_an_object_still_name_it_but_not_as_a_shorter_name() {
+    let (_, tools, sources) = packs().into_iter().find(|(name, ..)| name == "tabletop").expect("the tabletop pack");
+    let lookup = |skill: &str| sources.get(skill).cloned().unwrap_or_default();
+    let at = |label: &str, bbox: [f64; 4]| Candidate { label: label.into(), bbox, step: 1, latest: true };
+    let seen = vec![
+        at("red block", [10.0, 20.0, 40.0, 50.0]),
+        at("yellow block", [300.0, 300.0, 340.0, 340.0]),
+        at("drawer", [0.0, 0.0, 100.0, 100.0]),
+        at("drawer handle", [280.0, 280.0, 360.0, 360.0]),
+    ];
+    let inputs = StepInputs {
+        tools: &tools,
+        sources: &lookup,
+        candidates: &seen,
+        bounds: unbounded(),
+        facts: None,
+        feasible: &|skill, label| skill != "pick" || label.is_none_or(|l| l.ends_with("block")),
+        held: None,
+        feedback: None,
+        looked: None,
+        task: None,
+    };
+    let lark = grammar::build(Constrain::Bound, Style::Native { reasoning: true }, &inputs).unwrap();
+    let picks = lightplanner::reasoning::goal_picks(&seen);
+    let line = |phrase: &str| picks.iter().find(|p| p.phrase == phrase).expect(phrase).parameters.clone();
+    let pick =
+        |label: &str, bbox: &str| format!(r#"{{"name": "pick", "arguments": {{"object": "{label}", "box": {bbox}}}}}"#);
+    let red = pick("red block", "[10, 20, 40, 50]");
+    let yellow = pick("yellow block", "[300, 300, 340, 340]");
+    let accepts = |words: &str, parameters: &str, call: &str| {
+        let text =
+            format!("Feedback: x.\nGoal: Pick it; next I {words}\nParameters: {parameters}\n[action]{call}[/action]");
+        grammar_accepts(&lark, &text).unwrap_or_else(|e| panic!("{e}\n{lark}"))
+    };
+    let near_drawer = line("block nearest to the drawer");
+    let near_handle = line("block nearest to the drawer handle");
+    assert!(accepts("pick the block nearest to the drawer, then put it away.", &near_drawer, &red), "{lark}");
+    assert!(accepts("pick up the block nearest to the drawer handle.", &near_handle, &yellow));
+    assert!(!accepts("pick up the block nearest to the drawer handle.", &near_drawer, &red), "the shorter name");
+    assert!(accepts("pick the red blocks.", "its box.", &yellow), "more letters are another name: the call is free");
 }
