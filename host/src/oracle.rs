@@ -156,11 +156,12 @@ fn progress<'h>(task: &Task, history: &'h [StepRecord]) -> Progress<'h> {
     // memory holds the boxes it would return (nothing moved them since,
     // `planner::refused_queries`), and no constrained model could ask it.
     let is_detection = |skill: &str| task.skills.role(skill) == Role::Detection;
+    let compared = crate::queries::compared_kinds(&task.spec.instruction);
     let pass_refused = |p: &mut Progress<'h>, seen: &[StepRecord]| {
         while p.tries == 0
             && let Some(step) = plan.get(p.cursor)
             && step.is_detection()
-            && let Some((_, refused)) = crate::planner::refused_queries(seen, &is_detection)
+            && let Some((_, refused)) = crate::planner::refused_queries(seen, &is_detection, &compared)
             && step.object.as_deref().is_some_and(|query| is_refused(query, &refused))
         {
             p.cursor += 1;

@@ -18,6 +18,31 @@ pub fn is_refused(query: &str, refused: &[String]) -> bool {
         .any(|r| query.starts_with(&r) || r.strip_prefix(query.as_str()).is_some_and(|after| after.starts_with(' ')))
 }
 
+/// The kinds of object the instruction compares ("block" of "the smaller block", "the second
+/// block from the left", "the block nearest to the plate"): the word after a comparison word,
+/// or before "nearest" and "closest".
+pub fn compared_kinds(instruction: &str) -> Vec<String> {
+    let words: Vec<String> = instruction
+        .split_whitespace()
+        .map(|w| w.trim_matches(|c: char| !c.is_alphanumeric()).to_ascii_lowercase())
+        .collect();
+    let mut kinds: Vec<String> = Vec::new();
+    for (i, word) in words.iter().enumerate() {
+        if !crate::reasoning::is_comparison(word) {
+            continue;
+        }
+        let before = ["nearest", "closest"].contains(&word.as_str()).then(|| i.checked_sub(1)).flatten();
+        let kind = before.or(Some(i + 1)).and_then(|at| words.get(at));
+        if let Some(kind) =
+            kind.filter(|k| !k.is_empty() && !NOT_NAMES.contains(&k.as_str()) && !crate::reasoning::is_comparison(k))
+            && !kinds.contains(kind)
+        {
+            kinds.push(kind.clone());
+        }
+    }
+    kinds
+}
+
 /// Words that are no object's name: articles, places' prepositions, links between parts.
 const NOT_NAMES: &[&str] = &[
     "the", "a", "an", "on", "in", "into", "onto", "of", "to", "from", "with", "then", "and", "or", "it", "its", "them",

@@ -346,7 +346,8 @@ impl Model for Recording<'_> {
         {
             return Err(ModelError::GaveUp(format!("a third {banned} in a row, which the step grammar refuses")));
         }
-        let refused = crate::planner::refused_queries(request.history, &is_detection);
+        let compared = crate::queries::compared_kinds(&self.task.spec.instruction);
+        let refused = crate::planner::refused_queries(request.history, &is_detection, &compared);
         if let (Some((skill, refused)), Some(Decision::Act(action))) = (&refused, &decided)
             && *skill == action.skill
             && let Some(query) = crate::schema::first_object_name(&action.args)

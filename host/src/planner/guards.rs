@@ -88,7 +88,17 @@ fn query_of(record: &StepRecord) -> Option<&str> {
 /// the same), and in the grammar any query starting with one of them; any other stays
 /// offered. On seven medium tasks the 1.5B asked 64 detections, 13 of them the one it had
 /// just asked and 20 for what a look since the last move had found (eval-results/ab6a09d).
-pub fn refused_queries(records: &[StepRecord], is_detection: &dyn Fn(&str) -> bool) -> Option<(String, Vec<String>)> {
+///
+/// A kind the instruction compares (`compared`, [`crate::queries::compared_kinds`]) stays
+/// offered as a query while those looks found fewer than two objects of it: a comparison needs
+/// two. A noisy look found only the blue block of two, the press after it no longer made
+/// "block" new, and the 1.5B took the blue block as "the smaller block"
+/// (`press-then-smaller-on-larger`).
+pub fn refused_queries(
+    records: &[StepRecord],
+    is_detection: &dyn Fn(&str) -> bool,
+    compared: &[String],
+) -> Option<(String, Vec<String>)> {
     let looks = looks_since_move(records, is_detection);
     let any_look = || records.iter().rev().filter(|r| r.executed).find(|r| r.skill().is_some_and(is_detection));
     let skill = looks.first().copied().or_else(any_look)?.skill()?.to_string();
@@ -96,13 +106,25 @@ pub fn refused_queries(records: &[StepRecord], is_detection: &dyn Fn(&str) -> bo
     // 1.5B asked for "blue block" twice and found nothing, `green-in-box-blue-in-bowl`,
     // eval-results/f7df28e+put-places/q15-long-bound).
     let mut refused: Vec<String> = held(records).map(str::to_string).into_iter().collect();
+    let mut found_labels: Vec<&str> = Vec::new();
     for look in looks.iter().rev().filter(|l| l.skill() == Some(skill.as_str())) {
         let found = look.outcome.result.as_ref().and_then(serde_json::Value::as_array).into_iter().flatten();
-        let labels = found.filter_map(|d| d.get("label").and_then(serde_json::Value::as_str));
+        let labels: Vec<&str> = found.filter_map(|d| d.get("label").and_then(serde_json::Value::as_str)).collect();
+        for label in &labels {
+            if !found_labels.contains(label) {
+                found_labels.push(label);
+            }
+        }
         for text in query_of(look).into_iter().chain(labels) {
             if !refused.iter().any(|r| r.eq_ignore_ascii_case(text)) {
                 refused.push(text.to_string());
             }
+        }
+    }
+    for kind in compared {
+        let of_kind = found_labels.iter().filter(|l| crate::reasoning::class_of(l).eq_ignore_ascii_case(kind)).count();
+        if of_kind < 2 {
+            refused.retain(|r| !r.eq_ignore_ascii_case(kind));
         }
     }
     Some((skill, refused))

@@ -752,7 +752,8 @@ impl<'a> Planner<'a> {
             let name = t.get("function").unwrap_or(t).get("name")?.as_str()?;
             is_detection(name).then(|| name.to_string())
         });
-        let refused = refused_queries(memory.records(), &is_detection)
+        let compared = crate::queries::compared_kinds(&self.task.spec.instruction);
+        let refused = refused_queries(memory.records(), &is_detection, &compared)
             .filter(|(skill, _)| Some(skill) == detector.as_ref())
             .map(|(_, queries)| queries)
             .unwrap_or_default();

@@ -633,7 +633,7 @@ fn the_object_in_the_gripper_is_not_looked_for() {
     records[2].moved.took = Some([1.0, 2.0, 3.0, 4.0]);
     let is_detection = |skill: &str| skill == "2dDetection";
     let refused = |records: &[lightplanner::memory::StepRecord]| {
-        lightplanner::planner::refused_queries(records, &is_detection).map(|(_, q)| q).unwrap_or_default()
+        lightplanner::planner::refused_queries(records, &is_detection, &[]).map(|(_, q)| q).unwrap_or_default()
     };
     // The press moved something since the look, so what it found may be asked again, but not
     // the block the gripper holds.
@@ -641,6 +641,36 @@ fn the_object_in_the_gripper_is_not_looked_for() {
     let put = serde_json::json!({"object1": "red block", "object2": "bowl", "box": [9, 9, 20, 20]});
     records.push(call(4, "put", put, None));
     assert!(refused(&records).is_empty(), "put down: it may be looked for again");
+}
+
+#[test]
+fn a_kind_the_instruction_compares_is_looked_for_again_until_two_of_it_were_found() {
+    use lightplanner::queries::compared_kinds;
+    assert_eq!(compared_kinds("Press the button, then put the smaller block on the larger block."), ["block"]);
+    assert_eq!(compared_kinds("Put the block nearest to the plate in the box."), ["block"]);
+    assert_eq!(compared_kinds("Put the second block from the left on the plate."), ["block"]);
+    assert!(compared_kinds("Open the drawer, then put the red block in it.").is_empty());
+    let look = |labels: &[&str]| {
+        let found: Vec<Value> = labels.iter().map(|l| serde_json::json!({"label": l, "box": [1, 2, 3, 4]})).collect();
+        let outcome = lightplanner::Outcome {
+            skill: "2dDetection".into(),
+            status: lightplanner::outcome::Status::Success,
+            result: Some(Value::Array(found)),
+            feedback: None,
+            cause: None,
+            violations: vec![],
+        };
+        vec![lightplanner::memory::StepRecord::call(1, "2dDetection", serde_json::json!({"object": "block"}), outcome)]
+    };
+    let is_detection = |skill: &str| skill == "2dDetection";
+    let compared = ["block".to_string()];
+    let refused = |records: &[lightplanner::memory::StepRecord], compared: &[String]| {
+        lightplanner::planner::refused_queries(records, &is_detection, compared).map(|(_, q)| q).unwrap_or_default()
+    };
+    // One block found of two: "the smaller block" cannot be told yet, so "block" is offered.
+    assert_eq!(refused(&look(&["blue block"]), &compared), ["blue block"]);
+    assert_eq!(refused(&look(&["blue block"]), &[]), ["block", "blue block"], "nothing compared");
+    assert_eq!(refused(&look(&["blue block", "green block"]), &compared), ["block", "blue block", "green block"]);
 }
 
 #[test]
