@@ -75,7 +75,7 @@ pub struct Moved {
     pub covered: Option<[f64; 4]>,
     /// The call acted only on objects that stay where they are (a button pressed, a stain
     /// wiped): every box seen before it still shows its object, so a look since is not asked
-    /// again ([`crate::planner::refused_queries`]).
+    /// again ([`crate::queries::refused_queries`]).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub still: bool,
 }

@@ -154,14 +154,14 @@ fn progress<'h>(task: &Task, history: &'h [StepRecord]) -> Progress<'h> {
     let mut p = Progress { cursor: 0, tries: 0, failed: None, failures: 0 };
     // A plan's detection whose query the step grammar refuses when it is due is passed over:
     // memory holds the boxes it would return (nothing moved them since,
-    // `planner::refused_queries`), and no constrained model could ask it.
+    // `queries::refused_queries`), and no constrained model could ask it.
     let is_detection = |skill: &str| task.skills.role(skill) == Role::Detection;
     let compared = crate::queries::compared_kinds(&task.spec.instruction);
     let pass_refused = |p: &mut Progress<'h>, seen: &[StepRecord]| {
         while p.tries == 0
             && let Some(step) = plan.get(p.cursor)
             && step.is_detection()
-            && let Some((_, refused)) = crate::planner::refused_queries(seen, &is_detection, &compared)
+            && let Some((_, refused)) = crate::queries::refused_queries(seen, &is_detection, &compared)
             && step.object.as_deref().is_some_and(|query| is_refused(query, &refused))
         {
             p.cursor += 1;
@@ -235,7 +235,7 @@ pub fn next_action(task: &Task, history: &[StepRecord], truth: &dyn GroundTruth)
     };
     let Some(detection) = latest else { return detect_again(None) };
     // A query that found something is not asked again at once (the step grammar refuses it,
-    // `planner::refused_queries`): right after one, ask by the target's label, else its kind,
+    // `queries::refused_queries`): right after one, ask by the target's label, else its kind,
     // where that is a name the step grammar offers (`queries::query_words`).
     let redetect = || {
         let asked = query_of(detection);

@@ -347,7 +347,7 @@ impl Model for Recording<'_> {
             return Err(ModelError::GaveUp(format!("a third {banned} in a row, which the step grammar refuses")));
         }
         let compared = crate::queries::compared_kinds(&self.task.spec.instruction);
-        let refused = crate::planner::refused_queries(request.history, &is_detection, &compared);
+        let refused = crate::queries::refused_queries(request.history, &is_detection, &compared);
         if let (Some((skill, refused)), Some(Decision::Act(action))) = (&refused, &decided)
             && *skill == action.skill
             && let Some(query) = crate::schema::first_object_name(&action.args)

@@ -134,7 +134,7 @@ pub struct StepInputs<'a> {
 pub struct Queries<'a> {
     /// The detection skill.
     pub skill: &'a str,
-    /// The queries it may not be asked (`crate::planner::refused_queries`): no query is one
+    /// The queries it may not be asked (`crate::queries::refused_queries`): no query is one
     /// of them, starts with one or is one's first words ([`crate::queries::is_refused`]), in
     /// the call and in the goal line, so a model that looked in vain can look for something
     /// else instead of being pushed to act.

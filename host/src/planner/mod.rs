@@ -15,9 +15,10 @@ pub mod rerun;
 pub mod resume;
 pub mod templates;
 
+pub use crate::queries::refused_queries;
 pub use dispatch::Approval;
+pub use guards::looping_skill;
 use guards::repeated_effect;
-pub use guards::{looping_skill, refused_queries};
 
 use crate::action::{self, ParsedAction};
 use crate::annotation::Role;
