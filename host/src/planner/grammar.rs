@@ -333,7 +333,12 @@ fn bound(inputs: &StepInputs<'_>) -> String {
             }
             for place in places {
                 let place = regex_escape(&place);
-                tails.push(format!("(?:{lead} the [^\\n]+ {PLACING} the (?:[^\\n]* )?{place}[.,;!]?)"));
+                // Whatever follows the place: told "put the blue block on the plate." was
+                // refused, the 1.5B wrote "on the plate (detect again to act on it)." and its
+                // free call put the block on the wrong one (h4 medium run,
+                // `leftmost-on-rightmost-smallest-on-plate`).
+                tails
+                    .push(format!("(?:{lead} the [^\\n]+ {PLACING} the (?:[^\\n]* )?{place}(?:[^A-Za-z\\n][^\\n]*)?)"));
             }
             // Nor a place by the words the task gives the object it moves: holding the smallest
             // block of "Put the smallest block on the largest block", the 1.5B said "put the red

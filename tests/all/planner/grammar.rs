@@ -988,6 +988,8 @@ fn under_bound_a_put_names_no_kind_of_place_it_may_not_put_on_now() {
     let on_yellow = r#"{"name": "put", "arguments": {"object1": "red block", "object2": "yellow block", "box": [300, 20, 400, 120]}}"#;
     assert!(!accepts("put the red block in the bowl.", "its box.", on_yellow), "{lark}");
     assert!(!accepts("put the red block on top of the big bowl", "its box.", on_yellow));
+    assert!(!accepts("put the red block in the bowl (detect again to act on it).", "its box.", on_yellow));
+    assert!(accepts("put the red block on the yellow block (detect again to act on it).", "its box.", on_yellow));
     let yellow_line = "the yellow block's box is [300, 20, 400, 120].";
     assert!(accepts("put the red block on the yellow block.", yellow_line, on_yellow), "{lark}");
     assert!(
