@@ -112,8 +112,7 @@ pub fn query_words(instruction: &str, records: &[StepRecord], is_detection: &dyn
         }
     }
     for record in records.iter().filter(|r| r.executed && r.skill().is_some_and(is_detection)) {
-        let found = record.outcome.result.as_ref().and_then(serde_json::Value::as_array).into_iter().flatten();
-        for label in found.filter_map(|d| d.get("label").and_then(serde_json::Value::as_str)) {
+        for label in labels_of(record) {
             let label = label.to_ascii_lowercase();
             let kind = crate::reasoning::class_of(&label).to_string();
             // A drawer is opened by its handle, labelled "<drawer> handle"
@@ -178,12 +177,16 @@ fn place_of(record: &StepRecord) -> Option<&str> {
 /// Whether a look asked for or found one of the `moved` objects: by its name, or by its kind
 /// when a call named it by its kind alone ("block").
 fn shows_any(look: &StepRecord, moved: &[&str]) -> bool {
-    let found = look.outcome.result.as_ref().and_then(serde_json::Value::as_array).into_iter().flatten();
-    let labels = found.filter_map(|d| d.get("label").and_then(serde_json::Value::as_str));
     let names = |label: &str, name: &str| {
         label.eq_ignore_ascii_case(name) || crate::reasoning::class_of(label).eq_ignore_ascii_case(name)
     };
-    query_of(look).into_iter().chain(labels).any(|label| moved.iter().any(|name| names(label, name)))
+    query_of(look).into_iter().chain(labels_of(look)).any(|label| moved.iter().any(|name| names(label, name)))
+}
+
+/// The labels a detection's result lists, in its order.
+fn labels_of(look: &StepRecord) -> impl Iterator<Item = &str> {
+    let found = look.outcome.result.as_ref().and_then(serde_json::Value::as_array).into_iter().flatten();
+    found.filter_map(|d| d.get("label").and_then(serde_json::Value::as_str))
 }
 
 /// The query a detection was asked.
@@ -217,8 +220,7 @@ pub fn refused_queries(
     let mut refused: Vec<String> = held(records).map(str::to_string).into_iter().collect();
     let mut found_labels: Vec<&str> = Vec::new();
     for look in looks.iter().rev().filter(|l| l.skill() == Some(skill.as_str())) {
-        let found = look.outcome.result.as_ref().and_then(serde_json::Value::as_array).into_iter().flatten();
-        let labels: Vec<&str> = found.filter_map(|d| d.get("label").and_then(serde_json::Value::as_str)).collect();
+        let labels: Vec<&str> = labels_of(look).collect();
         for label in &labels {
             if !found_labels.contains(label) {
                 found_labels.push(label);
