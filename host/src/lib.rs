@@ -40,6 +40,7 @@ pub mod serve;
 pub mod serve_llm;
 pub mod shared;
 pub mod stacked;
+pub mod targets;
 pub mod task;
 pub mod trace;
 

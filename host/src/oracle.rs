@@ -242,12 +242,19 @@ pub fn next_action(task: &Task, history: &[StepRecord], truth: &dyn GroundTruth)
         let just_found =
             executed(history).next_back().is_some_and(|l| std::ptr::eq(l, detection)) && detection.outcome.is_success();
         let kind = crate::reasoning::class_of(&label);
-        let refused: Vec<String> = asked.into_iter().map(str::to_string).collect();
-        // By a name a model could ask too: the target's label once a detection showed it.
         let is_detection = |skill: &str| task.skills.role(skill) == Role::Detection;
+        // Nor a query nothing has moved the objects of since it was asked: looking for "drawer"
+        // again after a put into the open drawer whose look had not shown the handle
+        // (`green-block-in-drawer` at seed 2).
+        let compared = crate::queries::compared_kinds(&task.spec.instruction);
+        let mut refused =
+            crate::queries::refused_queries(history, &is_detection, &compared).map(|(_, r)| r).unwrap_or_default();
+        let stale = asked.is_some_and(|q| is_refused(q, &refused));
+        refused.extend(asked.map(str::to_string));
+        // By a name a model could ask too: the target's label once a detection showed it.
         let names = query_words(&task.spec.instruction, history, &is_detection);
         let offered = |q: &&str| !is_refused(q, &refused) && names.iter().any(|n| n == q);
-        let query = if just_found { [label.as_str(), kind].into_iter().find(offered) } else { asked };
+        let query = if just_found || stale { [label.as_str(), kind].into_iter().find(offered) } else { asked };
         detect_again(query.or(asked))
     };
     // After a failed call the world may have changed (a nudged object, a half-open drawer):

@@ -183,8 +183,12 @@ pub fn done(parts: &[Part], history: &[StepRecord]) -> usize {
 pub fn out_of_turn(parts: &[Part], done: usize) -> Vec<&'static str> {
     let Some(next) = parts.get(done) else { return Vec::new() };
     let mut out: Vec<&'static str> = Vec::new();
+    // A put's own pick is never a later part's ("Put the green block in the box and the yellow
+    // block on the plate, then pick up the blue block" offered no pick at all,
+    // `box-plate-then-hold-blue` of lightplan-sim-unseen).
+    let needed = |skill: &str| skill == next.skill || (next.skill == "put" && skill == "pick");
     for later in &parts[done + 1..] {
-        if later.skill != next.skill && !out.contains(&later.skill) {
+        if !needed(later.skill) && !out.contains(&later.skill) {
             out.push(later.skill);
         }
     }
@@ -314,5 +318,7 @@ mod tests {
         assert!(next_places(&three, 2).is_empty(), "a wipe puts nowhere");
         let two = parts("Put the red block in the bowl, then put the blue block on the plate.").unwrap();
         assert!(out_of_turn(&two, 0).is_empty(), "one skill for both parts");
+        let hold = parts("Put the green block in the box, then pick up the blue block.").unwrap();
+        assert!(out_of_turn(&hold, 0).is_empty(), "the put's own pick is offered though a later part picks");
     }
 }

@@ -19,8 +19,10 @@ pub fn is_refused(query: &str, refused: &[String]) -> bool {
 }
 
 /// The kinds of object the instruction compares ("block" of "the smaller block", "the second
-/// block from the left", "the block nearest to the plate"): the word after a comparison word,
-/// or before "nearest" and "closest".
+/// block from the left", "the block nearest to the plate") or names two of ("the other block",
+/// "another block"): the word after a comparison word or "other", or before "nearest" and
+/// "closest". A look that missed the other block (`hidden-block-on-red-close-drawer` at seed
+/// 3 found the yellow block alone) may then be asked again.
 pub fn compared_kinds(instruction: &str) -> Vec<String> {
     let words: Vec<String> = instruction
         .split_whitespace()
@@ -28,7 +30,7 @@ pub fn compared_kinds(instruction: &str) -> Vec<String> {
         .collect();
     let mut kinds: Vec<String> = Vec::new();
     for (i, word) in words.iter().enumerate() {
-        if !crate::reasoning::is_comparison(word) {
+        if !crate::reasoning::is_comparison(word) && !["other", "another"].contains(&word.as_str()) {
             continue;
         }
         let before = ["nearest", "closest"].contains(&word.as_str()).then(|| i.checked_sub(1)).flatten();

@@ -24,7 +24,7 @@ const LAYERS: &[&[&str]] = &[
     &["memory"],
     &["progress"],
     &["reasoning", "plan"],
-    &["queries"],
+    &["queries", "targets"],
     &["capability"],
     &["runtime"],
     &["pack"],

@@ -802,6 +802,23 @@ impl<'a> Planner<'a> {
                 && puts(skill)
                 && label.is_some_and(|l| !places.iter().any(|k| crate::reasoning::class_of(l).eq_ignore_ascii_case(k)))
         };
+        // And a pick or a put takes only the box the next part names, where its words name one.
+        let targets = parts
+            .as_ref()
+            .zip(done)
+            .and_then(|(p, d)| p.get(d))
+            .map(|part| crate::targets::of_part(part, &candidates))
+            .unwrap_or_default();
+        let off_target = |skill: &str, label: Option<&str>| {
+            let wanted = if puts(skill) {
+                targets.place.as_deref()
+            } else if skill == "pick" {
+                targets.moved.as_deref()
+            } else {
+                None
+            };
+            wanted.zip(label).is_some_and(|(w, l)| crate::memory::label_key(w) != crate::memory::label_key(l))
+        };
         let progress = parts.as_ref().zip(done).map(|(parts, done)| done >= parts.len());
         let pending = progress == Some(false);
         let all_done = progress == Some(true);
@@ -809,6 +826,7 @@ impl<'a> Planner<'a> {
             (!all_done || self.robot.role(skill) == Role::Finish)
                 && !out_of_turn.contains(&skill)
                 && !elsewhere(skill, label)
+                && !off_target(skill, label)
                 && looping.as_deref() != Some(skill)
                 && done_on.as_ref().is_none_or(|(s, l)| s != skill || label.is_none_or(|x| !x.eq_ignore_ascii_case(l)))
                 && !((blind || pending) && self.robot.role(skill) == Role::Finish)

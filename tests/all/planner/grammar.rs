@@ -293,12 +293,17 @@ pub(crate) fn regex_lite_lift(lark: &str) -> String {
 /// The oracle on `task` (seed 1, compact memory, `adjust`ed), every reply checked against its
 /// step's grammar; it must succeed. The summary, the steps checked and the events.
 fn checked_run(task: &task::Task, adjust: impl FnOnce(&mut RunOptions)) -> (Summary, usize, Recorder) {
-    let robot = task.sim_robot("ur3-tabletop", 1).unwrap();
+    checked_run_at(task, 1, adjust)
+}
+
+/// [`checked_run`] at `seed`.
+fn checked_run_at(task: &task::Task, seed: u64, adjust: impl FnOnce(&mut RunOptions)) -> (Summary, usize, Recorder) {
+    let robot = task.sim_robot("ur3-tabletop", seed).unwrap();
     let mut model = Checked { inner: ScriptedModel::new(task, Box::new(SimTruth(&robot))), steps: 0 };
     let mut opts = options(task, MemoryMode::Compact);
-    opts.seed = 1;
+    opts.seed = seed;
     adjust(&mut opts);
-    let what = format!("{:?}, plan {}", opts.constrain, opts.plan);
+    let what = format!("{:?}, plan {}, seed {seed}", opts.constrain, opts.plan);
     let mut recorder = Recorder::default();
     let summary = Planner::new(&robot, task, opts, None).run(&mut model, &mut recorder).unwrap();
     assert!(summary.success, "{what}, {}: {summary:?}", task.name());
@@ -322,6 +327,36 @@ fn the_oracles_replies_follow_their_step_grammar_on_every_shipped_task() {
         // The grounded alternatives are the ones these replies take.
         assert!(compared >= 5, "{constrain:?}: only {compared} replies compared boxes");
     }
+}
+
+/// The benchmark's tasks, each suite's, loaded from `tasks/<suite>/`.
+fn suite_tasks(suite: &str) -> Vec<task::Task> {
+    let mut tasks = Vec::new();
+    for entry in std::fs::read_dir(repo_root().join("tasks").join(suite)).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|x| x == "json") && path.file_name().is_some_and(|n| n != "suite.json") {
+            tasks.push(task::Task::load(path.to_str().unwrap()).unwrap());
+        }
+    }
+    assert!(tasks.len() >= 3, "{suite}: {} tasks", tasks.len());
+    tasks
+}
+
+/// Under the default grammar a model can take every step the oracle takes, in every benchmark
+/// task at every seed the benchmark runs: a refused step is one no constrained model can take
+/// (`box-plate-then-hold-blue` offered no pick before its last part, `hidden-block-on-red-
+/// close-drawer` at seed 3 no second look for the block the first one missed).
+#[test]
+fn the_oracles_replies_follow_the_default_grammar_on_every_benchmark_task_at_seeds_0_to_3() {
+    let mut steps = 0;
+    for suite in ["lightplan-sim", "lightplan-sim-unseen", "outside-bank"] {
+        for task in suite_tasks(suite) {
+            for seed in 0..4 {
+                steps += checked_run_at(&task, seed, |_| {}).1;
+            }
+        }
+    }
+    assert!(steps > 43 * 4 * 5, "only {steps} steps checked");
 }
 
 /// The oracle as a constraining model that also tries, at every step, every call the robot's
@@ -709,13 +744,16 @@ fn a_later_parts_skill_is_not_offered_before_the_parts_before_it_are_done() {
     let task = task::Task::load(path.to_str().unwrap()).unwrap();
     assert!(task.spec.instruction.starts_with("Press"), "{}", task.spec.instruction);
     let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
-    let look = |query: &str| {
+    // The box of the object `label` names, from a detection of `query`.
+    let look = |query: &str, label: &str| {
         let seen = robot.call("2dDetection", &serde_json::json!({ "object": query })).unwrap().result.unwrap();
-        let first = seen.as_array().unwrap()[0].clone();
-        (first["label"].as_str().unwrap().to_string(), first["box"].to_string().replace(',', ", "))
+        let found = seen.as_array().unwrap().iter().find(|s| s["label"].as_str().unwrap().contains(label)).cloned();
+        let found = found.unwrap_or_else(|| panic!("no {label} in {seen}"));
+        (found["label"].as_str().unwrap().to_string(), found["box"].to_string().replace(',', ", "))
     };
-    let (button, button_box) = look("button");
-    let (block, block_box) = look("block");
+    let (button, button_box) = look("button", "button");
+    // The block the put moves: a pick of another is not offered.
+    let (block, block_box) = look("block", "green");
     let call = |query: &str| format!(r#"{{"name": "2dDetection", "arguments": {{"object": "{query}"}}}}"#);
     let press = format!(r#"{{"name": "pushButton", "arguments": {{"object": "{button}", "box": {button_box}}}}}"#);
     let pick = format!(r#"{{"name": "pick", "arguments": {{"object": "{block}", "box": {block_box}}}}}"#);
@@ -731,11 +769,57 @@ fn a_later_parts_skill_is_not_offered_before_the_parts_before_it_are_done() {
 }
 
 #[test]
+fn a_pick_and_a_put_take_only_the_boxes_the_next_part_names() {
+    let path = repo_root().join("tasks/lightplan-sim/leftmost-on-rightmost-smallest-on-plate.json");
+    let task = task::Task::load(path.to_str().unwrap()).unwrap();
+    assert!(task.spec.instruction.starts_with("Put the leftmost block on the rightmost block"));
+    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
+    let seen = robot.call("2dDetection", &serde_json::json!({"object": "block"})).unwrap().result.unwrap();
+    let centre = |b: &Value| (b[0].as_f64().unwrap() + b[2].as_f64().unwrap()) / 2.0;
+    let mut blocks: Vec<(String, Value)> =
+        seen.as_array().unwrap().iter().map(|d| (d["label"].as_str().unwrap().to_string(), d["box"].clone())).collect();
+    blocks.sort_by(|a, b| centre(&a.1).total_cmp(&centre(&b.1)));
+    assert!(blocks.len() >= 3, "{blocks:?}");
+    let boxed = |b: &Value| b.to_string().replace(',', ", ");
+    let pick = |(label, bbox): &(String, Value)| {
+        format!(r#"{{"name": "pick", "arguments": {{"object": "{label}", "box": {}}}}}"#, boxed(bbox))
+    };
+    let (left, right) = (&blocks[0], &blocks[blocks.len() - 1]);
+    let put = |(label, bbox): &(String, Value)| {
+        format!(
+            r#"{{"name": "put", "arguments": {{"object1": "{}", "object2": "{label}", "box": {}}}}}"#,
+            left.0,
+            boxed(bbox)
+        )
+    };
+    let detect = r#"{"name": "2dDetection", "arguments": {"object": "block"}}"#.to_string();
+    let finish = r#"{"name": "taskFinish", "arguments": {}}"#.to_string();
+    let model = scripted_full(&task, &[detect, pick(left), put(right), finish]);
+    let offers = |step: usize, call: &str| {
+        grammar_accepts(&regex_lite_lift(&model.seen[step - 1]), &plain_step("a.", call)).unwrap()
+    };
+    assert!(offers(2, &pick(left)), "the leftmost block:\n{}", model.seen[1]);
+    for other in &blocks[1..] {
+        assert!(!offers(2, &pick(other)), "{}: not the leftmost block", other.0);
+    }
+    assert!(model.feedback[2].starts_with("pick succeeded"), "{}", model.feedback[2]);
+    assert!(offers(3, &put(right)), "the rightmost block:\n{}", model.seen[2]);
+    for other in &blocks[1..blocks.len() - 1] {
+        assert!(!offers(3, &put(other)), "{}: not the rightmost block", other.0);
+    }
+}
+
+#[test]
 fn finishing_waits_for_the_instructions_parts_and_is_then_all_that_is_offered() {
     let task = task::Task::load("pick-largest-block").unwrap();
     let look = serde_json::json!({"object": "block"});
     let seen = task.sim_robot("ur3-tabletop", 0).unwrap().call("2dDetection", &look).unwrap().result.unwrap();
-    let first = &seen.as_array().unwrap()[0];
+    // The largest by box area: a pick of another is not offered.
+    let area = |s: &&Value| {
+        let b: Vec<f64> = s["box"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        (b[2] - b[0]) * (b[3] - b[1])
+    };
+    let first = seen.as_array().unwrap().iter().max_by(|a, b| area(a).total_cmp(&area(b))).unwrap();
     let bbox = first["box"].to_string().replace(',', ", ");
     let detect = r#"{"name": "2dDetection", "arguments": {"object": "block"}}"#;
     let pick = format!(r#"{{"name": "pick", "arguments": {{"object": {}, "box": {bbox}}}}}"#, first["label"]);

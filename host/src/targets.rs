@@ -1,0 +1,173 @@
+//! Which boxes the next part of an instruction names: the object it picks or moves and the
+//! place it puts that object on, among the boxes memory holds. Where the part's words name
+//! exactly one box, the step grammar offers a pick or a put on that box alone, so a goal line
+//! that slips past the bound forms cannot take another. Told "Put the leftmost block on the
+//! rightmost block, ...", the 1.5B wrote "next I put the black block on the rightmost block
+//! (detect again to act on it)" and its free call put the block on the smallest one
+//! (`leftmost-on-rightmost-smallest-on-plate`, eval-results/403fe01/q15-medium-bound); told
+//! "Put the white block on the plate, then ...", it picked the white block again after
+//! putting it there (`white-to-plate-two-stacks`, eval-results/ad8bbad/q15-long-bound).
+
+use crate::memory::{Candidate, label_key};
+use crate::progress::Part;
+use crate::reasoning::{GoalPick, class_of, goal_picks};
+
+/// The labels of the boxes a part names, each `None` where its words name no box memory
+/// holds, or several.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Targets {
+    /// What the part picks or moves ("the leftmost block": the black block).
+    pub moved: Option<String>,
+    /// Where a put part puts it ("on the rightmost block": the red block).
+    pub place: Option<String>,
+}
+
+/// How much larger in box area than every other of its kind an object a size word names must
+/// be for the box to say which it is: a rotated block's box grows (the 5 cm orange block of
+/// `stacking-tower`, turned 0.4 rad, has a box of 16,510 px² beside the 6 cm purple block's
+/// 16,256 at seed 1), so a near tie is left to the model and the grammar's other checks.
+pub const SIZE_MARGIN: f64 = 1.1;
+
+/// The words that name an object by its size.
+const SIZE_WORDS: &[&str] = &["largest", "smallest", "larger", "smaller", "biggest", "bigger", "tiniest"];
+
+/// The words before a put's place ("on the plate", "on top of the red block"), longest first.
+const PLACING: &[&str] = &[" on top of the ", " onto the ", " into the ", " on the ", " in the "];
+
+/// The boxes `part` names among `candidates`: an object by its label when one candidate holds
+/// it, or by a comparison, a stack, a nearness or a container the candidates settle
+/// ([`goal_picks`]). The place leaves out the n-th from a side: with the moved object in the
+/// gripper (and so out of the candidates) the order of what is left is not the order the
+/// instruction spoke of, while the largest, the leftmost or the one on top stays the same.
+pub fn of_part(part: &Part, candidates: &[Candidate]) -> Targets {
+    if !["put", "pick"].contains(&part.skill) {
+        return Targets::default();
+    }
+    let text = part.text.trim().trim_end_matches(['.', ',']).to_lowercase();
+    let picks: Vec<_> = goal_picks(candidates).into_iter().filter(|p| clear(p, candidates)).collect();
+    let alone = |label: &str| candidates.iter().filter(|c| label_key(&c.label) == label_key(label)).count() == 1;
+    // The object: the longest phrase the words after the verb (and "up", and an article) begin
+    // with, followed by nothing or the place (not "the block" of "the block furthest to the
+    // right", where a box is labelled "block").
+    let object = text.split_once(' ').map_or("", |(_, rest)| rest);
+    let object = object.strip_prefix("up ").unwrap_or(object);
+    let object = ["the ", "a ", "an "].iter().find_map(|a| object.strip_prefix(a)).unwrap_or(object);
+    let moved = picks
+        .iter()
+        .filter(|p| {
+            let phrase = p.phrase.to_lowercase();
+            object
+                .strip_prefix(&phrase)
+                .is_some_and(|after| after.is_empty() || PLACING.iter().any(|w| after.starts_with(w)))
+        })
+        .max_by_key(|p| p.phrase.len())
+        .map(|p| p.chosen.label.clone())
+        .filter(|label| alone(label));
+    // The place: what follows the last placing words, named whole.
+    let place = (part.skill == "put")
+        .then(|| {
+            let (at, words) =
+                PLACING.iter().filter_map(|w| text.rfind(w).map(|at| (at, *w))).max_by_key(|(at, _)| *at)?;
+            let phrase = &text[at + words.len()..];
+            picks
+                .iter()
+                .filter(|p| !p.phrase.starts_with("second "))
+                .find(|p| p.phrase.to_lowercase() == phrase)
+                .map(|p| p.chosen.label.clone())
+                .filter(|label| alone(label))
+        })
+        .flatten();
+    Targets { moved, place }
+}
+
+/// Whether the boxes settle `pick`: always, unless it names its object by size and another box
+/// of its kind is within [`SIZE_MARGIN`] of its area.
+fn clear(pick: &GoalPick, candidates: &[Candidate]) -> bool {
+    let sized = pick.phrase.split(' ').next().is_some_and(|w| SIZE_WORDS.contains(&w));
+    let area = |c: &Candidate| (c.bbox[2] - c.bbox[0]) * (c.bbox[3] - c.bbox[1]);
+    let chosen = area(&pick.chosen);
+    let kind = class_of(&pick.chosen.label);
+    !sized
+        || candidates.iter().filter(|c| class_of(&c.label) == kind && c.label != pick.chosen.label).all(|c| {
+            let other = area(c);
+            chosen.max(other) >= SIZE_MARGIN * chosen.min(other)
+        })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn seen(label: &str, bbox: [f64; 4]) -> Candidate {
+        Candidate { label: label.into(), bbox, step: 1, latest: true }
+    }
+
+    fn blocks() -> Vec<Candidate> {
+        vec![
+            seen("black block", [10.0, 100.0, 60.0, 150.0]),
+            seen("red block", [400.0, 100.0, 480.0, 180.0]),
+            seen("green block", [200.0, 100.0, 230.0, 130.0]),
+            seen("plate", [250.0, 300.0, 350.0, 400.0]),
+        ]
+    }
+
+    fn first_part(text: &str) -> Part {
+        crate::progress::parts(text).unwrap().remove(0)
+    }
+
+    fn targets(moved: Option<&str>, place: Option<&str>) -> Targets {
+        Targets { moved: moved.map(String::from), place: place.map(String::from) }
+    }
+
+    #[test]
+    fn a_comparison_names_the_object_and_the_place() {
+        let part =
+            first_part("Put the leftmost block on the rightmost block, then put the smallest block on the plate.");
+        assert_eq!(of_part(&part, &blocks()), targets(Some("black block"), Some("red block")));
+        let part = crate::progress::parts(
+            "Put the leftmost block on the rightmost block, then the smallest block on the plate.",
+        )
+        .unwrap()
+        .remove(1);
+        assert_eq!(of_part(&part, &blocks()), targets(Some("green block"), Some("plate")));
+    }
+
+    #[test]
+    fn labels_name_them_and_other_words_name_nothing() {
+        let part = first_part("Pick up the red block.");
+        assert_eq!(of_part(&part, &blocks()), targets(Some("red block"), None));
+        let part = first_part("Put the hidden block into the open drawer.");
+        assert_eq!(of_part(&part, &blocks()), Targets::default());
+        let part = first_part("Press the red button.");
+        assert_eq!(of_part(&part, &blocks()), Targets::default());
+    }
+
+    #[test]
+    fn a_place_counted_from_a_side_or_a_label_two_boxes_hold_is_left_open() {
+        let part = first_part("Put the red block on the second block from the left.");
+        assert_eq!(of_part(&part, &blocks()), targets(Some("red block"), None));
+        let mut twice = blocks();
+        twice.push(seen("red block", [500.0, 100.0, 520.0, 120.0]));
+        let part = first_part("Put the red block on the plate.");
+        assert_eq!(of_part(&part, &twice), targets(None, Some("plate")));
+    }
+
+    #[test]
+    fn a_label_the_object_phrase_only_begins_with_names_nothing() {
+        let mut plain = blocks();
+        plain.push(seen("block", [300.0, 10.0, 340.0, 50.0]));
+        let part = first_part("Move the block furthest to the right into the plate.");
+        assert_eq!(of_part(&part, &plain), targets(None, Some("plate")));
+        let part = first_part("Move the block onto the plate.");
+        assert_eq!(of_part(&part, &plain), targets(Some("block"), Some("plate")));
+    }
+
+    #[test]
+    fn sizes_within_the_margin_name_nothing() {
+        let part = first_part("Put the smallest block on the largest block.");
+        assert_eq!(of_part(&part, &blocks()), targets(Some("green block"), Some("red block")));
+        let mut close = blocks();
+        close.push(seen("white block", [100.0, 100.0, 178.0, 178.0]));
+        assert_eq!(of_part(&part, &close), targets(Some("green block"), None), "6084 px² is within 10% of 6400");
+    }
+}
