@@ -2,9 +2,9 @@
 //! place it puts that object on, among the boxes memory holds. Where the part's words name
 //! exactly one box, the step grammar offers a pick or a put on that box alone, so a goal line
 //! that slips past the bound forms cannot take another. Told "Put the leftmost block on the
-//! rightmost block, ...", the 1.5B wrote "next I put the black block on the rightmost block
-//! (detect again to act on it)" and its free call put the block on the smallest one
-//! (`leftmost-on-rightmost-smallest-on-plate`, eval-results/403fe01/q15-medium-bound); told
+//! rightmost block, ...", the 1.5B wrote "next I put the blue block on the plate (detect again
+//! to act on it)." and its free call put the block on the yellow one, not the rightmost
+//! (`leftmost-on-rightmost-smallest-on-plate`, eval-results/30b7338/q15-medium-bound); told
 //! "Put the white block on the plate, then ...", it picked the white block again after
 //! putting it there (`white-to-plate-two-stacks`, eval-results/ad8bbad/q15-long-bound).
 
