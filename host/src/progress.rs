@@ -21,6 +21,15 @@ pub fn completing_skill(verb: &str) -> Option<&'static str> {
     }
 }
 
+/// Whether `word` (lower case) asks only to look ("find", "locate"): no skill completes it
+/// and no object is named so. A part it begins is no part of [`parts`] (the looks it asks for
+/// are needed by the parts after it anyway), and no detection query holds it: the 1.5B asked
+/// for "find" seven times in one episode (`hidden-to-bowl-then-release` of
+/// lightplan-sim-unseen, eval-results/1099b42/q15-unseen-bound).
+pub fn is_look_verb(word: &str) -> bool {
+    ["find", "locate", "look", "detect", "see", "search", "spot"].contains(&word)
+}
+
 /// Whether `word` (lower case) is a verb a part of an instruction may begin with: a skill's,
 /// no object's name.
 pub fn is_skill_verb(word: &str) -> bool {
@@ -40,15 +49,25 @@ pub struct Part {
 /// The parts of `instruction`, split at its commas ("then" after one is dropped) and at an
 /// "and" before a new clause ([`clauses`]); a part
 /// without a verb of its own takes the verb of the part before ("Put the black block on the pink
-/// block, the white block on the orange block, then the purple block on the plate"). `None`
-/// when the instruction does not read as a list of single calls: a part that names no skill
-/// ("Find the bowl and the plate first"), or one that needs the others to be read ("put the
-/// blocks in it", "it" with no object before).
+/// block, the white block on the orange block, then the purple block on the plate"). A part that
+/// only asks to look ("Find the bowl and the plate first", [`is_look_verb`]) is left out, with
+/// the parts that take its verb. `None` when the instruction does not read as a list of single
+/// calls: a part that names no skill ("Wave at the bowl"), or one that needs the others to be
+/// read ("put the blocks in it", "it" with no object before).
 pub fn parts(instruction: &str) -> Option<Vec<Part>> {
     let text = instruction.trim().trim_end_matches('.');
     let mut out: Vec<Part> = Vec::new();
+    // Whether the clause before only asked to look: "the plate first" of "Find the bowl and
+    // the plate first" takes its verb.
+    let mut looking = false;
     for piece in clauses(text) {
-        let piece = ["and then ", "then "].iter().find_map(|p| piece.strip_prefix(p)).unwrap_or(piece);
+        let piece = ["and then ", "then ", "and "].iter().find_map(|p| piece.strip_prefix(p)).unwrap_or(piece);
+        let first = piece.split_whitespace().next().unwrap_or_default().to_ascii_lowercase();
+        if is_look_verb(&first) || (looking && ["the", "a", "an"].contains(&first.as_str())) {
+            looking = true;
+            continue;
+        }
+        looking = false;
         let piece = match out.last() {
             Some(before) => referred(piece, before)?,
             None => piece.to_string(),
@@ -245,6 +264,33 @@ mod tests {
         assert_eq!(remaining(task, &history), "Put the leftmost block in the bowl");
         history.push(ran(5, "put", true));
         assert_eq!(remaining(task, &history), "Put the leftmost block in the bowl", "all done: the last part");
+    }
+
+    #[test]
+    fn a_part_that_only_asks_to_look_is_no_part() {
+        let skills = |text: &str| parts(text).map(|p| p.iter().map(|p| p.text.clone()).collect::<Vec<_>>());
+        assert_eq!(
+            skills(
+                "Open the drawer, find the block in it and the bowl, put the block in the bowl, then release the button."
+            ),
+            Some(vec!["Open the drawer".into(), "put the block in the bowl".into(), "release the button".into()])
+        );
+        assert_eq!(
+            skills(
+                "Find the bowl and the plate first, then put the smallest block in the bowl, the rightmost block on the plate, and pick up the leftmost block."
+            ),
+            Some(vec![
+                "put the smallest block in the bowl".into(),
+                "put the rightmost block on the plate".into(),
+                "pick up the leftmost block".into()
+            ])
+        );
+        assert_eq!(parts("Find the red block."), None, "nothing to do but look");
+        let looked = [ran(1, "2dDetection", true), ran(2, "open", true)];
+        assert_eq!(
+            remaining("Open the drawer, find the block in it, then press the button.", &looked),
+            "Press the button"
+        );
     }
 
     #[test]

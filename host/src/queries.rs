@@ -74,6 +74,10 @@ const STATES: &[&str] = &[
     "off",
     "down",
     "again",
+    // "the pressed button" of "release the pressed button": the label says its colour, so the
+    // 1.5B's "pressed button" came back empty 16 times in one episode
+    // (`open-release-hidden-to-bowl`, eval-results/1099b42/q15-unseen-bound).
+    "pressed",
 ];
 
 /// The detection queries the step grammar offers under `bound`: the names the instruction's
@@ -100,7 +104,8 @@ pub fn query_words(instruction: &str, records: &[StepRecord], is_detection: &dyn
                 && !NOT_NAMES.contains(&word)
                 && !STATES.contains(&word)
                 && !crate::reasoning::is_comparison(word)
-                && !crate::progress::is_skill_verb(word);
+                && !crate::progress::is_skill_verb(word)
+                && !crate::progress::is_look_verb(word);
             if named {
                 run.push(word);
                 continue;
@@ -240,7 +245,39 @@ pub fn refused_queries(
             refused.retain(|r| !r.eq_ignore_ascii_case(kind));
         }
     }
+    for query in empty_again(records, is_detection, &skill) {
+        if !refused.iter().any(|r| r.eq_ignore_ascii_case(&query)) {
+            refused.push(query);
+        }
+    }
     Some((skill, refused))
+}
+
+/// How many times a query may come back empty, with nothing moved in between, before it is
+/// refused: twice, so that one empty result a fault made ([`crate::capability::faults`]) is
+/// asked again, and no more.
+const EMPTY_TIMES: usize = 2;
+
+/// The queries of detection `skill` that came back empty [`EMPTY_TIMES`] times since the last
+/// call that succeeded at anything but a detection (a move may uncover what was hidden): asked
+/// again, they find nothing again. The 1.5B asked "pressed button" 16 times in one episode,
+/// each empty (`open-release-hidden-to-bowl`, eval-results/1099b42/q15-unseen-bound).
+fn empty_again(records: &[StepRecord], is_detection: &dyn Fn(&str) -> bool, skill: &str) -> Vec<String> {
+    let mut counts: Vec<(String, usize)> = Vec::new();
+    for record in records.iter().rev().filter(|r| r.executed) {
+        let detection = record.skill().is_some_and(is_detection);
+        if !detection && record.outcome.is_success() {
+            break;
+        }
+        let empty = record.skill() == Some(skill) && !record.outcome.is_success() && labels_of(record).next().is_none();
+        if let Some(query) = query_of(record).filter(|_| empty).map(str::to_ascii_lowercase) {
+            match counts.iter_mut().find(|(q, _)| *q == query) {
+                Some((_, n)) => *n += 1,
+                None => counts.push((query, 1)),
+            }
+        }
+    }
+    counts.into_iter().filter(|(_, n)| *n >= EMPTY_TIMES).map(|(q, _)| q).collect()
 }
 
 /// The name of the object the gripper holds, as the call that took it named it: the last call

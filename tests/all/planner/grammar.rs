@@ -679,6 +679,42 @@ fn the_object_in_the_gripper_is_not_looked_for() {
 }
 
 #[test]
+fn a_query_that_came_back_empty_twice_is_refused_until_something_else_succeeds() {
+    let ran = |step: usize, skill: &str, args: Value, ok: bool| {
+        use lightplanner::outcome::Status;
+        let outcome = lightplanner::Outcome {
+            skill: skill.into(),
+            status: if ok { Status::Success } else { Status::Failed },
+            result: None,
+            feedback: (!ok).then(|| "Detection result is empty.".to_string()),
+            cause: None,
+            violations: vec![],
+        };
+        lightplanner::memory::StepRecord::call(step, skill, args, outcome)
+    };
+    let ask = |step: usize, query: &str| ran(step, "2dDetection", serde_json::json!({"object": query}), false);
+    let is_detection = |skill: &str| skill == "2dDetection";
+    let refused = |records: &[lightplanner::memory::StepRecord]| {
+        lightplanner::planner::refused_queries(records, &is_detection, &[]).map(|(_, q)| q).unwrap_or_default()
+    };
+    let mut records = vec![ask(1, "pressed button")];
+    // Once empty may be a fault's: it is asked again.
+    assert!(refused(&records).is_empty(), "{:?}", refused(&records));
+    records.push(ask(2, "Pressed button"));
+    assert_eq!(refused(&records), ["pressed button"]);
+    let grammar_refuses = |query: &str, records: &[lightplanner::memory::StepRecord]| {
+        lightplanner::queries::is_refused(query, &refused(records))
+    };
+    assert!(grammar_refuses("pressed button", &records));
+    assert!(!grammar_refuses("button", &records), "the kind is another query");
+    // An open may uncover it: it is offered again, and refused after two more empty looks.
+    records.push(ran(3, "open", serde_json::json!({"object": "drawer", "box": [1, 2, 3, 4]}), true));
+    assert!(refused(&records).is_empty());
+    records.extend([ask(4, "pressed button"), ask(5, "block"), ask(6, "pressed button")]);
+    assert_eq!(refused(&records), ["pressed button"], "\"block\" came back empty once");
+}
+
+#[test]
 fn a_kind_the_instruction_compares_is_looked_for_again_until_two_of_it_were_found() {
     use lightplanner::queries::compared_kinds;
     assert_eq!(compared_kinds("Press the button, then put the smaller block on the larger block."), ["block"]);
@@ -706,6 +742,19 @@ fn a_kind_the_instruction_compares_is_looked_for_again_until_two_of_it_were_foun
     assert_eq!(refused(&look(&["blue block"]), &compared), ["blue block"]);
     assert_eq!(refused(&look(&["blue block"]), &[]), ["block", "blue block"], "nothing compared");
     assert_eq!(refused(&look(&["blue block", "green block"]), &compared), ["block", "blue block", "green block"]);
+}
+
+#[test]
+fn a_verb_of_looking_and_a_state_word_are_no_query() {
+    let is_detection = |skill: &str| skill == "2dDetection";
+    let instruction = "Open the drawer, find the block in it, release the pressed button, then locate the bowl.";
+    let names = lightplanner::queries::query_words(instruction, &[], &is_detection);
+    for name in ["drawer", "block", "button", "bowl"] {
+        assert!(names.iter().any(|n| n == name), "{name}: {names:?}");
+    }
+    for word in ["find", "pressed", "locate"] {
+        assert!(!names.iter().any(|n| n.split(' ').any(|w| w == word)), "{word}: {names:?}");
+    }
 }
 
 #[test]
