@@ -283,10 +283,16 @@ fn on_top_phrase(class: &str) -> String {
 }
 
 /// The top of the one stack among the peers of the latest detection (the boxes memory's
-/// `Stacked:` line speaks of), with its parameter line; `None` without exactly one object on
-/// top of another (a tower of three has two).
+/// `Stacked:` line speaks of), or among all remembered peers when the latest detection found
+/// none of their kind, with its parameter line; `None` without exactly one object on top of
+/// another (a tower of three has two). Having looked for the plate after the blocks, the 1.5B
+/// was offered any block for "the block that sits on another block" and took the pink one
+/// (`unstack-restack-hold-pink` of lightplan-sim-unseen, eval-results/1099b42/q15-unseen-bound).
 fn on_top<'a>(peers: &[&'a Candidate]) -> Option<(&'a Candidate, String)> {
-    let latest: Vec<&Candidate> = peers.iter().copied().filter(|c| c.latest).collect();
+    let mut latest: Vec<&Candidate> = peers.iter().copied().filter(|c| c.latest).collect();
+    if latest.is_empty() {
+        latest = peers.to_vec();
+    }
     let objects: Vec<(&str, [f64; 4])> = latest.iter().map(|c| (c.label.as_str(), c.bbox)).collect();
     let pairs = crate::stacked::pairs(&objects);
     let (top, below) = *pairs.first()?;

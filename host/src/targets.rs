@@ -163,6 +163,19 @@ mod tests {
     }
 
     #[test]
+    fn the_block_on_top_is_named_after_a_look_at_something_else() {
+        let earlier = |label: &str, bbox: [f64; 4]| Candidate { label: label.into(), bbox, step: 1, latest: false };
+        let candidates = vec![
+            earlier("purple block", [407.0, 42.0, 535.0, 169.0]),
+            earlier("white block", [448.0, 49.0, 521.0, 124.0]),
+            earlier("pink block", [139.0, 329.0, 225.0, 417.0]),
+            Candidate { step: 2, ..seen("plate", [329.0, 227.0, 551.0, 453.0]) },
+        ];
+        let part = first_part("Move the block that sits on another block onto the plate, then pick up the pink block.");
+        assert_eq!(of_part(&part, &candidates), targets(Some("white block"), Some("plate")));
+    }
+
+    #[test]
     fn sizes_within_the_margin_name_nothing() {
         let part = first_part("Put the smallest block on the largest block.");
         assert_eq!(of_part(&part, &blocks()), targets(Some("green block"), Some("red block")));
