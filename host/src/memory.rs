@@ -376,7 +376,7 @@ fn describe(s: &Seen, derived: bool) -> String {
         return format!("{label}: box {boxed}");
     }
     let (cx, cy) = ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
-    let area = (b[2] - b[0]).max(0.0) * (b[3] - b[1]).max(0.0);
+    let area = crate::stacked::area(&b);
     format!("{label}: box {boxed}, centre ({}, {}), area {} px2", num(cx), num(cy), num(area.round()))
 }
 
@@ -387,7 +387,7 @@ fn describe(s: &Seen, derived: bool) -> String {
 /// from left to right by centre x; then the stacks the boxes show ("Stacked: the white block's
 /// box lies over the purple block's: ...", see [`crate::stacked`]).
 fn orders(seen: &[Seen]) -> String {
-    let area = |s: &Seen| (s.bbox[2] - s.bbox[0]) * (s.bbox[3] - s.bbox[1]);
+    let area = |s: &Seen| crate::stacked::area(&s.bbox);
     let centre = |s: &Seen| s.bbox[0] + s.bbox[2];
     let mut by_area: Vec<&Seen> = seen.iter().collect();
     by_area.sort_by(|a, b| area(b).total_cmp(&area(a)));

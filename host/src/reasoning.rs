@@ -132,7 +132,7 @@ impl Criterion {
 
     /// The candidates ordered so the chosen one is first, with the number compared.
     fn rank<'a>(self, candidates: &[&'a Candidate]) -> Vec<(&'a Candidate, f64)> {
-        let area = |c: &Candidate| (c.bbox[2] - c.bbox[0]) * (c.bbox[3] - c.bbox[1]);
+        let area = |c: &Candidate| crate::stacked::area(&c.bbox);
         let centre = |c: &Candidate| (c.bbox[0] + c.bbox[2]) / 2.0;
         let mut keyed: Vec<(&Candidate, f64)> = candidates
             .iter()
@@ -201,6 +201,10 @@ pub struct GoalPick {
     pub parameters: String,
     /// The candidate it names.
     pub chosen: Candidate,
+    /// Whether the phrase counts past the end of a row ("second block from the left"): once a
+    /// block of the row is taken the count names another, so a place named so is left open
+    /// ([`crate::targets`]).
+    pub counted: bool,
 }
 
 /// Every object a goal line can name among the candidates: each label held by one candidate
@@ -211,7 +215,7 @@ pub fn goal_picks(candidates: &[Candidate]) -> Vec<GoalPick> {
     let mut picks: Vec<GoalPick> = candidates
         .iter()
         .filter(|c| candidates.iter().filter(|other| other.label == c.label).count() == 1)
-        .map(|c| GoalPick { phrase: c.label.clone(), parameters: named_line(c), chosen: c.clone() })
+        .map(|c| GoalPick { phrase: c.label.clone(), parameters: named_line(c), chosen: c.clone(), counted: false })
         .collect();
     let mut classes: Vec<&str> = Vec::new();
     for candidate in candidates {
@@ -228,16 +232,18 @@ pub fn goal_picks(candidates: &[Candidate]) -> Vec<GoalPick> {
         for criterion in Criterion::ALL {
             let ranked = criterion.rank(&peers);
             let parameters = criterion.comparison(&ranked);
+            let counted = matches!(criterion, Criterion::SecondLeft | Criterion::SecondRight);
             // And by the instruction's own word ("the larger block"): the 1.5B said "next I pick
             // up the larger block" and took the smaller (`larger-block-in-drawer-press`).
             for word in criterion.synonyms() {
                 let phrase = format!("{word} {class}");
-                picks.push(GoalPick { phrase, parameters: parameters.clone(), chosen: ranked[0].0.clone() });
+                picks.push(GoalPick { phrase, parameters: parameters.clone(), chosen: ranked[0].0.clone(), counted });
             }
-            picks.push(GoalPick { phrase: criterion.phrase(class), parameters, chosen: ranked[0].0.clone() });
+            let chosen = ranked[0].0.clone();
+            picks.push(GoalPick { phrase: criterion.phrase(class), parameters, chosen, counted });
         }
         if let Some((top, parameters)) = on_top(&peers) {
-            picks.push(GoalPick { phrase: on_top_phrase(class), parameters, chosen: top.clone() });
+            picks.push(GoalPick { phrase: on_top_phrase(class), parameters, chosen: top.clone(), counted: false });
         }
         // Nearest to each object of another kind memory holds one box of: told "Put the block
         // nearest to the plate in the box", the 1.5B said "next I pick the block nearest to the
@@ -249,7 +255,7 @@ pub fn goal_picks(candidates: &[Candidate]) -> Vec<GoalPick> {
         for anchor in anchors {
             if let Some((nearest, parameters)) = nearest_to(anchor, &peers) {
                 let phrase = format!("{class} nearest to the {}", anchor.label);
-                picks.push(GoalPick { phrase, parameters, chosen: nearest.clone() });
+                picks.push(GoalPick { phrase, parameters, chosen: nearest.clone(), counted: false });
             }
             // The one peer lying within it: "the block hidden in the drawer" once the open
             // drawer shows it (the 1.5B took the block beside the drawer instead,
@@ -265,7 +271,8 @@ pub fn goal_picks(candidates: &[Candidate]) -> Vec<GoalPick> {
                 );
                 for how in ["hidden in", "in", "from"] {
                     let phrase = format!("{class} {how} the {}", anchor.label);
-                    picks.push(GoalPick { phrase, parameters: parameters.clone(), chosen: (*inside).clone() });
+                    let chosen = (*inside).clone();
+                    picks.push(GoalPick { phrase, parameters: parameters.clone(), chosen, counted: false });
                 }
             }
         }

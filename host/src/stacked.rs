@@ -9,7 +9,10 @@
 /// Least share of one box within the other for the two to be a stack.
 const WITHIN: f64 = 0.5;
 
-fn area(b: &[f64; 4]) -> f64 {
+/// A box's area in px², zero for a box whose corners are swapped (a detector's boxes are
+/// untrusted input): the one area that memory's listing, the writer's comparisons, the stack
+/// check and the size margin of [`crate::targets`] all use, so they rank boxes alike.
+pub fn area(b: &[f64; 4]) -> f64 {
     (b[2] - b[0]).max(0.0) * (b[3] - b[1]).max(0.0)
 }
 

@@ -62,7 +62,7 @@ fn box_of(world: &World, name: &str) -> Option<[f64; 4]> {
 }
 
 fn area(b: [f64; 4]) -> f64 {
-    (b[2] - b[0]) * (b[3] - b[1])
+    crate::stacked::area(&b)
 }
 
 fn centre_u(b: [f64; 4]) -> f64 {
