@@ -37,13 +37,17 @@ pub fn is_skill_verb(word: &str) -> bool {
 }
 
 /// One part of an instruction: its words (without the final stop) and the skill whose success
-/// completes it.
+/// completes it, with the words that stand for its "it" when it had one.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Part {
     /// The words, as the instruction has them ("put the leftmost block in the bowl").
     pub text: String,
     /// The skill that completes it ("put").
     pub skill: &'static str,
+    /// The words of the part before that `text` holds in place of its "it" ("the block that
+    /// sits on another block" of "put the leftmost block on it"), which [`resolved`] turns into
+    /// the label of what that part moved once it is done.
+    pub referred: Option<String>,
 }
 
 /// The parts of `instruction`, split at its commas ("then" after one is dropped) and at an
@@ -68,9 +72,9 @@ pub fn parts(instruction: &str) -> Option<Vec<Part>> {
             continue;
         }
         looking = false;
-        let piece = match out.last() {
+        let (piece, referred) = match out.last() {
             Some(before) => referred(piece, before)?,
-            None => piece.to_string(),
+            None => (piece.to_string(), None),
         };
         let words: Vec<String> = piece.split_whitespace().map(|w| w.to_ascii_lowercase()).collect();
         if words.iter().any(|w| ["it", "them", "and"].contains(&w.as_str())) {
@@ -78,10 +82,10 @@ pub fn parts(instruction: &str) -> Option<Vec<Part>> {
         }
         let first = words.first()?;
         match (completing_skill(first), out.last()) {
-            (Some(skill), _) => out.push(Part { text: piece.clone(), skill }),
+            (Some(skill), _) => out.push(Part { text: piece.clone(), skill, referred }),
             (None, Some(before)) if ["the", "a", "an"].contains(&first.as_str()) => {
                 let verb = before.text.split_whitespace().next().unwrap_or_default().to_ascii_lowercase();
-                out.push(Part { text: format!("{verb} {piece}"), skill: before.skill });
+                out.push(Part { text: format!("{verb} {piece}"), skill: before.skill, referred });
             }
             _ => return None,
         }
@@ -111,32 +115,39 @@ fn clauses(text: &str) -> Vec<&str> {
 
 /// `piece` with an "it" that ends it or comes before a preposition read as the object of the
 /// part `before` ("put the green block in it" after "Open the drawer": "put the green block in
-/// the drawer"), so the goal line of what is left still says where; `piece` unchanged without
-/// one, `None` when `before` names no object.
-fn referred(piece: &str, before: &Part) -> Option<String> {
+/// the drawer"), so the goal line of what is left still says where, and the words put in its
+/// place; `piece` unchanged without one, `None` when `before` names no object.
+fn referred(piece: &str, before: &Part) -> Option<(String, Option<String>)> {
     let words: Vec<&str> = piece.split_whitespace().collect();
     if !words.iter().any(|w| w.eq_ignore_ascii_case("it")) {
-        return Some(piece.to_string());
+        return Some((piece.to_string(), None));
     }
-    // The object of `before`: its words after the verb (and "up"), up to a preposition.
-    let object: Vec<&str> = before
-        .text
-        .split_whitespace()
-        .skip(1)
-        .skip_while(|w| w.eq_ignore_ascii_case("up"))
-        .take_while(|w| !["in", "into", "on", "onto", "off", "from", "to", "with", "near"].contains(w))
-        .collect();
+    // The object of `before`: its words after the verb (and "up"), up to a preposition, but
+    // the one of a clause that says which ("the block that sits on another block onto the
+    // plate": "goal line: put the leftmost block on the block that sits" told the 1.5B
+    // nothing, `unstack-restack-hold-pink`, eval-results/e183977/q15-unseen-bound).
+    const PREPOSITIONS: &[&str] = &["in", "into", "on", "onto", "off", "from", "to", "with", "near"];
+    let mut object: Vec<&str> = Vec::new();
+    let mut clause = false;
+    for word in before.text.split_whitespace().skip(1).skip_while(|w| w.eq_ignore_ascii_case("up")) {
+        let lower = word.to_ascii_lowercase();
+        if ["that", "which"].contains(&lower.as_str()) {
+            clause = true;
+        } else if PREPOSITIONS.contains(&lower.as_str()) && !std::mem::take(&mut clause) {
+            break;
+        }
+        object.push(word);
+    }
     if object.first().is_none_or(|w| !["the", "a", "an"].contains(&w.to_ascii_lowercase().as_str())) {
         return None;
     }
     let object = format!("the {}", object[1..].join(" "));
-    Some(
-        words
-            .iter()
-            .map(|w| if w.eq_ignore_ascii_case("it") { object.as_str() } else { w })
-            .collect::<Vec<_>>()
-            .join(" "),
-    )
+    let text = words
+        .iter()
+        .map(|w| if w.eq_ignore_ascii_case("it") { object.as_str() } else { w })
+        .collect::<Vec<_>>()
+        .join(" ");
+    Some((text, Some(object)))
 }
 
 /// Words that end the phrase naming a place: "in the drawer into the bowl".
@@ -183,13 +194,48 @@ pub fn next_places(parts: &[Part], done: usize) -> Vec<String> {
 
 /// How many of `parts` the calls in `history` have done, in order.
 pub fn done(parts: &[Part], history: &[StepRecord]) -> usize {
-    let mut done = 0;
+    completions(parts, history).len()
+}
+
+/// The call that did each part done so far, in order.
+fn completions<'h>(parts: &[Part], history: &'h [StepRecord]) -> Vec<&'h StepRecord> {
+    let mut out = Vec::new();
     for record in history.iter().filter(|r| r.executed && r.outcome.is_success()) {
-        if parts.get(done).is_some_and(|p| record.skill() == Some(p.skill)) {
-            done += 1;
+        if parts.get(out.len()).is_some_and(|p| record.skill() == Some(p.skill)) {
+            out.push(record);
         }
     }
-    done
+    out
+}
+
+/// `parts` with the words a part holds for its "it" ([`Part::referred`]) replaced by the name
+/// of what the part before it moved, once that part is done: the object a put put down, or
+/// the one another call named ("put the leftmost block on the white block" once "Move the
+/// block that sits on another block onto the plate" moved the white block, which no longer
+/// sits on another block).
+pub fn resolved(parts: Vec<Part>, history: &[StepRecord]) -> Vec<Part> {
+    let names: Vec<Option<String>> = completions(&parts, history)
+        .iter()
+        .map(|record| {
+            let arguments = record.arguments();
+            let held = arguments.get(crate::schema::HELD_ARGUMENT).and_then(serde_json::Value::as_str);
+            held.or_else(|| crate::schema::first_object_name(arguments)).map(|name| name.to_ascii_lowercase())
+        })
+        .collect();
+    parts
+        .into_iter()
+        .enumerate()
+        .map(|(at, mut part)| {
+            let name = at.checked_sub(1).and_then(|before| names.get(before)).cloned().flatten();
+            if let Some(name) = name
+                && let Some(words) = part.referred.take()
+            {
+                let name = ["the ", "a ", "an "].iter().find_map(|a| name.strip_prefix(a)).unwrap_or(&name).to_string();
+                part.text = part.text.replacen(&words, &format!("the {name}"), 1);
+            }
+            part
+        })
+        .collect()
 }
 
 /// The skills that may not run now, `done` of `parts` being done: those that complete a later
@@ -231,6 +277,7 @@ pub fn out_of_turn(parts: &[Part], done: usize) -> Vec<&'static str> {
 pub fn remaining(instruction: &str, history: &[StepRecord]) -> String {
     let whole = instruction.trim().trim_end_matches('.').to_string();
     let Some(parts) = parts(instruction).filter(|p| p.len() > 1) else { return whole };
+    let parts = resolved(parts, history);
     let from = done(&parts, history).min(parts.len() - 1);
     if from == 0 {
         return whole;
@@ -264,6 +311,20 @@ mod tests {
         assert_eq!(remaining(task, &history), "Put the leftmost block in the bowl");
         history.push(ran(5, "put", true));
         assert_eq!(remaining(task, &history), "Put the leftmost block in the bowl", "all done: the last part");
+    }
+
+    #[test]
+    fn an_it_names_what_the_part_before_moved_once_it_is_done() {
+        let task = "Move the block that sits on another block onto the plate, put the leftmost block on it, then pick up the pink block.";
+        let all = parts(task).unwrap();
+        assert_eq!(all[1].text, "put the leftmost block on the block that sits on another block");
+        assert_eq!(all[1].referred.as_deref(), Some("the block that sits on another block"));
+        assert_eq!(resolved(all.clone(), &[]), all, "nothing done: the words stay");
+        let arguments = serde_json::json!({"object1": "White block", "object2": "plate"});
+        let put = StepRecord::call(2, "put", arguments, ran(2, "put", true).outcome);
+        let history = [ran(1, "pick", true), put];
+        assert_eq!(resolved(all, &history)[1].text, "put the leftmost block on the white block");
+        assert_eq!(remaining(task, &history), "Put the leftmost block on the white block, then pick up the pink block");
     }
 
     #[test]

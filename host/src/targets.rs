@@ -39,21 +39,32 @@ const PLACING: &[&str] = &[" on top of the ", " onto the ", " into the ", " on t
 /// ([`goal_picks`]). The place leaves out the n-th from a side: with the moved object in the
 /// gripper (and so out of the candidates) the order of what is left is not the order the
 /// instruction spoke of, while the largest, the leftmost or the one on top stays the same.
-pub fn of_part(part: &Part, candidates: &[Candidate]) -> Targets {
+///
+/// The object is found among the candidates but those `placed` names (what the puts so far
+/// put down): a part that picks "the leftmost block" means one of the row, not the block an
+/// earlier part put in the bowl at the left. Offered only the red block in the bowl for "pick
+/// up the leftmost block", the 1.5B took it (`look-first-then-sort-row` of
+/// lightplan-sim-unseen, eval-results/e183977/q15-unseen-bound).
+pub fn of_part(part: &Part, candidates: &[Candidate], placed: &[String]) -> Targets {
     if !["put", "pick"].contains(&part.skill) {
         return Targets::default();
     }
     let text = part.text.trim().trim_end_matches(['.', ',']).to_lowercase();
-    let picks: Vec<_> = goal_picks(candidates).into_iter().filter(|p| clear(p, candidates)).collect();
-    let alone = |label: &str| candidates.iter().filter(|c| label_key(&c.label) == label_key(label)).count() == 1;
+    let settled =
+        |among: &[Candidate]| -> Vec<GoalPick> { goal_picks(among).into_iter().filter(|p| clear(p, among)).collect() };
+    let alone = |label: &str, among: &[Candidate]| {
+        among.iter().filter(|c| label_key(&c.label) == label_key(label)).count() == 1
+    };
     // The object: the longest phrase the words after the verb (and "up", and an article) begin
     // with, followed by nothing or the place (not "the block" of "the block furthest to the
     // right", where a box is labelled "block").
+    let movable: Vec<Candidate> =
+        candidates.iter().filter(|c| !placed.iter().any(|p| label_key(p) == label_key(&c.label))).cloned().collect();
     let object = text.split_once(' ').map_or("", |(_, rest)| rest);
     let object = object.strip_prefix("up ").unwrap_or(object);
     let object = ["the ", "a ", "an "].iter().find_map(|a| object.strip_prefix(a)).unwrap_or(object);
-    let moved = picks
-        .iter()
+    let moved = settled(&movable)
+        .into_iter()
         .filter(|p| {
             let phrase = p.phrase.to_lowercase();
             object
@@ -61,20 +72,20 @@ pub fn of_part(part: &Part, candidates: &[Candidate]) -> Targets {
                 .is_some_and(|after| after.is_empty() || PLACING.iter().any(|w| after.starts_with(w)))
         })
         .max_by_key(|p| p.phrase.len())
-        .map(|p| p.chosen.label.clone())
-        .filter(|label| alone(label));
+        .map(|p| p.chosen.label)
+        .filter(|label| alone(label, &movable));
     // The place: what follows the last placing words, named whole.
     let place = (part.skill == "put")
         .then(|| {
             let (at, words) =
                 PLACING.iter().filter_map(|w| text.rfind(w).map(|at| (at, *w))).max_by_key(|(at, _)| *at)?;
             let phrase = &text[at + words.len()..];
-            picks
-                .iter()
-                .filter(|p| !p.phrase.starts_with("second "))
+            settled(candidates)
+                .into_iter()
+                .filter(|p| !p.counted)
                 .find(|p| p.phrase.to_lowercase() == phrase)
-                .map(|p| p.chosen.label.clone())
-                .filter(|label| alone(label))
+                .map(|p| p.chosen.label)
+                .filter(|label| alone(label, candidates))
         })
         .flatten();
     Targets { moved, place }
@@ -84,7 +95,7 @@ pub fn of_part(part: &Part, candidates: &[Candidate]) -> Targets {
 /// of its kind is within [`SIZE_MARGIN`] of its area.
 fn clear(pick: &GoalPick, candidates: &[Candidate]) -> bool {
     let sized = pick.phrase.split(' ').next().is_some_and(|w| SIZE_WORDS.contains(&w));
-    let area = |c: &Candidate| (c.bbox[2] - c.bbox[0]) * (c.bbox[3] - c.bbox[1]);
+    let area = |c: &Candidate| crate::stacked::area(&c.bbox);
     let chosen = area(&pick.chosen);
     let kind = class_of(&pick.chosen.label);
     !sized
@@ -123,33 +134,33 @@ mod tests {
     fn a_comparison_names_the_object_and_the_place() {
         let part =
             first_part("Put the leftmost block on the rightmost block, then put the smallest block on the plate.");
-        assert_eq!(of_part(&part, &blocks()), targets(Some("black block"), Some("red block")));
+        assert_eq!(of_part(&part, &blocks(), &[]), targets(Some("black block"), Some("red block")));
         let part = crate::progress::parts(
             "Put the leftmost block on the rightmost block, then the smallest block on the plate.",
         )
         .unwrap()
         .remove(1);
-        assert_eq!(of_part(&part, &blocks()), targets(Some("green block"), Some("plate")));
+        assert_eq!(of_part(&part, &blocks(), &[]), targets(Some("green block"), Some("plate")));
     }
 
     #[test]
     fn labels_name_them_and_other_words_name_nothing() {
         let part = first_part("Pick up the red block.");
-        assert_eq!(of_part(&part, &blocks()), targets(Some("red block"), None));
+        assert_eq!(of_part(&part, &blocks(), &[]), targets(Some("red block"), None));
         let part = first_part("Put the hidden block into the open drawer.");
-        assert_eq!(of_part(&part, &blocks()), Targets::default());
+        assert_eq!(of_part(&part, &blocks(), &[]), Targets::default());
         let part = first_part("Press the red button.");
-        assert_eq!(of_part(&part, &blocks()), Targets::default());
+        assert_eq!(of_part(&part, &blocks(), &[]), Targets::default());
     }
 
     #[test]
     fn a_place_counted_from_a_side_or_a_label_two_boxes_hold_is_left_open() {
         let part = first_part("Put the red block on the second block from the left.");
-        assert_eq!(of_part(&part, &blocks()), targets(Some("red block"), None));
+        assert_eq!(of_part(&part, &blocks(), &[]), targets(Some("red block"), None));
         let mut twice = blocks();
         twice.push(seen("red block", [500.0, 100.0, 520.0, 120.0]));
         let part = first_part("Put the red block on the plate.");
-        assert_eq!(of_part(&part, &twice), targets(None, Some("plate")));
+        assert_eq!(of_part(&part, &twice, &[]), targets(None, Some("plate")));
     }
 
     #[test]
@@ -157,9 +168,9 @@ mod tests {
         let mut plain = blocks();
         plain.push(seen("block", [300.0, 10.0, 340.0, 50.0]));
         let part = first_part("Move the block furthest to the right into the plate.");
-        assert_eq!(of_part(&part, &plain), targets(None, Some("plate")));
+        assert_eq!(of_part(&part, &plain, &[]), targets(None, Some("plate")));
         let part = first_part("Move the block onto the plate.");
-        assert_eq!(of_part(&part, &plain), targets(Some("block"), Some("plate")));
+        assert_eq!(of_part(&part, &plain, &[]), targets(Some("block"), Some("plate")));
     }
 
     #[test]
@@ -172,15 +183,27 @@ mod tests {
             Candidate { step: 2, ..seen("plate", [329.0, 227.0, 551.0, 453.0]) },
         ];
         let part = first_part("Move the block that sits on another block onto the plate, then pick up the pink block.");
-        assert_eq!(of_part(&part, &candidates), targets(Some("white block"), Some("plate")));
+        assert_eq!(of_part(&part, &candidates, &[]), targets(Some("white block"), Some("plate")));
+    }
+
+    #[test]
+    fn what_a_put_placed_is_no_object_of_a_later_part() {
+        let mut row = blocks();
+        // The green block, put in a bowl at the far left, is now the leftmost box.
+        row[2].bbox = [0.0, 300.0, 30.0, 330.0];
+        let part = first_part("Pick up the leftmost block.");
+        assert_eq!(of_part(&part, &row, &[]), targets(Some("green block"), None));
+        assert_eq!(of_part(&part, &row, &["Green block".into()]), targets(Some("black block"), None));
+        let part = first_part("Put the red block on the green block.");
+        assert_eq!(of_part(&part, &row, &["green block".into()]), targets(Some("red block"), Some("green block")));
     }
 
     #[test]
     fn sizes_within_the_margin_name_nothing() {
         let part = first_part("Put the smallest block on the largest block.");
-        assert_eq!(of_part(&part, &blocks()), targets(Some("green block"), Some("red block")));
+        assert_eq!(of_part(&part, &blocks(), &[]), targets(Some("green block"), Some("red block")));
         let mut close = blocks();
         close.push(seen("white block", [100.0, 100.0, 178.0, 178.0]));
-        assert_eq!(of_part(&part, &close), targets(Some("green block"), None), "6084 px² is within 10% of 6400");
+        assert_eq!(of_part(&part, &close, &[]), targets(Some("green block"), None), "6084 px² is within 10% of 6400");
     }
 }

@@ -778,8 +778,9 @@ impl<'a> Planner<'a> {
                 .any(|t| t.get("function").unwrap_or(t).get("name").and_then(|n| n.as_str()) == Some(skill))
         };
         // The parts also come in their order: a later part's skill waits for the ones before.
-        let parts =
-            crate::progress::parts(&self.task.spec.instruction).filter(|parts| parts.iter().all(|p| has_tool(p.skill)));
+        let parts = crate::progress::parts(&self.task.spec.instruction)
+            .filter(|parts| parts.iter().all(|p| has_tool(p.skill)))
+            .map(|parts| crate::progress::resolved(parts, memory.records()));
         let done = parts.as_ref().map(|parts| crate::progress::done(parts, memory.records()));
         let out_of_turn = parts.as_ref().zip(done).map(|(p, d)| crate::progress::out_of_turn(p, d)).unwrap_or_default();
         // A put goes where the next part says, once memory holds a box of that kind.
@@ -802,12 +803,19 @@ impl<'a> Planner<'a> {
                 && puts(skill)
                 && label.is_some_and(|l| !places.iter().any(|k| crate::reasoning::class_of(l).eq_ignore_ascii_case(k)))
         };
-        // And a pick or a put takes only the box the next part names, where its words name one.
+        // And a pick or a put takes only the box the next part names, where its words name one,
+        // its object not among what the puts so far put down.
+        let placed: Vec<String> = memory
+            .records()
+            .iter()
+            .filter(|r| r.executed && r.outcome.is_success())
+            .filter_map(|r| r.arguments().get(crate::schema::HELD_ARGUMENT)?.as_str().map(str::to_string))
+            .collect();
         let targets = parts
             .as_ref()
             .zip(done)
             .and_then(|(p, d)| p.get(d))
-            .map(|part| crate::targets::of_part(part, &candidates))
+            .map(|part| crate::targets::of_part(part, &candidates, &placed))
             .unwrap_or_default();
         let off_target = |skill: &str, label: Option<&str>| {
             let wanted = if puts(skill) {
