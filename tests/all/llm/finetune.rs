@@ -86,7 +86,11 @@ fn a_few_lora_steps_lower_the_loss_and_the_merged_gguf_gives_the_adapted_logits_
     assert!((loss(&resumed) - after).abs() < 1e-4);
 
     // The merged file against base + adapter in f32: the same next-token logits within the
-    // noise of 8-bit weights and the kernels' 8-bit activations.
+    // noise the kernels' 8-bit activations and weights give the base file alone, plus a tenth
+    // of the logits' spread for writing the merged projections in 8 bits, and nearer to them
+    // than the base file is. (Measured on the samples of 6b636fe: merged 0.41, the base file's
+    // own floor 0.15, spread 3.54; a bound of a tenth of the spread without the floor failed
+    // there.)
     let merged = dir.path().join("merged.gguf");
     export::write_merged(&trainer.model, &base, &merged, "smollm2-test").unwrap();
     let mut local = LocalModel::load(&merged, "test", 4096, WeightLayout::Mapped).unwrap();
@@ -101,7 +105,26 @@ fn a_few_lora_steps_lower_the_loss_and_the_merged_gguf_gives_the_adapted_logits_
         (reference.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / reference.len() as f32).sqrt()
     };
     let mean_abs = got.iter().zip(&reference).map(|(a, b)| (a - b).abs()).sum::<f32>() / got.len() as f32;
-    assert!(mean_abs < 0.1 * spread, "mean |difference| {mean_abs} against a spread of {spread}");
+    // The floor: the base file through the same kernels against the base in f32 (a fresh
+    // trainer's adapters are zero).
+    let fresh = tempfile::tempdir().unwrap();
+    let untrained = Trainer::new(&base, &samples, trainer.state.options.clone(), fresh.path()).unwrap().0;
+    let plain: Vec<f32> =
+        untrained.model.logits(&tokens, tokens.len() - 1).unwrap().squeeze(0).unwrap().to_vec1().unwrap();
+    let mut base_local = LocalModel::load(&base, "test", 4096, WeightLayout::Mapped).unwrap();
+    let (base_got, _) = base_local.prefill(&tokens[..tokens.len() - 1]).unwrap();
+    let base_got: Vec<f32> = base_got.to_vec1().unwrap();
+    let floor = base_got.iter().zip(&plain).map(|(a, b)| (a - b).abs()).sum::<f32>() / plain.len() as f32;
+    let unadapted = base_got.iter().zip(&reference).map(|(a, b)| (a - b).abs()).sum::<f32>() / reference.len() as f32;
+    eprintln!("merged |difference| {mean_abs}, base file {unadapted}, its floor {floor}, spread {spread}");
+    assert!(
+        mean_abs < floor + 0.1 * spread,
+        "mean |difference| {mean_abs} against the base file's floor {floor} and a spread of {spread}"
+    );
+    assert!(
+        mean_abs < unadapted,
+        "the merged file ({mean_abs}) is no nearer the adapted logits than the base ({unadapted})"
+    );
     let argmax = |v: &[f32]| v.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).unwrap().0;
     assert_eq!(argmax(&got), argmax(&reference));
 
