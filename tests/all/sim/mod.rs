@@ -5,6 +5,7 @@
 mod cli;
 mod goals;
 mod oracle;
+mod sizes;
 mod stacked;
 mod tasks;
 mod world;
