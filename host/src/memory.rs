@@ -96,6 +96,12 @@ impl StepRecord {
     pub fn arguments(&self) -> &Value {
         self.action.as_ref().map_or(&Value::Null, |a| &a.arguments)
     }
+
+    /// The held object the call named ([`crate::schema::HELD_ARGUMENT`], a put's), so the
+    /// readers of what a put moved or dropped ask one place.
+    pub fn held_name(&self) -> Option<&str> {
+        self.arguments().get(crate::schema::HELD_ARGUMENT).and_then(Value::as_str)
+    }
 }
 
 /// The steps whose call ran, in order: the history of calls.

@@ -217,9 +217,10 @@ pub fn resolved(parts: Vec<Part>, history: &[StepRecord]) -> Vec<Part> {
     let names: Vec<Option<String>> = completions(&parts, history)
         .iter()
         .map(|record| {
-            let arguments = record.arguments();
-            let held = arguments.get(crate::schema::HELD_ARGUMENT).and_then(serde_json::Value::as_str);
-            held.or_else(|| crate::schema::first_object_name(arguments)).map(|name| name.to_ascii_lowercase())
+            record
+                .held_name()
+                .or_else(|| crate::schema::first_object_name(record.arguments()))
+                .map(crate::memory::label_key)
         })
         .collect();
     parts
@@ -230,7 +231,6 @@ pub fn resolved(parts: Vec<Part>, history: &[StepRecord]) -> Vec<Part> {
             if let Some(name) = name
                 && let Some(words) = part.referred.take()
             {
-                let name = ["the ", "a ", "an "].iter().find_map(|a| name.strip_prefix(a)).unwrap_or(&name).to_string();
                 part.text = part.text.replacen(&words, &format!("the {name}"), 1);
             }
             part

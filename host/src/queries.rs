@@ -155,8 +155,7 @@ fn looks_since_move<'r>(records: &'r [StepRecord], is_detection: &dyn Fn(&str) -
             }
         } else if succeeded && (record.moved.took.is_some() || record.moved.still) {
             continue;
-        } else if let Some(held) =
-            record.arguments().get(crate::schema::HELD_ARGUMENT).and_then(serde_json::Value::as_str)
+        } else if let Some(held) = record.held_name()
             && succeeded
             && record.moved.drawer.is_none()
         {
@@ -289,7 +288,7 @@ fn held(records: &[StepRecord]) -> Option<&str> {
     for record in records.iter().filter(|r| r.executed) {
         if record.outcome.is_success() && record.moved.took.is_some() {
             held = crate::schema::first_object_name(record.arguments());
-        } else if record.arguments().get(crate::schema::HELD_ARGUMENT).is_some() {
+        } else if record.held_name().is_some() {
             held = None;
         }
     }

@@ -809,7 +809,7 @@ impl<'a> Planner<'a> {
             .records()
             .iter()
             .filter(|r| r.executed && r.outcome.is_success())
-            .filter_map(|r| r.arguments().get(crate::schema::HELD_ARGUMENT)?.as_str().map(str::to_string))
+            .filter_map(|r| r.held_name().map(str::to_string))
             .collect();
         let targets = parts
             .as_ref()
