@@ -61,6 +61,10 @@ fn box_of(world: &World, name: &str) -> Option<[f64; 4]> {
     world.detect_ground_truth(name).into_iter().find(|d| d.label == name).map(|d| d.bbox)
 }
 
+/// The least difference of two box areas (px²) a task may ask the planner to tell apart ("the
+/// largest"): closer than this, a turned block or detection noise could swap them.
+pub const AREA_GAP: f64 = 600.0;
+
 fn area(b: [f64; 4]) -> f64 {
     crate::stacked::area(&b)
 }
@@ -211,7 +215,7 @@ fn drawer_put(scene: &GeneratedScene, _: &World, rng: &mut ChaCha8Rng) -> Option
 
 /// Largest or smallest, by box area.
 fn by_size(scene: &GeneratedScene, world: &World, rng: &mut ChaCha8Rng) -> Option<Made> {
-    let sorted = ordered(scene, world, area, 600.0)?;
+    let sorted = ordered(scene, world, area, AREA_GAP)?;
     if sorted.len() < 2 {
         return None;
     }
@@ -264,7 +268,7 @@ fn size_or_side(
 /// One block picked by one property and stacked on another picked by another ("the smallest
 /// block on the largest block", "the leftmost block on the largest").
 fn stack_by(scene: &GeneratedScene, world: &World, rng: &mut ChaCha8Rng) -> Option<Made> {
-    let by_area = ordered(scene, world, area, 600.0)?;
+    let by_area = ordered(scene, world, area, AREA_GAP)?;
     if by_area.len() < 3 {
         return None;
     }
@@ -415,7 +419,7 @@ struct Move<'a> {
 /// block is never one a size word in the same instruction could pick, so the comparison the
 /// reasoning writes is never misleading.
 fn two_moves(scene: &GeneratedScene, world: &World, rng: &mut ChaCha8Rng) -> Option<Made> {
-    let by_area = ordered(scene, world, area, 600.0)?;
+    let by_area = ordered(scene, world, area, AREA_GAP)?;
     if by_area.len() < 3 {
         return None;
     }

@@ -6,12 +6,10 @@
 //! the 6 cm cube beside it, and `unstack-then-two-stacks` could not be solved from its boxes.
 
 use super::shipped;
+use lightplanner::generate::templates::AREA_GAP;
 use lightplanner::stacked;
 use lightplanner_sim::{Category, World};
 use std::collections::BTreeMap;
-
-/// The generator's least gap between two areas it compares (`generate::templates`, px²).
-const AREA_GAP: f64 = 600.0;
 
 #[test]
 fn in_every_shipped_scene_a_larger_block_has_the_larger_box() {
