@@ -243,7 +243,7 @@ fn bound(inputs: &StepInputs<'_>) -> String {
         rules.extend([
             format!("task[lazy, max_tokens={line}]: /[^\\n]*{next}/"),
             format!("plain[max_tokens={line}]: PLAIN"),
-            format!("PLAIN: /[^\\n]+/ & ~/[^\\n]*{next}[^\\n]*/"),
+            format!("PLAIN: /[^\\n]+/ & ~/[^\\n]*{next}[^\\n]*/ & ~/{RUN_ON}/"),
         ]);
     }
     let free = "\"\\nParameters: \" parameters \"\\n[action]\"";
@@ -288,7 +288,7 @@ fn bound(inputs: &StepInputs<'_>) -> String {
             };
             thens.push(format!("named{at} {forced} on{at} \"[/action]\""));
             rules.push(format!("named{at}[max_tokens={line}]: NAMED{at}"));
-            rules.push(format!("NAMED{at}: {named} & /{opening}/"));
+            rules.push(format!("NAMED{at}: {named} & /{opening}/ & ~/{RUN_ON}/"));
             rules.push(format!("on{at}: %json {}", calls_schema(&chosen)));
             tails.push(format!("(?:{tail})"));
         }
@@ -312,7 +312,7 @@ fn bound(inputs: &StepInputs<'_>) -> String {
                 let quoted = format!("{first}{}", regex_escape(letters.as_str()));
                 thens.push(format!("asked{index}x{at} {forced} ask{index}x{at} \"[/action]\""));
                 rules.push(format!("asked{index}x{at}[max_tokens={line}]: ASKED{index}X{at}"));
-                rules.push(format!("ASKED{index}X{at}: /{lead} \"{quoted}\"[^\\n]*/"));
+                rules.push(format!("ASKED{index}X{at}: /{lead} \"{quoted}\"[^\\n]*/ & ~/{RUN_ON}/"));
                 rules.push(format!("ask{index}x{at}: %json {}", calls_schema(&asking)));
             }
             tails.push(format!("(?:{lead} \"[^\\n]*)"));
@@ -353,7 +353,7 @@ fn bound(inputs: &StepInputs<'_>) -> String {
             if tails.is_empty() { format!("/{opening}/") } else { format!("/{opening}/ & ~/{}/", tails.join("|")) };
         thens.push(format!("said{index} {free} skill{index} \"[/action]\""));
         rules.push(format!("said{index}[max_tokens={line}]: SAID{index}"));
-        rules.push(format!("SAID{index}: {said}"));
+        rules.push(format!("SAID{index}: {said} & ~/{RUN_ON}/"));
         rules.push(format!("skill{index}: %json {}", calls_schema(&only)));
     }
     // What follows "; next I " is the words of a skill feasible now: a goal in other words
@@ -364,7 +364,7 @@ fn bound(inputs: &StepInputs<'_>) -> String {
         let leads: Vec<String> = leads.iter().map(|l| format!("(?:{l})")).collect();
         thens.push(format!("other {free} call \"[/action]\""));
         rules.push(format!("other[max_tokens={line}]: OTHER"));
-        rules.push(format!("OTHER: /[^\\n]+/ & ~/(?:{}){AFTER_WORDS}/", leads.join("|")));
+        rules.push(format!("OTHER: /[^\\n]+/ & ~/(?:{}){AFTER_WORDS}/ & ~/{RUN_ON}/", leads.join("|")));
     }
     if !forced_task {
         rules.push(format!("step: {}", steps.join("\n    | ")));
@@ -468,6 +468,13 @@ fn goal_lead(name: &str, function: &Value) -> String {
 /// announce a pick as "pick the block" does. Masked off a skill's words, the 1.5B glued them to
 /// what it wanted to write ("next I pick." then a put, "openthe drawer" then a pick, "detectBlock").
 const AFTER_WORDS: &str = "[^\\n]*";
+
+/// A goal line that runs on into the parameter line or the call, as a regular expression: none
+/// may. The 0.5B wrote "...next I put the green block on or into the plate. Parameters: the
+/// green block's box is [..]. action]{..." until the line's token bound cut it, and a line cut
+/// by its bound ends whichever branch it still could have matched: a put on the yellow block
+/// (`blue-on-red-green-on-plate`, 18 of its 182 steps on the suite ran on so, seed 1, d338af1).
+const RUN_ON: &str = "[^\\n]*(?:Parameters:|action\\])[^\\n]*";
 
 /// Each goal pattern with its pick and the tool the goal calls on it: every skill that takes a
 /// detected box, over every pick whose object the skill may act on now.

@@ -783,14 +783,22 @@ impl<'a> Planner<'a> {
             .map(|parts| crate::progress::resolved(parts, memory.records()));
         let done = parts.as_ref().map(|parts| crate::progress::done(parts, memory.records()));
         let out_of_turn = parts.as_ref().zip(done).map(|(p, d)| crate::progress::out_of_turn(p, d)).unwrap_or_default();
-        // A put goes where the next part says, once memory holds a box of that kind.
+        // A put goes where the next part says: once memory holds a box of that kind, or, for a
+        // kind the robot's profile knows (a plate, a bowl), before any is detected too, so the
+        // step must look for it first. Holding the green block with no plate detected, the 0.5B
+        // put it on the yellow block and finished (`blue-on-red-green-on-plate`, seed 1,
+        // d338af1); a put there can only be right once the plate's box is in memory.
+        let kinds = self.robot.kinds();
         let places: Vec<String> = parts
             .as_ref()
             .zip(done)
             .map(|(p, d)| crate::progress::next_places(p, d))
             .unwrap_or_default()
             .into_iter()
-            .filter(|kind| candidates.iter().any(|c| crate::reasoning::class_of(&c.label).eq_ignore_ascii_case(kind)))
+            .filter(|kind| {
+                kinds.kinds_of(kind).is_some()
+                    || candidates.iter().any(|c| crate::reasoning::class_of(&c.label).eq_ignore_ascii_case(kind))
+            })
             .collect();
         let puts = |skill: &str| {
             self.tools.iter().any(|t| {

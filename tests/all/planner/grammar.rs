@@ -859,6 +859,47 @@ fn a_pick_and_a_put_take_only_the_boxes_the_next_part_names() {
 }
 
 #[test]
+fn a_put_waits_for_a_box_of_the_place_the_next_part_names() {
+    let path = repo_root().join("tasks/lightplan-sim/blue-on-red-green-on-plate.json");
+    let task = task::Task::load(path.to_str().unwrap()).unwrap();
+    let robot = task.sim_robot("ur3-tabletop", 0).unwrap();
+    let found = |query: &str| -> BTreeMap<String, String> {
+        let seen = robot.call("2dDetection", &serde_json::json!({"object": query})).unwrap().result.unwrap();
+        let boxed = |b: &Value| b.to_string().replace(',', ", ");
+        seen.as_array().unwrap().iter().map(|d| (d["label"].as_str().unwrap().to_string(), boxed(&d["box"]))).collect()
+    };
+    let (blocks, plates) = (found("block"), found("plate"));
+    let (blue, red, green, yellow) =
+        (&blocks["blue block"], &blocks["red block"], &blocks["green block"], &blocks["yellow block"]);
+    let pick =
+        |label: &str, bbox: &str| format!(r#"{{"name": "pick", "arguments": {{"object": "{label}", "box": {bbox}}}}}"#);
+    let put = |held: &str, place: &str, bbox: &str| {
+        format!(r#"{{"name": "put", "arguments": {{"object1": "{held}", "object2": "{place}", "box": {bbox}}}}}"#)
+    };
+    let detect = |query: &str| format!(r#"{{"name": "2dDetection", "arguments": {{"object": "{query}"}}}}"#);
+    let calls = [
+        detect("block"),
+        pick("blue block", blue),
+        put("blue block", "red block", red),
+        pick("green block", green),
+        detect("plate"),
+        put("green block", "plate", &plates["plate"]),
+        r#"{"name": "taskFinish", "arguments": {}}"#.to_string(),
+    ];
+    let model = scripted_full(&task, &calls);
+    let offers = |step: usize, call: &str| {
+        grammar_accepts(&regex_lite_lift(&model.seen[step - 1]), &plain_step("a.", call)).unwrap()
+    };
+    // Holding the green block, the plate not yet detected: no put at all, only a look.
+    assert!(!offers(5, &put("green block", "yellow block", yellow)), "a put elsewhere:\n{}", model.seen[4]);
+    assert!(!offers(5, &put("green block", "blue block", blue)), "a put elsewhere");
+    assert!(offers(5, &detect("plate")), "{}", model.seen[4]);
+    // Once its box is in memory the put on the plate is offered, and still none elsewhere.
+    assert!(offers(6, &put("green block", "plate", &plates["plate"])), "{}", model.seen[5]);
+    assert!(!offers(6, &put("green block", "yellow block", yellow)));
+}
+
+#[test]
 fn finishing_waits_for_the_instructions_parts_and_is_then_all_that_is_offered() {
     let task = task::Task::load("pick-largest-block").unwrap();
     let look = serde_json::json!({"object": "block"});
@@ -1099,6 +1140,12 @@ fn under_bound_a_put_names_no_place_of_the_task_memory_holds_no_box_of() {
     assert!(!accepts("put the red blocks on the yellow block.", yellow_line, &on_yellow), "more letters");
     let detect = r#"{"name": "2dDetection", "arguments": {"object": "plate"}}"#;
     assert!(accepts("detect \"plate\" to get the boxes I need.", "the query is \"plate\".", detect));
+    // A goal line does not run on into the parameter line or the call (the 0.5B did, until the
+    // line's bound cut it and an arbitrary branch's box followed).
+    let ran_on = "put the red block on the yellow block. Parameters: the yellow block's box is [300, 20, 400, 120].";
+    assert!(!accepts(ran_on, yellow_line, &on_yellow), "Parameters: in the goal line");
+    assert!(!accepts("put the red block on the yellow block. action]{", yellow_line, &on_yellow), "the call in it");
+    assert!(!accepts("detect \"plate\". Parameters: the query is \"plate\".", "the query is \"plate\".", detect));
 }
 
 #[test]
