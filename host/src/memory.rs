@@ -78,6 +78,12 @@ pub struct Moved {
     /// again ([`crate::queries::refused_queries`]).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub still: bool,
+    /// The box of a grasp in vain: a call that needs an empty gripper ran, failed, and left it
+    /// empty (it closed on nothing there). The box shows nothing the arm can take, so it is not
+    /// offered again until a look returns one anew: the 1.5B picked a false positive's box six
+    /// times over (`leftmost-on-rightmost-smallest-on-plate`, seed 3, d338af1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub in_vain: Option<[f64; 4]>,
 }
 
 impl StepRecord {
@@ -159,6 +165,7 @@ impl Memory {
         self.records.iter().filter(|r| r.step > step).any(|r| {
             r.moved.took.as_ref() == Some(&seen.bbox)
                 || r.moved.covered.as_ref() == Some(&seen.bbox)
+                || r.moved.in_vain.as_ref() == Some(&seen.bbox)
                 || r.moved.drawer.as_ref() == Some(&drawer)
         })
     }
@@ -192,17 +199,20 @@ impl Memory {
                 let _ = write!(out, "{}", orders(&seen));
             }
             let by = |moved: &Moved| [moved.took, moved.covered];
-            let (taken, slid): (Vec<Seen>, Vec<Seen>) =
+            let (taken, rest): (Vec<Seen>, Vec<Seen>) =
                 moved.into_iter().partition(|s| self.records.iter().any(|r| by(&r.moved).contains(&Some(s.bbox))));
+            let (in_vain, slid): (Vec<Seen>, Vec<Seen>) =
+                rest.into_iter().partition(|s| self.records.iter().any(|r| r.moved.in_vain == Some(s.bbox)));
             // A drawer's line does not ask for a fresh look: after "Open the drawer" that is the
             // end of the task, and told to detect again the 1.5B looked, and then closed it.
             for (moved, how) in [
-                (taken, "taken by the gripper or put upon (detect again to act on it)"),
-                (slid, "a drawer opened or closed"),
+                (taken, "Moved since, taken by the gripper or put upon (detect again to act on it)"),
+                (slid, "Moved since, a drawer opened or closed"),
+                (in_vain, "Tried in vain since, the gripper took nothing there (detect again to act on it)"),
             ] {
                 if !moved.is_empty() {
                     let names: Vec<String> = moved.iter().map(|s| prompt_text(&s.label)).collect();
-                    let _ = writeln!(out, "Moved since, {how}: {}.", names.join(", "));
+                    let _ = writeln!(out, "{how}: {}.", names.join(", "));
                 }
             }
             // Boxes of earlier detections whose labels the latest did not return are still
@@ -612,6 +622,40 @@ mod tests {
         // A detection after the take gives the objects a box again.
         memory.record(detection(4));
         assert_eq!(memory.candidates().len(), 2);
+    }
+
+    #[test]
+    fn the_box_of_a_grasp_in_vain_is_no_longer_offered_until_a_look_returns_it() {
+        let seen = serde_json::json!([
+            {"label": "blue block", "box": [30, 30, 50, 50], "score": 1.0},
+            {"label": "block", "box": [588, 18, 617, 47], "score": 0.6},
+        ]);
+        let outcome = |skill: &str, status, result| Outcome {
+            skill: skill.into(),
+            status,
+            result,
+            feedback: None,
+            cause: None,
+            violations: vec![],
+        };
+        let look = |step| {
+            let found = outcome("2dDetection", crate::outcome::Status::Success, Some(seen.clone()));
+            StepRecord::call(step, "2dDetection", serde_json::json!({"object": "block"}), found)
+        };
+        let mut memory = Memory::new(MemoryMode::Compact, true);
+        memory.record(look(1));
+        let at_nothing = serde_json::json!({"object": "block", "box": [588, 18, 617, 47]});
+        let mut pick = StepRecord::call(2, "pick", at_nothing, outcome("pick", crate::outcome::Status::Failed, None));
+        pick.moved.in_vain = Some([588.0, 18.0, 617.0, 47.0]);
+        memory.record(pick);
+        let labels: Vec<String> = memory.candidates().into_iter().map(|c| c.label).collect();
+        assert_eq!(labels, ["blue block"]);
+        let text = memory.compact_text(10, None);
+        let tried = "Tried in vain since, the gripper took nothing there (detect again to act on it): block.";
+        assert!(text.contains(tried), "{text}");
+        assert!(!text.contains("- block:"), "{text}");
+        memory.record(look(3));
+        assert_eq!(memory.candidates().len(), 2, "a look returned it anew");
     }
 
     #[test]

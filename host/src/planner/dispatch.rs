@@ -137,8 +137,24 @@ pub fn dispatch(
     };
     let executed = valid && !outcome.refused_before_dispatch();
     let skill_ms = executed.then(|| t.elapsed().as_secs_f64() * 1000.0);
-    let moved = if executed && outcome.is_success() { moved_by(robot, action, held_before) } else { Moved::default() };
+    let moved = match (executed, outcome.is_success()) {
+        (true, true) => moved_by(robot, action, held_before),
+        (true, false) => Moved { in_vain: grasped_in_vain(robot, action, held_before), ..Moved::default() },
+        (false, _) => Moved::default(),
+    };
     Some(Dispatched { outcome, executed, moved, skill_ms })
+}
+
+/// The box of a failed call that acts on a graspable object with an empty gripper and left it
+/// empty (a grasp that closed on nothing there, a push that found nothing to push).
+fn grasped_in_vain(robot: &Robot, action: &ParsedAction, held_before: Option<bool>) -> Option<[f64; 4]> {
+    let grasps = robot.annotated().of(&action.name).is_some_and(|a| {
+        a.requires.contains(&crate::annotation::Condition::HandEmpty)
+            && a.acts_on.contains(&crate::annotation::Kind::Graspable)
+    });
+    let source = robot.detection_sources(&action.name).into_iter().next()?;
+    let bbox = crate::robot::feasible::box_of(&action.arguments, &source.field)?;
+    (grasps && held_before == Some(false) && robot.gripper_holding() == Some(false)).then_some(bbox)
 }
 
 /// What a successful call moved: the object its box showed when the gripper was empty before
@@ -162,5 +178,5 @@ fn moved_by(robot: &Robot, action: &ParsedAction, held_before: Option<bool>) -> 
     let still = robot.annotated().of(&action.name).is_some_and(crate::annotation::Annotations::leaves_boxes)
         && held_before != Some(true)
         && took.is_none();
-    Moved { took, drawer, covered, still }
+    Moved { took, drawer, covered, still, in_vain: None }
 }
