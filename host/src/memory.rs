@@ -78,8 +78,8 @@ pub struct Moved {
     /// again ([`crate::queries::refused_queries`]).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub still: bool,
-    /// The box of a grasp in vain: a call that needs an empty gripper ran, failed, and left it
-    /// empty (it closed on nothing there). The box shows nothing the arm can take, so it is not
+    /// The box of a grasp in vain: a call on a graspable object that needs an empty gripper
+    /// ran, failed, and left it empty (it closed on nothing there). The box shows nothing the arm can take, so it is not
     /// offered again until a look returns one anew: the 1.5B picked a false positive's box six
     /// times over (`leftmost-on-rightmost-smallest-on-plate`, seed 3, d338af1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
