@@ -229,6 +229,7 @@ pub fn resolved(parts: Vec<Part>, history: &[StepRecord]) -> Vec<Part> {
         .map(|(at, mut part)| {
             let name = at.checked_sub(1).and_then(|before| names.get(before)).cloned().flatten();
             if let Some(name) = name
+                && part.referred.as_deref().is_some_and(|words| same_kind(&name, words))
                 && let Some(words) = part.referred.take()
             {
                 part.text = part.text.replacen(&words, &format!("the {name}"), 1);
@@ -236,6 +237,17 @@ pub fn resolved(parts: Vec<Part>, history: &[StepRecord]) -> Vec<Part> {
             part
         })
         .collect()
+}
+
+/// Whether the name a call gave names a thing of the kind `words` refer to: both end in the
+/// same word ("white block" for "the block that sits on another block"). An open named "drawer
+/// handle" did not make "put the green block in it" a put in the drawer handle: with the
+/// handle as the place, no put was offered, the call fell back to the skills' own schemas and
+/// three puts on a block's box were refused in a row (`green-into-drawer-and-close`,
+/// `--ablate examples`, tenth sitting of docs/results.md).
+fn same_kind(name: &str, words: &str) -> bool {
+    let last = |text: &str| text.split_whitespace().last().map(str::to_ascii_lowercase);
+    last(name).is_some_and(|kind| last(words) == Some(kind))
 }
 
 /// The skills that may not run now, `done` of `parts` being done: those that complete a later
@@ -373,6 +385,16 @@ mod tests {
             remaining(drawer, &[ran(1, "open", true)]),
             "Put the green block in the drawer, then close the drawer"
         );
+        // An open that named the drawer's handle opened the drawer: "it" stays the drawer.
+        let handle = serde_json::json!({"object": "drawer handle", "box": [405, 238, 552, 288]});
+        let opened = StepRecord::call(2, "open", handle, ran(2, "open", true).outcome);
+        assert_eq!(
+            remaining(drawer, &[ran(1, "2dDetection", true), opened]),
+            "Put the green block in the drawer, then close the drawer"
+        );
+        let named = serde_json::json!({"object": "Drawer", "box": [405, 238, 552, 288]});
+        let opened = StepRecord::call(2, "open", named, ran(2, "open", true).outcome);
+        assert_eq!(remaining(drawer, &[opened]), "Put the green block in the drawer, then close the drawer");
         let held = parts("Pick up the red block, then put it on the plate.").unwrap();
         assert_eq!(held[1].text, "put the red block on the plate");
         // Parts that lean on each other otherwise stay one goal.
