@@ -13,6 +13,13 @@ use serde::Serialize;
 use std::sync::Arc;
 use std::time::Instant;
 
+/// The lexer work one token mask may take (llguidance's `ParserLimits::step_lexer_fuel`,
+/// about 14,000 a millisecond): 10x its default of 200,000, which a 150k-token vocabulary ran
+/// through on a goal line under `bound` (689,000 spent, "too many expressions constructed",
+/// the 0.5B's `unstack-restack-hold-pink`, eval-results/d3a4bb2/q05-unseen). At worst a mask
+/// then takes about 0.15 s, less than one decode step of the 1.5B.
+pub const STEP_LEXER_FUEL: u64 = 2_000_000;
+
 /// Why a grammar could not be used.
 #[derive(Debug, thiserror::Error)]
 #[error("constrained decoding: {0}")]
@@ -68,6 +75,7 @@ impl Constrainer {
         let mut factory = ParserFactory::new(&env, caps, &llguidance::earley::SlicedBiasComputer::general_slices())
             .map_err(|e| ConstrainError(e.to_string()))?;
         factory.quiet();
+        factory.limits_mut().step_lexer_fuel = STEP_LEXER_FUEL;
         Ok(Self { factory })
     }
 
@@ -189,6 +197,7 @@ fn byte_matcher(lark: &str) -> Result<Matcher, ConstrainError> {
         let env: TokEnv = Arc::new(ApproximateTokEnv::single_byte());
         let mut factory = ParserFactory::new_simple(&env).expect("the byte environment builds");
         factory.quiet();
+        factory.limits_mut().step_lexer_fuel = STEP_LEXER_FUEL;
         factory
     });
     let parser = factory

@@ -101,6 +101,18 @@ pub enum LlmError {
     Constrain(#[from] ConstrainError),
 }
 
+/// A prompt read and ready for its reply ([`LocalModel::prompt`]).
+struct Prompted {
+    /// The prompt's tokens.
+    tokens: Vec<u32>,
+    /// The grammar's state, when the reply is constrained.
+    constraint: Option<StepConstraint>,
+    /// The logits after the prompt's last token.
+    logits: Tensor,
+    /// Tokens actually computed (the rest came from a cache).
+    prefilled: usize,
+}
+
 /// A GGUF model ready to generate.
 pub struct LocalModel {
     path: PathBuf,
@@ -339,6 +351,29 @@ impl LocalModel {
         Ok(logits)
     }
 
+    /// The start of every reply: `text` tokenized, `grammar`'s matcher built and the prompt
+    /// prefilled. At `-vv` it logs where that wait went (what `bench task` reports as one
+    /// prefill figure).
+    fn prompt(&mut self, text: &str, grammar: Option<&str>) -> Result<Prompted, LlmError> {
+        let started = Instant::now();
+        let tokens = self.tokenizer.encode(text).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+        let encoded = started.elapsed();
+        let constraint = grammar.map(|g| self.constraint(g)).transpose()?;
+        let compiled = started.elapsed();
+        let (logits, prefilled) = self.prefill(&tokens)?;
+        let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
+        tracing::debug!(
+            tokens = tokens.len(),
+            prefilled,
+            restored = self.restored,
+            encode_ms = ms(encoded),
+            grammar_ms = ms(compiled - encoded),
+            forward_ms = ms(started.elapsed() - compiled),
+            "prompt"
+        );
+        Ok(Prompted { tokens, constraint, logits, prefilled })
+    }
+
     /// Generate a reply to the rendered prompt `text`, streaming it through `on_token`; with
     /// `grammar` (a Lark grammar: the planner's step grammar) every token is masked by it and the
     /// tokens it forces are fed in one batch without sampling.
@@ -364,9 +399,7 @@ impl LocalModel {
         on_token: &mut dyn FnMut(&str),
     ) -> Result<Completion, LlmError> {
         let started = Instant::now();
-        let tokens = self.tokenizer.encode(text).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
-        let mut constraint = grammar.map(|g| self.constraint(g)).transpose()?;
-        let (mut logits, prefilled) = self.prefill(&tokens)?;
+        let Prompted { tokens: _, mut constraint, mut logits, prefilled } = self.prompt(text, grammar)?;
         let prefill_ms = started.elapsed().as_secs_f64() * 1e3;
         let decode_start = Instant::now();
         let sampling = match (self.options.temperature, self.options.top_p) {

@@ -138,9 +138,7 @@ impl Speculative {
         }
         let started = Instant::now();
         let target = &mut self.target;
-        let prompt = target.tokenizer.encode(text).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
-        let mut constraint = grammar.map(|g| target.constraint(g)).transpose()?;
-        let (mut logits, prefilled) = target.prefill(&prompt)?;
+        let super::Prompted { tokens: prompt, mut constraint, mut logits, prefilled } = target.prompt(text, grammar)?;
         // A draft model reads the prompt too (its own prefix cache makes later steps cheap).
         if let Drafter::Model(draft) = &mut self.drafter {
             draft.prefill(&prompt)?;

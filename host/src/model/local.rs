@@ -4,7 +4,16 @@
 use super::chat::{ChatTemplate, TemplateError};
 use super::{Model, ModelError, Reply, Request};
 use crate::llm::speculative::Speculative;
-use crate::llm::{Completion, LocalModel};
+use crate::llm::{Completion, LlmError, LocalModel};
+
+/// A decoding error as the planner sees it: the grammar's, which a plainer grammar may avoid,
+/// or the model's.
+fn model_error(e: LlmError) -> ModelError {
+    match e {
+        LlmError::Constrain(_) => ModelError::Grammar(e.to_string()),
+        other => ModelError::Failed(other.to_string()),
+    }
+}
 
 /// The chat template a local model's prompts are rendered with: its own (GGUF metadata), else
 /// the built-in ChatML.
@@ -32,7 +41,7 @@ impl Model for LocalModel {
     fn generate(&mut self, request: &Request<'_>, on_token: &mut dyn FnMut(&str)) -> Result<Reply, ModelError> {
         self.complete_choosing(request.rendered, request.grammar, request.choices, on_token)
             .map(Reply::from)
-            .map_err(|e| ModelError::Failed(e.to_string()))
+            .map_err(model_error)
     }
 
     fn constrains(&self) -> bool {
@@ -58,7 +67,7 @@ impl Model for Speculative {
         } else {
             self.complete(request.rendered, request.grammar, on_token)
         };
-        completion.map(Reply::from).map_err(|e| ModelError::Failed(e.to_string()))
+        completion.map(Reply::from).map_err(model_error)
     }
 
     fn constrains(&self) -> bool {

@@ -79,6 +79,11 @@ pub enum ModelError {
     /// The model could not be reached or answered with an error.
     #[error("{0}")]
     Failed(String),
+    /// The step grammar failed part way through a reply (the grammar engine ran out of its
+    /// limits on one token mask): the model itself is fine, so the planner asks again under
+    /// a plainer grammar rather than ending the episode.
+    #[error("{0}")]
+    Grammar(String),
     /// The model spec is malformed.
     #[error("model spec '{spec}': {reason}")]
     Spec {

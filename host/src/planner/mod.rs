@@ -564,9 +564,9 @@ impl<'a> Planner<'a> {
                 memory: memory_text,
             },
         )?;
-        let grammar = self.grammar(&*model, memory);
+        let grammar = self.grammar(&*model, memory, self.options.constrain);
         let choices = (grammar.is_some() && self.options.choose_max > 0).then(|| self.choices(memory));
-        let request = Request {
+        let mut request = Request {
             step,
             purpose: crate::model::Purpose::Step,
             messages: &messages,
@@ -576,7 +576,22 @@ impl<'a> Planner<'a> {
             grammar: grammar.as_deref(),
             choices: choices.as_ref().map(|c| (c, self.options.choose_max)),
         };
-        let reply = match model.generate(&request, &mut |t| observer.token(t)) {
+        let mut reply = model.generate(&request, &mut |t| observer.token(t));
+        // The grammar engine gave up on a mask part way (llguidance's lexer limits: the 0.5B's
+        // `unstack-restack-hold-pink` ended there, eval-results/d3a4bb2/q05-unseen): the same
+        // step once more under `full`, whose lines are plain bounded text and whose calls are
+        // the same feasible ones. The reply streamed so far is dropped with the failed try.
+        let plainer = grammar::Constrain::Full;
+        if let Err(ModelError::Grammar(why)) = &reply
+            && request.grammar.is_some()
+            && self.options.constrain != plainer
+        {
+            tracing::warn!(error = %why, "the step grammar failed; this step is asked again under --constrain full");
+            let fallback = self.grammar(&*model, memory, plainer);
+            request.grammar = fallback.as_deref();
+            reply = model.generate(&request, &mut |t| observer.token(t));
+        }
+        let reply = match reply {
             Ok(reply) => reply,
             Err(err) => {
                 tracing::warn!(gave_up = matches!(err, ModelError::GaveUp(_)), error = %err, "the model gave no reply");
@@ -734,8 +749,8 @@ impl<'a> Planner<'a> {
         Ok(times)
     }
 
-    fn grammar(&self, model: &dyn Model, memory: &Memory) -> Option<String> {
-        if self.options.constrain == grammar::Constrain::Off || !model.constrains() {
+    fn grammar(&self, model: &dyn Model, memory: &Memory, mode: grammar::Constrain) -> Option<String> {
+        if mode == grammar::Constrain::Off || !model.constrains() {
             return None;
         }
         let style = if model.reference_dialect() {
@@ -866,11 +881,11 @@ impl<'a> Planner<'a> {
             looked: detector.as_deref().map(|skill| grammar::Queries {
                 skill,
                 refused: &refused,
-                allowed: (self.options.constrain == grammar::Constrain::Bound).then_some(allowed.as_slice()),
+                allowed: (mode == grammar::Constrain::Bound).then_some(allowed.as_slice()),
             }),
             task: task.as_deref(),
         };
-        grammar::build(self.options.constrain, style, &inputs)
+        grammar::build(mode, style, &inputs)
     }
 }
 

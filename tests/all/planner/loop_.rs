@@ -325,3 +325,59 @@ fn an_infeasible_pick_is_refused_before_anything_moves_and_counted_apart() {
     let blue = state.object("blue_block").unwrap();
     assert!(!blue.held && blue.rests_on.is_none(), "the blue block was not touched: {blue:?}");
 }
+
+/// A decoder whose grammar engine gives up `failures` times before it answers: what a local
+/// model does when llguidance runs out of its lexer limits on a mask.
+struct GrammarGivesUp {
+    failures: usize,
+    canned: Canned,
+    grammars: Vec<Option<String>>,
+}
+
+impl Model for GrammarGivesUp {
+    fn spec(&self) -> String {
+        "grammar-gives-up".into()
+    }
+    fn generate(&mut self, request: &Request<'_>, on_token: &mut dyn FnMut(&str)) -> Result<Reply, ModelError> {
+        self.grammars.push(request.grammar.map(str::to_string));
+        if self.failures > 0 {
+            self.failures -= 1;
+            return Err(ModelError::Grammar(
+                "constrained decoding: lexer error: too many expressions constructed".into(),
+            ));
+        }
+        self.canned.generate(request, on_token)
+    }
+    fn constrains(&self) -> bool {
+        true
+    }
+}
+
+#[test]
+fn a_step_whose_grammar_gives_up_is_asked_again_under_a_plainer_grammar() {
+    let task = Task::load("pick-largest-block").unwrap();
+    let detect = action("2dDetection", json!({"object": "block"}));
+    let mut model = GrammarGivesUp { failures: 1, canned: Canned::new(&[&detect]), grammars: Vec::new() };
+    let (summary, rec, _) = run_with(&task, &mut model, MemoryMode::Compact, None);
+    // Step 1 failed once, was asked again and ran; step 2 ends the run (no more replies).
+    let ran = rec.events.iter().any(|e| matches!(e, Event::Outcome { step: 1, executed: true, .. }));
+    assert!(ran, "the step's second try ran its detection: {summary:?}");
+    assert_eq!(summary.end, EndReason::ModelError);
+    assert!(summary.detail.as_deref().unwrap().contains("no more canned replies"), "{summary:?}");
+    let [first, again, next] = &model.grammars[..] else { panic!("three requests: {:?}", model.grammars.len()) };
+    let (first, again, next) = (first.as_deref().unwrap(), again.as_deref().unwrap(), next.as_deref().unwrap());
+    // The default grammar forces the host's feedback line; `full` leaves it to the model.
+    assert!(first.contains("nothing has been done yet"), "{first}");
+    assert!(!again.contains("nothing has been done yet"), "the second try is under a plainer grammar: {again}");
+    assert!(next.contains("the detection succeeded"), "the next step is back under the default grammar: {next}");
+}
+
+#[test]
+fn a_step_whose_grammar_gives_up_twice_ends_the_run_saying_why() {
+    let task = Task::load("pick-largest-block").unwrap();
+    let mut model = GrammarGivesUp { failures: 2, canned: Canned::new(&[]), grammars: Vec::new() };
+    let (summary, _, _) = run_with(&task, &mut model, MemoryMode::Compact, None);
+    assert_eq!((summary.end, summary.actions), (EndReason::ModelError, 0), "{summary:?}");
+    assert!(summary.detail.as_deref().unwrap().contains("too many expressions constructed"), "{summary:?}");
+    assert_eq!(model.grammars.len(), 2, "one try and one under the plainer grammar");
+}

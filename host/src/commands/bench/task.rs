@@ -155,15 +155,21 @@ fn measure(args: &TaskArgs, exe: &Path, dir: &Path) -> Result<Vec<RunTime>> {
 }
 
 fn report(args: &TaskArgs, runs: &[RunTime]) -> Result<ExitCode> {
-    let of = |f: fn(&RunTime) -> f64| median(&runs.iter().map(f).collect::<Vec<_>>());
-    let medians = json!({
-        "wall_s": of(|r| r.wall_s),
-        "load_s": of(|r| r.load_s),
-        "first_token_s": of(|r| r.first_token_s),
-    });
+    let medians_of = |runs: &[RunTime]| {
+        let of = |f: fn(&RunTime) -> f64| median(&runs.iter().map(f).collect::<Vec<_>>());
+        json!({
+            "wall_s": of(|r| r.wall_s),
+            "load_s": of(|r| r.load_s),
+            "first_token_s": of(|r| r.first_token_s),
+        })
+    };
+    let medians = medians_of(runs);
+    // The runs after the first: the first of a new build or an emptied store computes the
+    // shared prefix, the others read it back (the figure the second run asks for).
+    let warm = (runs.len() > 1).then(|| medians_of(&runs[1..]));
     if args.json {
-        let report =
-            json!({"task": args.task, "model": args.model, "seed": args.seed, "runs": runs, "median": medians});
+        let report = json!({"task": args.task, "model": args.model, "seed": args.seed, "runs": runs,
+            "median": medians, "median_after_first": warm});
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(ExitCode::SUCCESS);
     }
@@ -192,5 +198,14 @@ fn report(args: &TaskArgs, runs: &[RunTime]) -> Result<ExitCode> {
         num(&medians["load_s"]),
         num(&medians["first_token_s"])
     );
+    if let Some(warm) = warm {
+        println!(
+            "median of runs 2-{}: {:.2} s from start to exit, load {:.2} s, first token after {:.2} s",
+            runs.len(),
+            num(&warm["wall_s"]),
+            num(&warm["load_s"]),
+            num(&warm["first_token_s"])
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
