@@ -327,7 +327,8 @@ impl Transformer {
         let mut x = self.embedding.rows_f32(tokens)?.unsqueeze(0)?;
         let cos = self.cos.narrow(0, start, seq)?;
         let sin = self.sin.narrow(0, start, seq)?;
-        let mask = (seq > 1).then(|| causal_mask(seq, start, device)).transpose()?;
+        // The CPU applies the causal mask inside its fused softmax ([`super::attention`]).
+        let mask = (seq > 1 && !device.is_cpu()).then(|| causal_mask(seq, start, device)).transpose()?;
         let total = start + seq;
         let group = c.heads / c.kv_heads;
         let scale = 1.0 / (c.head_dim as f64).sqrt();
@@ -364,12 +365,19 @@ impl Transformer {
             let attend = |q: &Tensor, rows: usize, seen: usize, mask: Option<&Tensor>| -> Result<Tensor> {
                 let (k, v) = (kbuf.narrow(1, 0, seen)?, vbuf.narrow(1, 0, seen)?);
                 let q = q.reshape((c.kv_heads, group * rows, c.head_dim))?;
-                let mut att = (q.matmul(&k.t()?)? * scale)?;
-                if let Some(mask) = mask {
-                    att = att.reshape((c.kv_heads, group, rows, seen))?.broadcast_add(mask)?;
-                    att = att.reshape((c.kv_heads, group * rows, seen))?;
-                }
-                candle_nn::ops::softmax_last_dim(&att)?.matmul(&v)?.reshape((1, c.heads, rows, c.head_dim))
+                let scores = q.matmul(&k.t()?)?;
+                let weights = if device.is_cpu() {
+                    super::attention::causal_softmax(&scores, scale, rows)?;
+                    scores
+                } else {
+                    let mut att = (scores * scale)?;
+                    if let Some(mask) = mask {
+                        att = att.reshape((c.kv_heads, group, rows, seen))?.broadcast_add(mask)?;
+                        att = att.reshape((c.kv_heads, group * rows, seen))?;
+                    }
+                    candle_nn::ops::softmax_last_dim(&att)?
+                };
+                weights.matmul(&v)?.reshape((1, c.heads, rows, c.head_dim))
             };
             let heads_out = if per_position && seq > 1 {
                 let per: Vec<Tensor> = (0..seq)

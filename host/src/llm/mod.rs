@@ -6,6 +6,7 @@
 //! Reference: Qwen2.5 / SmolLM2 model cards; the LightPlanner paper's released model is a
 //! Qwen2.5-1.5B fine-tune in the same GGUF format.
 
+mod attention;
 pub mod constrain;
 pub mod forward;
 pub use lightplanner_kernels as kernels;
@@ -65,7 +66,10 @@ pub struct GenerateOptions {
     pub seed: u64,
     /// Texts that end a reply (kept in it).
     pub stop: Vec<String>,
-    /// Tokens fed per forward call while prefilling (bounds the attention matrix).
+    /// Tokens fed per forward call while prefilling: bounds the attention matrix (at 256 two
+    /// of them, 44 MB each for the README's main job, were a tenth of its memory) and is the
+    /// step a prefix restored from disk is cut to (on average half a chunk of the shared
+    /// prefix is prefilled again in each new process).
     pub prefill_chunk: usize,
 }
 
@@ -77,7 +81,7 @@ impl Default for GenerateOptions {
             top_p: None,
             seed: 0,
             stop: vec!["[/action]".into(), "</tool_call>".into(), "<|im_end|>".into()],
-            prefill_chunk: 256,
+            prefill_chunk: 128,
         }
     }
 }
