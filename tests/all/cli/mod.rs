@@ -677,4 +677,7 @@ fn bench_task_times_fresh_runs_from_their_traces() {
         assert!(run["wall_s"].as_f64().unwrap() >= run["load_s"].as_f64().unwrap());
     }
     assert!(report["median"]["first_token_s"].is_number(), "{report}");
+    let (first, second) = (runs[0]["wall_s"].as_f64().unwrap(), runs[1]["wall_s"].as_f64().unwrap());
+    assert_eq!(report["median"]["wall_s"].as_f64(), Some((first + second) / 2.0), "two runs: their mean");
+    assert_eq!(report["median_after_first"]["wall_s"].as_f64(), Some(second), "{report}");
 }

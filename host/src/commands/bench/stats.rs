@@ -29,7 +29,7 @@ mod tests {
 
     #[test]
     fn the_median_of_an_even_count_is_the_mean_of_its_middle_two() {
-        assert_eq!(median(&[274.3, 80.4]), 177.35);
+        assert_eq!(median(&[274.5, 80.25]), 177.375);
         assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
         assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), 2.5);
         assert!(median(&[]).is_nan());
